@@ -1,0 +1,14 @@
+# A dense occupancy grid reconstructed by evox from one 0.5 s event scan.
+std_msgs/Header header            # stamp = end of the scan; frame_id from config
+uint64 scan_seq                   # 0, 1, 2 ... per input stream
+builtin_interfaces/Time scan_start
+builtin_interfaces/Time scan_end
+uint32 size_x
+uint32 size_y
+uint32 size_z
+float32 voxel_size                # edge length of one voxel, in the units of origin
+geometry_msgs/Point origin        # corner of voxel (0,0,0)
+float32 threshold                 # binarisation threshold used for occupancy
+uint8[] occupancy                 # 0/1 per voxel, C order of [x][y][z]: index = (x*size_y + y)*size_z + z
+float32[] probability             # sigmoid of the logits, same order; may be empty
+string model                      # model name/version that produced it

@@ -1,0 +1,5 @@
+# A batch of DVS events.
+std_msgs/Header header
+uint32 height
+uint32 width
+Event[] events

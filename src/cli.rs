@@ -1,0 +1,121 @@
+//! Command-line flags. Parsing only: every command's logic lives in [`crate::commands`].
+
+use crate::config::OverloadPolicy;
+use crate::frame::FrameMode;
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Debug, Parser)]
+#[command(name = "evox", version, about = "Event camera -> Sobel event frames -> 0.5 s scans -> voxels")]
+pub struct Cli {
+    /// Log filter (tracing EnvFilter syntax), e.g. `info`, `evox=debug`. Also RUST_LOG.
+    #[arg(long, global = true, default_value = "info")]
+    pub log: String,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the node: replay MCAP event recordings through frames and scans.
+    Run(RunArgs),
+    /// Write one scan's event frames as .npy (and optionally a PNG contact sheet).
+    Frames(FramesArgs),
+    /// Summarise an MCAP file: topics, types, counts, duration, event rate.
+    Info(InfoArgs),
+    /// Convert a Prophesee RAW (EVT 3.0) file into an MCAP of EventPackets.
+    Convert(ConvertArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// TOML config (see config/default.toml); flags below override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Input MCAP recordings (default: source.inputs of the config, recordings/default.mcap).
+    #[arg(long = "input", num_args = 1..)]
+    pub inputs: Vec<PathBuf>,
+    /// Output MCAP.
+    #[arg(long)]
+    pub output: Option<PathBuf>,
+    /// Event topic to read (default: the first channel with an event schema).
+    #[arg(long)]
+    pub topic: Option<String>,
+    /// Replay at R x recorded time (0 = as fast as possible).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Event frame mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<FrameMode>,
+    /// Plain event frames instead of Sobel Event Frames.
+    #[arg(long)]
+    pub plain: bool,
+    /// Write every frame to the output MCAP as sensor_msgs/msg/Image on /evox/frames.
+    #[arg(long)]
+    pub frames: bool,
+    /// Overload policy of every channel between stages.
+    #[arg(long, value_enum)]
+    pub overload: Option<OverloadPolicy>,
+}
+
+#[derive(Debug, Args)]
+pub struct FramesArgs {
+    /// Input MCAP recording.
+    pub input: PathBuf,
+    #[arg(long, value_enum, default_value = "pos")]
+    pub mode: FrameMode,
+    /// Plain event frames instead of Sobel Event Frames.
+    #[arg(long)]
+    pub plain: bool,
+    /// Which scan (0-based).
+    #[arg(long, default_value_t = 0)]
+    pub scan: u64,
+    /// Frame size: `native` (sensor) or WxH, e.g. 256x256.
+    #[arg(long, default_value = "native")]
+    pub size: String,
+    /// Window length, microseconds.
+    #[arg(long, default_value_t = 5000)]
+    pub window_us: u64,
+    /// Frames per scan.
+    #[arg(long, default_value_t = 100)]
+    pub frames: usize,
+    /// Event topic (default: the first event channel).
+    #[arg(long)]
+    pub topic: Option<String>,
+    /// Output .npy: float32 (T, H, W), or (T, 2, H, W) for sep.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write a contact sheet of the scan's frames into this directory.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    pub input: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct ConvertArgs {
+    /// Prophesee RAW file (EVT 3.0).
+    pub input: PathBuf,
+    /// Output MCAP.
+    pub output: PathBuf,
+    /// Topic of the EventPackets.
+    #[arg(long, default_value = "/event_camera/events")]
+    pub topic: String,
+    /// Longest sensor time in one packet, microseconds.
+    #[arg(long, default_value_t = 1000)]
+    pub period_us: u64,
+    /// frame_id of the packets' headers.
+    #[arg(long, default_value = "event_camera")]
+    pub frame_id: String,
+}
+
+/// Parses the process arguments and runs the command. Exit codes: 0 ok, 1 runtime failure,
+/// 2 bad flags or config.
+pub fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    crate::commands::init_logging(&cli.log);
+    crate::commands::dispatch(cli.command)
+}

@@ -1,0 +1,188 @@
+//! Event decoding: wire encodings of event-camera packets -> events pushed into an [`EventSink`].
+//!
+//! Decoders never allocate per event: they call the sink once per event (or once per EVT3 vector word
+//! of up to 12 events), so a frame accumulator can sit directly behind them at > 1 Gev/s.
+//! Sensor time is carried in nanoseconds everywhere in evox.
+
+pub mod dvs;
+pub mod evt3;
+pub mod mono;
+pub mod raw;
+
+pub use evt3::{Evt3Decoder, Evt3Encoder};
+pub use mono::MonoDecoder;
+
+/// One change-detection event, as collected by [`EventVec`] (tests, tools, the simulator).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Event {
+    /// Sensor time, ns.
+    pub t: u64,
+    pub x: u16,
+    pub y: u16,
+    /// true = ON (brightness increase).
+    pub p: bool,
+}
+
+/// Receives decoded events. Time is announced with [`EventSink::time`] before the events that carry it,
+/// which lets a window accumulator check window boundaries once per time change, not once per event.
+pub trait EventSink {
+    /// The sensor time (ns) of the events that follow.
+    fn time(&mut self, t_ns: u64);
+    /// One event at the current time; coordinates already checked against the sensor size.
+    fn event(&mut self, x: u16, y: u16, p: bool);
+    /// Up to 32 events in one row at the current time: bit i of `mask` set = event at `x0 + i`.
+    /// Bits beyond the sensor width are already cleared.
+    #[inline]
+    fn vector(&mut self, x0: u16, y: u16, p: bool, mut mask: u32) {
+        while mask != 0 {
+            let i = mask.trailing_zeros() as u16;
+            self.event(x0 + i, y, p);
+            mask &= mask - 1;
+        }
+    }
+}
+
+/// An [`EventSink`] that collects events into a vector.
+#[derive(Debug, Default, Clone)]
+pub struct EventVec {
+    pub events: Vec<Event>,
+    t: u64,
+}
+
+impl EventVec {
+    pub fn new() -> Self {
+        Self::default()
+    }
+}
+
+impl EventSink for EventVec {
+    #[inline]
+    fn time(&mut self, t_ns: u64) {
+        self.t = t_ns;
+    }
+    #[inline]
+    fn event(&mut self, x: u16, y: u16, p: bool) {
+        self.events.push(Event { t: self.t, x, y, p });
+    }
+    #[inline]
+    fn vector(&mut self, x0: u16, y: u16, p: bool, mut mask: u32) {
+        self.events.reserve(32);
+        while mask != 0 {
+            let i = mask.trailing_zeros() as u16;
+            self.events.push(Event { t: self.t, x: x0 + i, y, p });
+            mask &= mask - 1;
+        }
+    }
+}
+
+/// What one decoder has seen so far; every dropped event is counted under its reason.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct DecodeStats {
+    /// Events handed to the sink.
+    pub events: u64,
+    /// Events dropped because x >= width or y >= height.
+    pub out_of_range: u64,
+    /// EVT3 events dropped because they came before the stream's first TIME_HIGH (time unknown).
+    pub before_time_sync: u64,
+    /// Times that went backwards by more than the rollover rules explain (the events are kept;
+    /// the window stage decides what to do with them).
+    pub time_backwards: u64,
+    /// External trigger words (counted, not turned into CD events).
+    pub triggers: u64,
+    /// OTHERS / CONTINUED words and reserved word types, skipped.
+    pub other_words: u64,
+    /// Trailing bytes that did not make a whole word (malformed packet).
+    pub truncated_bytes: u64,
+}
+
+impl DecodeStats {
+    /// Adds another decoder's counts into this one.
+    pub fn merge(&mut self, o: &DecodeStats) {
+        self.events += o.events;
+        self.out_of_range += o.out_of_range;
+        self.before_time_sync += o.before_time_sync;
+        self.time_backwards += o.time_backwards;
+        self.triggers += o.triggers;
+        self.other_words += o.other_words;
+        self.truncated_bytes += o.truncated_bytes;
+    }
+}
+
+/// Why a packet could not be decoded (whole or in part).
+#[derive(Debug, thiserror::Error, Clone, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum CodecError {
+    /// The packet's `encoding` string names no decoder evox has.
+    #[error("unknown event encoding {0:?} (evox decodes evt3, mono)")]
+    UnknownEncoding(String),
+    /// The payload length is not a whole number of words; the whole words were decoded.
+    #[error("{encoding} payload of {len} bytes is not a multiple of {word} bytes; the last {} bytes were dropped", len % word)]
+    Truncated { encoding: &'static str, len: usize, word: usize },
+    /// The packet declares a sensor size of zero.
+    #[error("packet declares an empty sensor ({width}x{height})")]
+    EmptySensor { width: u32, height: u32 },
+    /// Big-endian payloads are not produced by any driver evox knows.
+    #[error("big-endian {0} payloads are not supported")]
+    BigEndian(String),
+}
+
+/// Supported packet encodings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Encoding {
+    /// Prophesee EVT 3.0, 16-bit words.
+    Evt3,
+    /// event_camera_msgs "mono": 64-bit words, bit 63 polarity, 48..62 y, 32..47 x, 0..31 dt (ns).
+    Mono,
+}
+
+impl Encoding {
+    pub fn parse(s: &str) -> Result<Self, CodecError> {
+        match s {
+            "evt3" => Ok(Self::Evt3),
+            "mono" => Ok(Self::Mono),
+            other => Err(CodecError::UnknownEncoding(other.to_string())),
+        }
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Evt3 => "evt3",
+            Self::Mono => "mono",
+        }
+    }
+}
+
+/// Decoder state for one event stream whose packets may switch nothing but their payload:
+/// state (EVT3 row, time high) carries across packets.
+#[derive(Debug)]
+pub enum StreamDecoder {
+    Evt3(Evt3Decoder),
+    Mono(MonoDecoder),
+}
+
+impl StreamDecoder {
+    pub fn new(encoding: Encoding, width: u32, height: u32) -> Self {
+        match encoding {
+            Encoding::Evt3 => Self::Evt3(Evt3Decoder::new(width, height)),
+            Encoding::Mono => Self::Mono(MonoDecoder::new(width, height)),
+        }
+    }
+    pub fn encoding(&self) -> Encoding {
+        match self {
+            Self::Evt3(_) => Encoding::Evt3,
+            Self::Mono(_) => Encoding::Mono,
+        }
+    }
+    /// Decodes one packet payload. `time_base_ns` is used by `mono` only.
+    pub fn decode<S: EventSink>(&mut self, payload: &[u8], time_base_ns: u64, sink: &mut S) -> Result<(), CodecError> {
+        match self {
+            Self::Evt3(d) => d.decode(payload, sink),
+            Self::Mono(d) => d.decode(payload, time_base_ns, sink),
+        }
+    }
+    pub fn stats(&self) -> DecodeStats {
+        match self {
+            Self::Evt3(d) => d.stats,
+            Self::Mono(d) => d.stats,
+        }
+    }
+}

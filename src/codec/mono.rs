@@ -1,0 +1,88 @@
+//! event_camera_msgs "mono": one little-endian 64-bit word per event:
+//! bit 63 polarity, bits 62..48 y, bits 47..32 x, bits 31..0 dt in ns; t = time_base + dt.
+
+use super::{CodecError, DecodeStats, Event, EventSink};
+
+#[derive(Debug, Clone)]
+pub struct MonoDecoder {
+    width: u32,
+    height: u32,
+    last_t: Option<u64>,
+    pub stats: DecodeStats,
+}
+
+impl MonoDecoder {
+    pub fn new(width: u32, height: u32) -> Self {
+        Self { width, height, last_t: None, stats: DecodeStats::default() }
+    }
+
+    pub fn decode<S: EventSink>(&mut self, bytes: &[u8], time_base_ns: u64, sink: &mut S) -> Result<(), CodecError> {
+        let (words, rest) = bytes.as_chunks::<8>();
+        for b in words {
+            let w = u64::from_le_bytes(*b);
+            let t = time_base_ns + (w & 0xFFFF_FFFF);
+            if self.last_t != Some(t) {
+                if self.last_t.is_some_and(|l| t < l) {
+                    self.stats.time_backwards += 1;
+                }
+                self.last_t = Some(t);
+                sink.time(t);
+            }
+            let x = ((w >> 32) & 0xFFFF) as u32;
+            let y = ((w >> 48) & 0x7FFF) as u32;
+            if x < self.width && y < self.height {
+                self.stats.events += 1;
+                sink.event(x as u16, y as u16, w >> 63 != 0);
+            } else {
+                self.stats.out_of_range += 1;
+            }
+        }
+        if rest.is_empty() {
+            Ok(())
+        } else {
+            self.stats.truncated_bytes += rest.len() as u64;
+            Err(CodecError::Truncated { encoding: "mono", len: bytes.len(), word: 8 })
+        }
+    }
+}
+
+/// Encodes events as "mono" words relative to `time_base_ns` (each event within 4.29 s of it).
+pub fn encode(events: &[Event], time_base_ns: u64, out: &mut Vec<u8>) {
+    for e in events {
+        let dt = (e.t - time_base_ns) & 0xFFFF_FFFF;
+        let w = (u64::from(e.p) << 63) | ((u64::from(e.y) & 0x7FFF) << 48) | (u64::from(e.x) << 32) | dt;
+        out.extend_from_slice(&w.to_le_bytes());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::codec::EventVec;
+
+    #[test]
+    fn round_trip_and_bit_layout() {
+        let evs = vec![Event { t: 1_000_010, x: 5, y: 7, p: true }, Event { t: 1_000_020, x: 639, y: 479, p: false }];
+        let mut bytes = Vec::new();
+        encode(&evs, 1_000_000, &mut bytes);
+        let w0 = u64::from_le_bytes(bytes[..8].try_into().unwrap());
+        assert_eq!(w0, (1 << 63) | (7 << 48) | (5 << 32) | 10);
+        let mut d = MonoDecoder::new(640, 480);
+        let mut s = EventVec::new();
+        d.decode(&bytes, 1_000_000, &mut s).unwrap();
+        assert_eq!(s.events, evs);
+    }
+
+    #[test]
+    fn truncated_and_out_of_range_are_counted() {
+        let mut bytes = Vec::new();
+        encode(&[Event { t: 0, x: 700, y: 1, p: true }, Event { t: 1, x: 1, y: 1, p: true }], 0, &mut bytes);
+        bytes.extend_from_slice(&[1, 2, 3]);
+        let mut d = MonoDecoder::new(640, 480);
+        let mut s = EventVec::new();
+        assert!(d.decode(&bytes, 0, &mut s).is_err());
+        assert_eq!(s.events.len(), 1);
+        assert_eq!(d.stats.out_of_range, 1);
+        assert_eq!(d.stats.truncated_bytes, 3);
+    }
+}

@@ -1,0 +1,69 @@
+//! The `evox` subcommands, as library functions over the stages (the binary only parses flags).
+
+mod convert;
+mod frames;
+mod info;
+mod run;
+
+pub use convert::convert;
+pub use frames::{contact_sheet, frames};
+pub use info::{McapInfo, info};
+pub use run::run;
+
+use crate::cli::Command;
+use std::process::ExitCode;
+
+/// A command's failure: bad usage (exit 2) or a runtime failure (exit 1).
+#[derive(Debug, thiserror::Error)]
+pub enum CommandError {
+    #[error("{0}")]
+    Usage(String),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    #[error("{0:#}")]
+    Runtime(#[from] anyhow::Error),
+}
+
+pub fn init_logging(filter: &str) {
+    let filter = std::env::var("RUST_LOG").unwrap_or_else(|_| filter.to_string());
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_new(&filter).unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+pub fn dispatch(cmd: Command) -> ExitCode {
+    let r = match cmd {
+        Command::Run(a) => run(a),
+        Command::Frames(a) => frames(a),
+        Command::Info(a) => info(a).map(|i| print!("{i}")),
+        Command::Convert(a) => convert(a),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("evox: {e}");
+            match e {
+                CommandError::Usage(_) | CommandError::Config(_) => ExitCode::from(2),
+                CommandError::Runtime(_) => ExitCode::from(1),
+            }
+        }
+    }
+}
+
+/// A progress bar on stderr (hidden when stderr is not a terminal).
+pub(crate) fn progress_bar(len: Option<u64>, what: &str) -> indicatif::ProgressBar {
+    let pb = match len {
+        Some(n) => indicatif::ProgressBar::new(n),
+        None => indicatif::ProgressBar::new_spinner(),
+    };
+    let style = if len.is_some() {
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {per_sec} eta {eta}")
+    } else {
+        indicatif::ProgressStyle::with_template("{prefix} {spinner} {pos} {per_sec}")
+    };
+    pb.set_style(style.expect("static template").progress_chars("=> "));
+    pb.set_prefix(what.to_string());
+    pb
+}

@@ -1,0 +1,201 @@
+//! The node's configuration: TOML (`config/default.toml` documents every key), overridden by CLI
+//! flags, validated once before any thread starts. Unknown keys and bad values are errors that
+//! name the key.
+
+use crate::frame::{FrameMode, Representation};
+use crate::scan::PartialScan;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Why a configuration was refused.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    #[error("{path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    /// A value out of its allowed range; `key` is the dotted TOML key.
+    #[error("config key `{key}`: {rule} (got {value})")]
+    Invalid { key: &'static str, rule: &'static str, value: String },
+}
+
+/// What a full edge between two stages does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum OverloadPolicy {
+    /// Wait for room: nothing is lost (files).
+    Block,
+    /// Drop the oldest queued item and count it: the source never waits (live sensors).
+    DropOldest,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SourceConfig {
+    /// MCAP recordings to replay, in order.
+    pub inputs: Vec<PathBuf>,
+    /// Only this topic; empty = every channel with an event schema.
+    pub topic: String,
+    /// Replay speed as a multiple of recorded time; 0 = as fast as possible.
+    pub rate: f64,
+}
+
+impl Default for SourceConfig {
+    fn default() -> Self {
+        Self { inputs: vec![PathBuf::from(DEFAULT_RECORDING)], topic: String::new(), rate: 0.0 }
+    }
+}
+
+/// The recording `evox run` replays when given none.
+pub const DEFAULT_RECORDING: &str = "recordings/default.mcap";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FrameConfig {
+    /// Window length, microseconds (the paper: 5000).
+    pub window_us: u64,
+    pub mode: FrameMode,
+    pub representation: Representation,
+    /// Model input [width, height]; [0, 0] keeps the sensor size.
+    pub size: [u32; 2],
+}
+
+impl Default for FrameConfig {
+    fn default() -> Self {
+        Self { window_us: 5000, mode: FrameMode::Pos, representation: Representation::Sobel, size: [256, 256] }
+    }
+}
+
+impl FrameConfig {
+    pub fn out_size(&self) -> Option<(usize, usize)> {
+        (self.size != [0, 0]).then_some((self.size[0] as usize, self.size[1] as usize))
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ScanConfig {
+    /// Frames per scan (the paper: 100 x 5 ms = 0.5 s).
+    pub frames: usize,
+    pub partial: PartialScan,
+}
+
+impl Default for ScanConfig {
+    fn default() -> Self {
+        Self { frames: 100, partial: PartialScan::Drop }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// Items each channel between two stages holds.
+    pub capacity: usize,
+    /// What a full channel does; `block` for files.
+    pub overload: OverloadPolicy,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self { capacity: 64, overload: OverloadPolicy::Block }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OutputConfig {
+    /// Output MCAP; empty = none.
+    pub path: PathBuf,
+    /// Also write every frame as sensor_msgs/msg/Image 32FC1 (32FC2 for sep) on /evox/frames.
+    pub frames: bool,
+    /// frame_id of published headers.
+    pub frame_id: String,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        Self { path: PathBuf::new(), frames: false, frame_id: "evox".into() }
+    }
+}
+
+/// The whole node configuration.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub source: SourceConfig,
+    pub frame: FrameConfig,
+    pub scan: ScanConfig,
+    pub pipeline: PipelineConfig,
+    pub output: OutputConfig,
+}
+
+impl Config {
+    /// Reads and validates a TOML file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        let cfg = Self::from_toml(&text).map_err(|e| match e {
+            ConfigError::Parse { message, .. } => ConfigError::Parse { path: path.into(), message },
+            other => other,
+        })?;
+        Ok(cfg)
+    }
+
+    /// Parses and validates TOML text.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse { path: "<config>".into(), message: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every value whose type alone does not rule out nonsense.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |key, rule, value: String| Err(ConfigError::Invalid { key, rule, value });
+        if !(self.source.rate >= 0.0 && self.source.rate.is_finite()) {
+            return bad("source.rate", "must be a finite number >= 0 (0 = as fast as possible)", self.source.rate.to_string());
+        }
+        if self.frame.window_us == 0 {
+            return bad("frame.window_us", "must be > 0", "0".into());
+        }
+        let [w, h] = self.frame.size;
+        if (w == 0) != (h == 0) || w > 8192 || h > 8192 {
+            return bad("frame.size", "must be [0, 0] (sensor size) or both in 1..=8192", format!("{:?}", self.frame.size));
+        }
+        if self.scan.frames == 0 || self.scan.frames > 10_000 {
+            return bad("scan.frames", "must be in 1..=10000", self.scan.frames.to_string());
+        }
+        if self.pipeline.capacity == 0 {
+            return bad("pipeline.capacity", "must be > 0", "0".into());
+        }
+        Ok(())
+    }
+
+    pub fn window_ns(&self) -> u64 {
+        self.frame.window_us * 1000
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_default_file_equals_built_in_defaults() {
+        let text = include_str!("../config/default.toml");
+        assert_eq!(Config::from_toml(text).unwrap(), Config::default());
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_the_key() {
+        let e = Config::from_toml("[frame]\nwindow_ms = 5\n").unwrap_err().to_string();
+        assert!(e.contains("window_ms"), "{e}");
+        let e = Config::from_toml("[frame]\nmode = \"both\"\n").unwrap_err().to_string();
+        assert!(e.contains("both"), "{e}");
+        let e = Config::from_toml("[scan]\nframes = 0\n").unwrap_err().to_string();
+        assert!(e.contains("scan.frames"), "{e}");
+        let e = Config::from_toml("[frame]\nsize = [256, 0]\n").unwrap_err().to_string();
+        assert!(e.contains("frame.size"), "{e}");
+        let e = Config::from_toml("[source]\nrate = -1.0\n").unwrap_err().to_string();
+        assert!(e.contains("source.rate"), "{e}");
+    }
+}

@@ -1,0 +1,113 @@
+//! The framing stage: event packets -> decoded events -> windows. Decoding and accumulation share a
+//! thread on purpose: events never cross a channel, which is what lets one core keep up with the
+//! fastest sensors (> 1 Gev/s on dense EVT3).
+
+use super::{EventWindow, WindowAccumulator};
+use crate::codec::{CodecError, DecodeStats, Encoding, StreamDecoder};
+use crate::source::SourcePacket;
+use crate::stage::Stage;
+
+/// Packets this stage could not use, by reason. Each is also logged with the packet's identity.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct FramerReport {
+    pub packets: u64,
+    pub bytes: u64,
+    pub decode: DecodeStats,
+    /// Events dropped because their time fell before the open window (time jumped back).
+    pub late_events: u64,
+    pub unknown_encoding: u64,
+    pub truncated_packets: u64,
+    pub bad_sensor_size: u64,
+    pub big_endian: u64,
+    /// Packets missing according to `seq` gaps.
+    pub lost_packets: u64,
+    pub windows: u64,
+}
+
+/// Decoder + window accumulator for one event stream.
+pub struct Framer {
+    window_ns: u64,
+    decoder: Option<(StreamDecoder, WindowAccumulator)>,
+    last_seq: Option<u64>,
+    report: FramerReport,
+}
+
+impl Framer {
+    pub fn new(window_ns: u64) -> Self {
+        Self { window_ns, decoder: None, last_seq: None, report: FramerReport::default() }
+    }
+
+    pub fn report(&self) -> FramerReport {
+        let mut r = self.report.clone();
+        if let Some((d, acc)) = &self.decoder {
+            r.decode = d.stats();
+            r.late_events = acc.late_events;
+        }
+        r
+    }
+
+    /// Sensor (width, height), once known.
+    pub fn sensor(&self) -> Option<(u32, u32)> {
+        self.decoder.as_ref().map(|(_, a)| (a.width(), a.height()))
+    }
+
+    fn refuse(p: &SourcePacket, e: &CodecError) {
+        tracing::warn!("{} packet seq {} ({} bytes): {e}", p.stream, p.seq, p.payload.len());
+    }
+}
+
+impl Stage for Framer {
+    type In = SourcePacket;
+    type Out = EventWindow;
+
+    fn process(&mut self, p: SourcePacket, out: &mut Vec<EventWindow>) {
+        self.report.packets += 1;
+        self.report.bytes += p.payload.len() as u64;
+        if p.seq != 0 {
+            if let Some(last) = self.last_seq
+                && p.seq > last + 1
+            {
+                self.report.lost_packets += p.seq - last - 1;
+            }
+            self.last_seq = Some(p.seq);
+        }
+        let enc = match Encoding::parse(&p.encoding) {
+            Ok(e) => e,
+            Err(e) => {
+                self.report.unknown_encoding += 1;
+                return Self::refuse(&p, &e);
+            }
+        };
+        if p.big_endian {
+            self.report.big_endian += 1;
+            return Self::refuse(&p, &CodecError::BigEndian(p.encoding.clone()));
+        }
+        if p.width == 0 || p.height == 0 || p.width > 1 << 15 || p.height > 1 << 15 {
+            self.report.bad_sensor_size += 1;
+            return Self::refuse(&p, &CodecError::EmptySensor { width: p.width, height: p.height });
+        }
+        let (dec, acc) = self.decoder.get_or_insert_with(|| (StreamDecoder::new(enc, p.width, p.height), WindowAccumulator::new(p.width, p.height, self.window_ns)));
+        if (acc.width(), acc.height()) != (p.width, p.height) || dec.encoding() != enc {
+            self.report.bad_sensor_size += 1;
+            tracing::warn!(
+                "{} packet seq {}: stream changed to {} {}x{} from {} {}x{}; packet dropped",
+                p.stream, p.seq, enc.as_str(), p.width, p.height, dec.encoding().as_str(), acc.width(), acc.height()
+            );
+            return;
+        }
+        if let Err(e) = dec.decode(&p.payload, p.time_base_ns, acc) {
+            self.report.truncated_packets += 1;
+            Self::refuse(&p, &e);
+        }
+        self.report.windows += acc.out.len() as u64;
+        out.append(&mut acc.out);
+    }
+
+    fn finish(&mut self, out: &mut Vec<EventWindow>) {
+        if let Some((_, acc)) = &mut self.decoder {
+            acc.finish();
+            self.report.windows += acc.out.len() as u64;
+            out.append(&mut acc.out);
+        }
+    }
+}

@@ -1,0 +1,189 @@
+//! Event frames: [`EventWindow`]s (per-pixel state of one 5 ms window) -> [`EventFrame`]s in one of
+//! the paper's five modes, plain or as Sobel Event Frames, resized to the model input.
+//!
+//! Consumes one window per 5 ms of sensor time; emits one frame per window, in order.
+
+pub mod framer;
+pub mod resize;
+pub mod sobel;
+pub mod window;
+
+pub use framer::{Framer, FramerReport};
+pub use resize::AreaResizer;
+pub use window::{EventWindow, WindowAccumulator};
+
+use serde::{Deserialize, Serialize};
+use window::{ANY_OFF, ANY_ON, LAST_OFF, LAST_ON};
+
+/// The paper's five event frame modes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrameMode {
+    /// 1 where the last event in the window was ON, else 0.
+    Pos,
+    /// 1 where the last event was OFF, else 0.
+    Neg,
+    /// Polarity of the last event: +1 ON, -1 OFF, 0 none.
+    Last,
+    /// 1 where any event occurred.
+    Any,
+    /// Two channels: any ON, any OFF.
+    Sep,
+}
+
+impl FrameMode {
+    pub fn channels(self) -> usize {
+        if self == Self::Sep { 2 } else { 1 }
+    }
+
+    /// Writes channel `c` of this mode, from window state bits, into `dst` (one value per pixel).
+    fn fill(self, c: usize, state: &[u8], dst: &mut [i8]) {
+        let f: fn(u8) -> i8 = match (self, c) {
+            (Self::Pos, _) => |s| (s & LAST_ON != 0) as i8,
+            (Self::Neg, _) => |s| (s & LAST_OFF != 0) as i8,
+            (Self::Last, _) => |s| (s & LAST_ON != 0) as i8 - (s & LAST_OFF != 0) as i8,
+            (Self::Any, _) => |s| (s & (ANY_ON | ANY_OFF) != 0) as i8,
+            (Self::Sep, 0) => |s| (s & ANY_ON != 0) as i8,
+            (Self::Sep, _) => |s| (s & ANY_OFF != 0) as i8,
+        };
+        for (d, &s) in dst.iter_mut().zip(state) {
+            *d = f(s);
+        }
+    }
+}
+
+/// Plain event frames (the paper's baseline) or Sobel Event Frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Representation {
+    Plain,
+    Sobel,
+}
+
+/// One frame, `channels` planes of `height` x `width` f32, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EventFrame {
+    pub index: u64,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub events: u64,
+    pub channels: usize,
+    pub height: usize,
+    pub width: usize,
+    pub data: Vec<f32>,
+}
+
+/// Turns windows into frames: mode, then Sobel (optional), then area resize.
+#[derive(Debug, Clone)]
+pub struct FrameRenderer {
+    mode: FrameMode,
+    representation: Representation,
+    out_size: Option<(usize, usize)>,
+    resizer: Option<AreaResizer>,
+    plane: Vec<i8>,
+    native: Vec<f32>,
+}
+
+impl crate::stage::Stage for FrameRenderer {
+    type In = EventWindow;
+    type Out = EventFrame;
+    fn process(&mut self, win: EventWindow, out: &mut Vec<EventFrame>) {
+        out.push(self.render(&win));
+    }
+}
+
+impl FrameRenderer {
+    /// `out_size` = (width, height) of the model input, or None to keep the sensor size.
+    pub fn new(mode: FrameMode, representation: Representation, out_size: Option<(usize, usize)>) -> Self {
+        Self { mode, representation, out_size, resizer: None, plane: Vec::new(), native: Vec::new() }
+    }
+
+    pub fn mode(&self) -> FrameMode {
+        self.mode
+    }
+
+    /// Output (width, height) for a sensor of the given size.
+    pub fn output_size(&self, sensor_w: usize, sensor_h: usize) -> (usize, usize) {
+        self.out_size.unwrap_or((sensor_w, sensor_h))
+    }
+
+    pub fn render(&mut self, win: &EventWindow) -> EventFrame {
+        let (sw, sh) = (win.width as usize, win.height as usize);
+        let (ow, oh) = self.output_size(sw, sh);
+        let ch = self.mode.channels();
+        let mut data = vec![0.0f32; ch * ow * oh];
+        if let Some(state) = &win.state {
+            if self.resizer.as_ref().map(AreaResizer::sizes) != Some((sw, sh, ow, oh)) {
+                self.resizer = Some(AreaResizer::new(sw, sh, ow, oh));
+            }
+            self.plane.resize(sw * sh, 0);
+            self.native.resize(sw * sh, 0.0);
+            for (c, out) in data.chunks_exact_mut(ow * oh).enumerate() {
+                self.mode.fill(c, state, &mut self.plane);
+                match self.representation {
+                    Representation::Sobel => sobel::sobel_normalised(&self.plane, sw, sh, &mut self.native),
+                    Representation::Plain => {
+                        for (n, &p) in self.native.iter_mut().zip(&self.plane) {
+                            *n = f32::from(p);
+                        }
+                    }
+                }
+                self.resizer.as_ref().expect("set above").resize(&self.native, out);
+            }
+        }
+        EventFrame {
+            index: win.index,
+            start_ns: win.start_ns,
+            end_ns: win.end_ns,
+            events: win.events,
+            channels: ch,
+            height: oh,
+            width: ow,
+            data,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::codec::EventSink;
+
+    /// Window over a 3x2 sensor: (0,0) ON then OFF, (1,0) ON, (2,1) OFF, (0,1) OFF then ON.
+    fn window() -> EventWindow {
+        let mut acc = WindowAccumulator::new(3, 2, 1000);
+        acc.time(0);
+        acc.event(0, 0, true);
+        acc.event(0, 0, false);
+        acc.event(1, 0, true);
+        acc.event(2, 1, false);
+        acc.event(0, 1, false);
+        acc.event(0, 1, true);
+        acc.finish();
+        acc.out.remove(0)
+    }
+
+    fn plain(mode: FrameMode) -> Vec<f32> {
+        FrameRenderer::new(mode, Representation::Plain, None).render(&window()).data
+    }
+
+    #[test]
+    fn every_mode_matches_hand_computed_frames() {
+        assert_eq!(plain(FrameMode::Pos), vec![0., 1., 0., 1., 0., 0.]);
+        assert_eq!(plain(FrameMode::Neg), vec![1., 0., 0., 0., 0., 1.]);
+        assert_eq!(plain(FrameMode::Last), vec![-1., 1., 0., 1., 0., -1.]);
+        assert_eq!(plain(FrameMode::Any), vec![1., 1., 0., 1., 0., 1.]);
+        // Sep: ON plane then OFF plane.
+        assert_eq!(plain(FrameMode::Sep), vec![1., 1., 0., 1., 0., 0., 1., 0., 0., 1., 0., 1.]);
+    }
+
+    #[test]
+    fn sobel_frames_are_normalised_and_empty_windows_are_zero() {
+        let f = FrameRenderer::new(FrameMode::Any, Representation::Sobel, Some((2, 2))).render(&window());
+        assert_eq!((f.width, f.height, f.data.len()), (2, 2, 4));
+        assert!(f.data.iter().all(|v| (0.0..=1.0).contains(v)));
+        let empty = EventWindow { index: 3, start_ns: 0, end_ns: 1, width: 3, height: 2, events: 0, state: None };
+        let f = FrameRenderer::new(FrameMode::Sep, Representation::Sobel, Some((2, 2))).render(&empty);
+        assert_eq!(f.data, vec![0.0; 8]);
+    }
+}

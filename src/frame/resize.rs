@@ -1,0 +1,104 @@
+//! Resizing by area averaging: each output pixel is the mean of the input area it covers,
+//! partial pixels weighted by their overlap (OpenCV's INTER_AREA for downscaling).
+
+/// For one axis: per output index, the first input index and the overlap weights from there.
+#[derive(Debug, Clone)]
+struct Axis {
+    taps: Vec<(usize, Vec<f32>)>,
+}
+
+impl Axis {
+    fn new(src: usize, dst: usize) -> Self {
+        let scale = src as f64 / dst as f64;
+        let taps = (0..dst)
+            .map(|o| {
+                let (a, b) = (o as f64 * scale, (o + 1) as f64 * scale);
+                let first = a.floor() as usize;
+                let last = (b.ceil() as usize).min(src);
+                let w = (first..last)
+                    .map(|i| ((b.min(i as f64 + 1.0) - a.max(i as f64)) / scale) as f32)
+                    .collect();
+                (first, w)
+            })
+            .collect();
+        Self { taps }
+    }
+}
+
+/// A precomputed area resize from one size to another.
+#[derive(Debug, Clone)]
+pub struct AreaResizer {
+    src_w: usize,
+    src_h: usize,
+    dst_w: usize,
+    dst_h: usize,
+    x: Axis,
+    y: Axis,
+}
+
+impl AreaResizer {
+    pub fn new(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize) -> Self {
+        Self { src_w, src_h, dst_w, dst_h, x: Axis::new(src_w, dst_w), y: Axis::new(src_h, dst_h) }
+    }
+
+    /// (src_w, src_h, dst_w, dst_h)
+    pub fn sizes(&self) -> (usize, usize, usize, usize) {
+        (self.src_w, self.src_h, self.dst_w, self.dst_h)
+    }
+
+    pub fn is_identity(&self) -> bool {
+        self.src_w == self.dst_w && self.src_h == self.dst_h
+    }
+
+    /// Resizes one plane `src` (src_w x src_h) into `dst` (dst_w x dst_h).
+    pub fn resize(&self, src: &[f32], dst: &mut [f32]) {
+        assert_eq!(src.len(), self.src_w * self.src_h);
+        assert_eq!(dst.len(), self.dst_w * self.dst_h);
+        if self.is_identity() {
+            dst.copy_from_slice(src);
+            return;
+        }
+        // Horizontal pass into src_h x dst_w, then vertical.
+        let mut tmp = vec![0.0f32; self.src_h * self.dst_w];
+        for (srow, trow) in src.chunks_exact(self.src_w).zip(tmp.chunks_exact_mut(self.dst_w)) {
+            for (t, (first, w)) in trow.iter_mut().zip(&self.x.taps) {
+                *t = srow[*first..].iter().zip(w).map(|(s, w)| s * w).sum();
+            }
+        }
+        for (drow, (first, w)) in dst.chunks_exact_mut(self.dst_w).zip(&self.y.taps) {
+            drow.fill(0.0);
+            for (k, wk) in w.iter().enumerate() {
+                let trow = &tmp[(first + k) * self.dst_w..][..self.dst_w];
+                for (d, t) in drow.iter_mut().zip(trow) {
+                    *d += wk * t;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn integer_factor_is_block_mean() {
+        let src: Vec<f32> = (0..16).map(|v| v as f32).collect();
+        let mut dst = vec![0.0; 4];
+        AreaResizer::new(4, 4, 2, 2).resize(&src, &mut dst);
+        assert_eq!(dst, vec![2.5, 4.5, 10.5, 12.5]);
+    }
+
+    #[test]
+    fn fractional_factor_weights_overlap_and_keeps_mean() {
+        // 3 -> 2: out0 = (a + b/2) / 1.5, out1 = (b/2 + c) / 1.5
+        let mut dst = vec![0.0; 2];
+        AreaResizer::new(3, 1, 2, 1).resize(&[3.0, 6.0, 9.0], &mut dst);
+        assert!((dst[0] - 4.0).abs() < 1e-6 && (dst[1] - 8.0).abs() < 1e-6, "{dst:?}");
+        let src: Vec<f32> = (0..1280 * 720).map(|i| ((i * 7919) % 13) as f32).collect();
+        let mut out = vec![0.0; 256 * 256];
+        AreaResizer::new(1280, 720, 256, 256).resize(&src, &mut out);
+        let mean = |v: &[f32]| v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len() as f64;
+        assert!((mean(&src) - mean(&out)).abs() < 1e-3);
+    }
+}

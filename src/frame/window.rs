@@ -1,0 +1,237 @@
+//! Fixed-duration windows over the event stream: the state every event frame mode is read from.
+//!
+//! Window k covers `[t0 + k*W, t0 + (k+1)*W)`, t0 = the stream's first decoded event. Each pixel keeps
+//! four bits: any ON, any OFF, last was ON, last was OFF, so all five modes come from one pass.
+//! Windows without events are still emitted (as empty windows): time never skips.
+
+use crate::codec::EventSink;
+
+pub(crate) const ANY_ON: u8 = 0b0001;
+pub(crate) const ANY_OFF: u8 = 0b0010;
+pub(crate) const LAST_ON: u8 = 0b0100;
+pub(crate) const LAST_OFF: u8 = 0b1000;
+/// Bits written by an ON / OFF event; the "any" bits survive, the "last" bits are replaced.
+const WRITE: [u8; 2] = [ANY_OFF | LAST_OFF, ANY_ON | LAST_ON];
+
+/// One closed window of the stream.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EventWindow {
+    /// k, counted from the stream's first event.
+    pub index: u64,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub width: u32,
+    pub height: u32,
+    /// Events accumulated into it.
+    pub events: u64,
+    /// Per-pixel state bits (row-major), or None for a window without events.
+    pub state: Option<Vec<u8>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Gate {
+    /// No event seen yet: the next one fixes t0.
+    BeforeFirst,
+    Open,
+    /// Time is before the current window: events are counted as late and dropped.
+    Late,
+}
+
+/// Accumulates decoded events into [`EventWindow`]s; sits directly behind a decoder.
+#[derive(Debug)]
+pub struct WindowAccumulator {
+    width: u32,
+    height: u32,
+    window_ns: u64,
+    gate: Gate,
+    now: u64,
+    index: u64,
+    start: u64,
+    events: u64,
+    state: Vec<u8>,
+    /// Closed windows, oldest first; drain after each packet.
+    pub out: Vec<EventWindow>,
+    /// Events dropped because their time was before the open window (time went back).
+    pub late_events: u64,
+}
+
+impl WindowAccumulator {
+    pub fn new(width: u32, height: u32, window_ns: u64) -> Self {
+        assert!(window_ns > 0, "window length must be > 0 (config validation guarantees this)");
+        Self {
+            width,
+            height,
+            window_ns,
+            gate: Gate::BeforeFirst,
+            now: 0,
+            index: 0,
+            start: 0,
+            events: 0,
+            state: vec![0; width as usize * height as usize],
+            out: Vec::new(),
+            late_events: 0,
+        }
+    }
+
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// t0 of the stream, once an event has been seen.
+    pub fn t0(&self) -> Option<u64> {
+        (self.gate != Gate::BeforeFirst).then(|| self.start - self.index * self.window_ns)
+    }
+
+    fn close(&mut self) {
+        let state = if self.events == 0 {
+            None
+        } else {
+            Some(std::mem::replace(&mut self.state, vec![0; self.width as usize * self.height as usize]))
+        };
+        self.out.push(EventWindow {
+            index: self.index,
+            start_ns: self.start,
+            end_ns: self.start + self.window_ns,
+            width: self.width,
+            height: self.height,
+            events: self.events,
+            state,
+        });
+        self.index += 1;
+        self.start += self.window_ns;
+        self.events = 0;
+    }
+
+    /// Closes the open window (end of stream). Emits nothing if no event was ever seen.
+    pub fn finish(&mut self) {
+        if self.gate != Gate::BeforeFirst {
+            self.close();
+            self.gate = Gate::BeforeFirst;
+        }
+    }
+
+    #[cold]
+    fn first_or_late(&mut self, x: u16, y: u16, p: bool) {
+        match self.gate {
+            Gate::BeforeFirst => {
+                self.gate = Gate::Open;
+                self.start = self.now;
+                self.event(x, y, p);
+            }
+            _ => self.late_events += 1,
+        }
+    }
+}
+
+impl EventSink for WindowAccumulator {
+    #[inline]
+    fn time(&mut self, t_ns: u64) {
+        self.now = t_ns;
+        match self.gate {
+            Gate::BeforeFirst => {}
+            _ if t_ns < self.start => self.gate = Gate::Late,
+            _ => {
+                self.gate = Gate::Open;
+                while t_ns >= self.start + self.window_ns {
+                    self.close();
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn event(&mut self, x: u16, y: u16, p: bool) {
+        if self.gate != Gate::Open {
+            return self.first_or_late(x, y, p);
+        }
+        let i = y as usize * self.width as usize + x as usize;
+        if let Some(s) = self.state.get_mut(i) {
+            *s = (*s & (ANY_ON | ANY_OFF)) | WRITE[p as usize];
+            self.events += 1;
+        }
+    }
+
+    #[inline]
+    fn vector(&mut self, x0: u16, y: u16, p: bool, mask: u32) {
+        if self.gate != Gate::Open {
+            let mut m = mask;
+            while m != 0 {
+                self.event(x0 + m.trailing_zeros() as u16, y, p);
+                m &= m - 1;
+            }
+            return;
+        }
+        let span = (32 - mask.leading_zeros()) as usize;
+        let i = y as usize * self.width as usize + x0 as usize;
+        let f = WRITE[p as usize];
+        if let Some(row) = self.state.get_mut(i..i + span) {
+            for (k, s) in row.iter_mut().enumerate() {
+                // m = 0xFF where the bit is set: s = (s & any) | f; else s unchanged. Branch-free.
+                let m = (((mask >> k) & 1) as u8).wrapping_neg();
+                *s = (*s & ((ANY_ON | ANY_OFF) | !m)) | (f & m);
+            }
+            self.events += u64::from(mask.count_ones());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn windows_start_at_first_event_and_never_skip() {
+        let mut w = WindowAccumulator::new(4, 2, 5_000_000);
+        w.time(1_000); // time word before any event: not t0
+        w.time(2_000_000);
+        w.event(1, 0, true);
+        w.time(6_999_999);
+        w.event(2, 0, false);
+        w.time(7_000_000); // exactly the end of window 0
+        w.event(3, 1, true);
+        w.time(2_000_000 + 25_000_000); // skips windows 2..4
+        w.event(0, 0, true);
+        w.finish();
+        let idx: Vec<_> = w.out.iter().map(|o| (o.index, o.start_ns, o.events)).collect();
+        assert_eq!(idx, vec![(0, 2_000_000, 2), (1, 7_000_000, 1), (2, 12_000_000, 0), (3, 17_000_000, 0), (4, 22_000_000, 0), (5, 27_000_000, 1)]);
+        assert!(w.out[2].state.is_none());
+        let s0 = w.out[0].state.as_ref().unwrap();
+        assert_eq!(s0[1], ANY_ON | LAST_ON);
+        assert_eq!(s0[2], ANY_OFF | LAST_OFF);
+    }
+
+    #[test]
+    fn last_polarity_replaces_but_any_accumulates() {
+        let mut w = WindowAccumulator::new(3, 1, 1000);
+        w.time(0);
+        w.event(0, 0, true);
+        w.event(0, 0, false);
+        w.vector(0, 0, true, 0b110);
+        w.vector(0, 0, false, 0b100);
+        w.finish();
+        let s = w.out[0].state.as_ref().unwrap();
+        assert_eq!(s[0], ANY_ON | ANY_OFF | LAST_OFF);
+        assert_eq!(s[1], ANY_ON | LAST_ON);
+        assert_eq!(s[2], ANY_ON | ANY_OFF | LAST_OFF);
+        assert_eq!(w.out[0].events, 5);
+    }
+
+    #[test]
+    fn time_going_back_drops_and_counts() {
+        let mut w = WindowAccumulator::new(2, 1, 1000);
+        w.time(5000);
+        w.event(0, 0, true);
+        w.time(6500);
+        w.time(5200); // back into the closed window 0
+        w.event(1, 0, true);
+        w.vector(0, 0, true, 0b11);
+        w.time(6600);
+        w.event(1, 0, false);
+        w.finish();
+        assert_eq!(w.late_events, 3);
+        assert_eq!(w.out.iter().map(|o| o.events).collect::<Vec<_>>(), vec![1, 1]);
+    }
+}

@@ -1,0 +1,27 @@
+//! evox: event camera -> Sobel event frames -> 0.5 s scans -> voxels, as a streaming node.
+//!
+//! The data's way, one module per stage: [`source`] (MCAP, ...) -> [`codec`] (EVT3, mono, dvs)
+//! -> [`frame`] (5 ms windows, the five modes, Sobel, resize) -> [`scan`] (100 frames) ->
+//! [`publish`] (MCAP, ...), wired by [`pipeline`].
+//!
+//! ```no_run
+//! use evox::{config::Config, pipeline, publish::NullSink, source::McapSource};
+//! use std::sync::atomic::AtomicBool;
+//!
+//! let cfg = Config::default();
+//! let source = McapSource::new(cfg.source.inputs.clone(), None, 0.0);
+//! let report = pipeline::run(&cfg, Box::new(source), Box::new(NullSink), &AtomicBool::new(false), &|| {});
+//! println!("{report}");
+//! ```
+
+pub mod cli;
+pub mod codec;
+pub mod config;
+pub mod frame;
+pub mod msgs;
+pub mod pipeline;
+pub mod publish;
+pub mod scan;
+pub mod source;
+pub mod stage;
+pub mod commands;

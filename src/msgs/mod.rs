@@ -1,0 +1,220 @@
+//! ROS 2 messages evox reads and writes, as serde structs, with CDR (de)serialisation and the
+//! MCAP schemas generated from `msgs/`.
+
+pub mod schema;
+
+use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
+
+/// builtin_interfaces/msg/Time
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+/// Nanoseconds since the epoch of `t` (negative times clamp to 0).
+pub fn time_to_ns(t: &Time) -> u64 {
+    (i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)).max(0) as u64
+}
+
+/// A `Time` for `ns` nanoseconds.
+pub fn ns_to_time(ns: u64) -> Time {
+    Time { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
+}
+
+/// std_msgs/msg/Header
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+/// event_camera_msgs/msg/EventPacket. `events` borrows from the input when decoded.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct EventPacket<'a> {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub seq: u64,
+    pub time_base: u64,
+    pub encoding: String,
+    pub is_bigendian: bool,
+    #[serde(borrow, with = "serde_bytes")]
+    pub events: Cow<'a, [u8]>,
+}
+
+/// dvs_msgs/msg/Event
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct DvsEvent {
+    pub x: u16,
+    pub y: u16,
+    pub ts: Time,
+    pub polarity: bool,
+}
+
+/// dvs_msgs/msg/EventArray
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DvsEventArray {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub events: Vec<DvsEvent>,
+}
+
+/// sensor_msgs/msg/Image
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Image {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: u8,
+    pub step: u32,
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+}
+
+/// sensor_msgs/msg/PointField
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PointField {
+    pub name: String,
+    pub offset: u32,
+    pub datatype: u8,
+    pub count: u32,
+}
+
+/// sensor_msgs/msg/PointField datatype for float32.
+pub const POINT_FIELD_FLOAT32: u8 = 7;
+
+/// sensor_msgs/msg/PointCloud2
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PointCloud2 {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub fields: Vec<PointField>,
+    pub is_bigendian: bool,
+    pub point_step: u32,
+    pub row_step: u32,
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+    pub is_dense: bool,
+}
+
+/// geometry_msgs/msg/Point
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Point {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+/// evox_msgs/msg/VoxelGrid
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct VoxelGrid {
+    pub header: Header,
+    pub scan_seq: u64,
+    pub scan_start: Time,
+    pub scan_end: Time,
+    pub size_x: u32,
+    pub size_y: u32,
+    pub size_z: u32,
+    pub voxel_size: f32,
+    pub origin: Point,
+    pub threshold: f32,
+    #[serde(with = "serde_bytes")]
+    pub occupancy: Vec<u8>,
+    pub probability: Vec<f32>,
+    pub model: String,
+}
+
+/// A message type with a known ROS 2 name.
+pub trait RosMessage {
+    /// `pkg/msg/Type`
+    const NAME: &'static str;
+}
+
+impl RosMessage for EventPacket<'_> {
+    const NAME: &'static str = "event_camera_msgs/msg/EventPacket";
+}
+impl RosMessage for DvsEventArray {
+    const NAME: &'static str = "dvs_msgs/msg/EventArray";
+}
+impl RosMessage for Image {
+    const NAME: &'static str = "sensor_msgs/msg/Image";
+}
+impl RosMessage for PointCloud2 {
+    const NAME: &'static str = "sensor_msgs/msg/PointCloud2";
+}
+impl RosMessage for VoxelGrid {
+    const NAME: &'static str = "evox_msgs/msg/VoxelGrid";
+}
+
+/// Why bytes did not decode as a message.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CdrError {
+    #[error("CDR payload of {0} bytes is shorter than its 4-byte encapsulation header")]
+    NoHeader(usize),
+    #[error("unsupported CDR encapsulation {0:#06x} (expected CDR_LE 0x0001 or CDR_BE 0x0000)")]
+    Encapsulation(u16),
+    #[error("CDR: {0}")]
+    Cdr(#[from] cdr_encoding::Error),
+}
+
+const CDR_LE: [u8; 4] = [0, 1, 0, 0];
+
+/// Serialises `msg` as ROS 2 CDR (little endian, with the encapsulation header).
+pub fn to_cdr<T: Serialize>(msg: &T) -> Vec<u8> {
+    let mut out = CDR_LE.to_vec();
+    cdr_encoding::to_writer::<T, byteorder::LittleEndian, _>(&mut out, msg)
+        .expect("serialising evox message types into a Vec cannot fail");
+    out
+}
+
+/// Deserialises ROS 2 CDR (either byte order) borrowing from `bytes` where the type allows.
+pub fn from_cdr<'a, T: Deserialize<'a>>(bytes: &'a [u8]) -> Result<T, CdrError> {
+    if bytes.len() < 4 {
+        return Err(CdrError::NoHeader(bytes.len()));
+    }
+    let (head, body) = bytes.split_at(4);
+    let (msg, _) = match [head[0], head[1]] {
+        [0, 1] => cdr_encoding::from_bytes::<T, byteorder::LittleEndian>(body)?,
+        [0, 0] => cdr_encoding::from_bytes::<T, byteorder::BigEndian>(body)?,
+        _ => return Err(CdrError::Encapsulation(u16::from_be_bytes([head[0], head[1]]))),
+    };
+    Ok(msg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn event_packet_round_trips_and_borrows() {
+        let p = EventPacket {
+            header: Header { stamp: Time { sec: 3, nanosec: 7 }, frame_id: "cam".into() },
+            height: 720,
+            width: 1280,
+            seq: 9,
+            time_base: 11,
+            encoding: "evt3".into(),
+            is_bigendian: false,
+            events: Cow::Owned(vec![1, 2, 3, 4, 5]),
+        };
+        let bytes = to_cdr(&p);
+        assert_eq!(&bytes[..4], &CDR_LE);
+        let q: EventPacket = from_cdr(&bytes).unwrap();
+        assert_eq!(q, p);
+        assert!(matches!(q.events, Cow::Borrowed(_)));
+    }
+
+    #[test]
+    fn bad_cdr_is_an_error() {
+        assert!(matches!(from_cdr::<Header>(&[0, 1]), Err(CdrError::NoHeader(2))));
+        assert!(matches!(from_cdr::<Header>(&[9, 9, 0, 0]), Err(CdrError::Encapsulation(_))));
+        let p = to_cdr(&Header { stamp: Time::default(), frame_id: "abcdef".into() });
+        assert!(from_cdr::<EventPacket>(&p[..p.len() - 3]).is_err());
+    }
+}

@@ -1,0 +1,246 @@
+//! Wiring only: each stage on its own thread, joined by bounded crossbeam channels.
+//!
+//! ```text
+//! source -> [packets] -> framer -> [windows] -> renderer -> [frames] -> scans -> [scans] -> sink
+//! ```
+//! A full channel blocks (`block`, files: nothing lost) or drops its oldest item and counts it
+//! (`drop-oldest`, live sources: the source never waits). The end of the source's input (or a stop
+//! request) closes the channels one after the other; every stage flushes and the report is returned.
+
+use crate::config::{Config, OverloadPolicy};
+use crate::frame::{FrameRenderer, Framer, FramerReport};
+use crate::publish::Sink;
+use crate::scan::{Leftover, ScanAssembler, ScanOutput, ScanStage};
+use crate::source::{EventSource, SourceReport};
+use crate::stage::Stage;
+use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
+use std::fmt;
+use std::ops::ControlFlow;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// The sending end of one edge, applying its overload policy.
+pub struct EdgeSender<T> {
+    tx: Sender<T>,
+    /// Held only for `drop-oldest`, to take the oldest item out of a full channel.
+    oldest: Option<Receiver<T>>,
+    dropped: Arc<AtomicU64>,
+}
+
+/// The receiver went away.
+#[derive(Debug)]
+pub struct Disconnected;
+
+impl<T> EdgeSender<T> {
+    pub fn send(&self, mut item: T) -> Result<(), Disconnected> {
+        let Some(oldest) = &self.oldest else {
+            return self.tx.send(item).map_err(|_| Disconnected);
+        };
+        loop {
+            match self.tx.try_send(item) {
+                Ok(()) => return Ok(()),
+                Err(TrySendError::Disconnected(_)) => return Err(Disconnected),
+                Err(TrySendError::Full(back)) => {
+                    if oldest.try_recv().is_ok() {
+                        self.dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                    item = back;
+                }
+            }
+        }
+    }
+}
+
+/// A bounded edge: sender, receiver and its drop counter.
+pub fn edge<T>(capacity: usize, policy: OverloadPolicy) -> (EdgeSender<T>, Receiver<T>, Arc<AtomicU64>) {
+    let (tx, rx) = bounded(capacity);
+    let dropped = Arc::new(AtomicU64::new(0));
+    let oldest = (policy == OverloadPolicy::DropOldest).then(|| rx.clone());
+    (EdgeSender { tx, oldest, dropped: dropped.clone() }, rx, dropped)
+}
+
+/// Runs `stage` over everything `rx` yields, then flushes it. Returns the stage and its busy time.
+pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, tx: EdgeSender<S::Out>) -> (S, Duration) {
+    let mut busy = Duration::ZERO;
+    let mut out = Vec::new();
+    let mut open = true;
+    for item in rx.iter() {
+        let t = Instant::now();
+        stage.process(item, &mut out);
+        busy += t.elapsed();
+        if out.drain(..).try_for_each(|o| tx.send(o)).is_err() {
+            open = false;
+            break;
+        }
+    }
+    if open {
+        let t = Instant::now();
+        stage.finish(&mut out);
+        busy += t.elapsed();
+        let _ = out.drain(..).try_for_each(|o| tx.send(o));
+    }
+    (stage, busy)
+}
+
+/// Everything the run counted.
+#[derive(Debug, Default, Clone)]
+pub struct RunReport {
+    pub source: SourceReport,
+    pub framer: FramerReport,
+    pub frames: u64,
+    pub scans: u64,
+    pub leftover: Leftover,
+    /// Items dropped by `drop-oldest` edges: packets, windows, frames, scan outputs.
+    pub edge_drops: [u64; 4],
+    /// Busy time of source, framer, renderer, scans, sink.
+    pub busy: [Duration; 5],
+    pub sink_error: Option<String>,
+    pub elapsed: Duration,
+    pub sensor: Option<(u32, u32)>,
+}
+
+impl RunReport {
+    /// True when every input was read to its end and the sink took everything.
+    pub fn clean(&self) -> bool {
+        self.source.input_errors.is_empty() && self.sink_error.is_none()
+    }
+}
+
+impl fmt::Display for RunReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (s, r, d) = (&self.source, &self.framer, &self.framer.decode);
+        let secs = self.elapsed.as_secs_f64().max(1e-9);
+        writeln!(f, "evox run: {:.3} s wall", secs)?;
+        if let Some((w, h)) = self.sensor {
+            writeln!(f, "  sensor            {w}x{h}")?;
+        }
+        writeln!(f, "  messages          {} read, {} skipped (other topics), {} undecodable", s.messages, s.skipped_messages, s.bad_messages)?;
+        writeln!(f, "  packets           {} ({} bytes), {} lost (seq gaps)", r.packets, r.bytes, r.lost_packets)?;
+        writeln!(f, "  packets refused   {} unknown encoding, {} truncated, {} bad sensor size, {} big-endian", r.unknown_encoding, r.truncated_packets, r.bad_sensor_size, r.big_endian)?;
+        writeln!(f, "  events            {} ({:.1} Mev/s wall)", d.events, d.events as f64 / secs / 1e6)?;
+        writeln!(
+            f,
+            "  events dropped    {} out of range, {} before time sync, {} late (time went back; {} backward steps)",
+            d.out_of_range, d.before_time_sync, r.late_events, d.time_backwards
+        )?;
+        writeln!(f, "  other words       {} triggers, {} other", d.triggers, d.other_words)?;
+        writeln!(f, "  frames            {}", self.frames)?;
+        let left = match (self.leftover.frames, self.leftover.padded) {
+            (0, _) => String::new(),
+            (n, true) => format!(", last padded from {n} frames"),
+            (n, false) => format!(", {n} trailing frames dropped (partial scan)"),
+        };
+        writeln!(f, "  scans             {}{left}", self.scans)?;
+        let e = &self.edge_drops;
+        writeln!(f, "  overload drops    {} packets, {} windows, {} frames, {} outputs", e[0], e[1], e[2], e[3])?;
+        let b: Vec<String> = ["source", "framer", "renderer", "scans", "sink"]
+            .iter()
+            .zip(&self.busy)
+            .map(|(n, t)| format!("{n} {:.3}", t.as_secs_f64()))
+            .collect();
+        writeln!(f, "  busy (s)          {}", b.join(", "))?;
+        for err in &s.input_errors {
+            writeln!(f, "  input error       {err}")?;
+        }
+        if let Some(err) = &self.sink_error {
+            writeln!(f, "  sink error        {err}")?;
+        }
+        Ok(())
+    }
+}
+
+/// Called once per packet the source delivers (progress display).
+pub type Progress<'a> = &'a (dyn Fn() + Sync);
+
+/// Runs source -> framer -> renderer -> scans -> sink until the source ends or `stop` is set.
+pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, mut sink: Box<dyn Sink>, stop: &AtomicBool, progress: Progress) -> RunReport {
+    let (cap, policy) = (cfg.pipeline.capacity, cfg.pipeline.overload);
+    let (p_tx, p_rx, p_drop) = edge(cap, policy);
+    let (w_tx, w_rx, w_drop) = edge(cap, policy);
+    let (f_tx, f_rx, f_drop) = edge(cap, policy);
+    let (o_tx, o_rx, o_drop) = edge(cap, OverloadPolicy::Block);
+    let framer = Framer::new(cfg.window_ns());
+    let renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size());
+    let scans = ScanStage::new(ScanAssembler::new(cfg.scan.frames, cfg.window_ns(), cfg.scan.partial), sink.wants_frames());
+    let started = Instant::now();
+    let mut report = std::thread::scope(|s| {
+        let src = s.spawn(move || {
+            let t = Instant::now();
+            let rep = source.run(stop, &mut |p| {
+                progress();
+                if p_tx.send(p).is_ok() { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
+            });
+            (rep, t.elapsed())
+        });
+        let fr = s.spawn(move || run_stage(framer, p_rx, w_tx));
+        let rd = s.spawn(move || run_stage(renderer, w_rx, f_tx));
+        let sc = s.spawn(move || run_stage(scans, f_rx, o_tx));
+        let sk = s.spawn(move || {
+            let mut busy = Duration::ZERO;
+            let mut error = None;
+            for item in o_rx.iter() {
+                let t = Instant::now();
+                let r = match &item {
+                    ScanOutput::Frame(f) => sink.frame(f),
+                    ScanOutput::Scan(sc) => sink.scan(sc),
+                };
+                busy += t.elapsed();
+                if let Err(e) = r {
+                    error = Some(e.to_string());
+                    break;
+                }
+            }
+            drop(o_rx);
+            if let Err(e) = sink.finish() {
+                error.get_or_insert(e.to_string());
+            }
+            (error, busy)
+        });
+        let (source, src_busy) = src.join().expect("source thread panicked");
+        let (framer, fr_busy) = fr.join().expect("framer thread panicked");
+        let (_, rd_busy) = rd.join().expect("renderer thread panicked");
+        let (scans, sc_busy) = sc.join().expect("scan thread panicked");
+        let (sink_error, sk_busy) = sk.join().expect("sink thread panicked");
+        RunReport {
+            source,
+            framer: framer.report(),
+            sensor: framer.sensor(),
+            frames: scans.frames,
+            scans: scans.scans,
+            leftover: scans.leftover,
+            edge_drops: [0; 4],
+            busy: [src_busy, fr_busy, rd_busy, sc_busy, sk_busy],
+            sink_error,
+            elapsed: Duration::ZERO,
+        }
+    });
+    report.elapsed = started.elapsed();
+    report.edge_drops = [&p_drop, &w_drop, &f_drop, &o_drop].map(|d| d.load(Ordering::Relaxed));
+    report
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn drop_oldest_never_blocks_and_counts() {
+        let (tx, rx, dropped) = edge(2, OverloadPolicy::DropOldest);
+        for i in 0..10 {
+            tx.send(i).unwrap();
+        }
+        assert_eq!(dropped.load(Ordering::Relaxed), 8);
+        assert_eq!(rx.try_iter().collect::<Vec<_>>(), vec![8, 9]);
+    }
+
+    #[test]
+    fn block_policy_keeps_everything() {
+        let (tx, rx, dropped) = edge(1, OverloadPolicy::Block);
+        let h = std::thread::spawn(move || (0..100).for_each(|i| tx.send(i).unwrap()));
+        let got: Vec<i32> = rx.iter().collect();
+        h.join().unwrap();
+        assert_eq!(got, (0..100).collect::<Vec<_>>());
+        assert_eq!(dropped.load(Ordering::Relaxed), 0);
+    }
+}

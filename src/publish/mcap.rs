@@ -1,0 +1,117 @@
+//! MCAP output: a typed writer for ROS 2 messages (schemas from `msgs/`, CDR payloads) and the
+//! node's MCAP sink.
+
+use super::{Sink, SinkError};
+use crate::frame::EventFrame;
+use crate::msgs::{Header, Image, RosMessage, ns_to_time, schema, to_cdr};
+use crate::scan::Scan;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// Writes ROS 2 messages into an MCAP file (profile `ros2`, zstd chunks), the way rosbag2 does.
+pub struct McapWriter {
+    path: PathBuf,
+    inner: mcap::Writer<BufWriter<std::fs::File>>,
+    seq: BTreeMap<u16, u32>,
+}
+
+impl McapWriter {
+    pub fn create(path: &Path) -> Result<Self, SinkError> {
+        let file = std::fs::File::create(path).map_err(|source| SinkError::Io { path: path.into(), source })?;
+        let inner = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("evox ", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))
+            .map_err(|source| SinkError::Mcap { path: path.into(), source })?;
+        Ok(Self { path: path.into(), inner, seq: BTreeMap::new() })
+    }
+
+    fn err(&self) -> impl Fn(mcap::McapError) -> SinkError + '_ {
+        |source| SinkError::Mcap { path: self.path.clone(), source }
+    }
+
+    /// Registers `topic` carrying messages of type `T`; returns its channel id.
+    pub fn channel<T: RosMessage>(&mut self, topic: &str) -> Result<u16, SinkError> {
+        let text = schema::ros2msg(T::NAME).ok_or_else(|| SinkError::Other(format!("no .msg definition for {}", T::NAME)))?;
+        let sid = self.inner.add_schema(T::NAME, "ros2msg", text.as_bytes()).map_err(self.err())?;
+        self.inner.add_channel(sid, topic, "cdr", &BTreeMap::new()).map_err(self.err())
+    }
+
+    /// Writes one message on a registered channel at `log_time_ns`.
+    pub fn write<T: Serialize>(&mut self, channel: u16, log_time_ns: u64, msg: &T) -> Result<(), SinkError> {
+        let seq = self.seq.entry(channel).or_default();
+        *seq += 1;
+        let header = mcap::records::MessageHeader { channel_id: channel, sequence: *seq, log_time: log_time_ns, publish_time: log_time_ns };
+        let data = to_cdr(msg);
+        self.inner.write_to_known_channel(&header, &data).map_err(|source| SinkError::Mcap { path: self.path.clone(), source })
+    }
+
+    /// Adds a metadata record (name + string map).
+    pub fn metadata(&mut self, name: &str, fields: BTreeMap<String, String>) -> Result<(), SinkError> {
+        self.inner.write_metadata(&mcap::records::Metadata { name: name.into(), metadata: fields }).map_err(self.err())
+    }
+
+    /// Writes the summary and closes the file.
+    pub fn finish(&mut self) -> Result<(), SinkError> {
+        self.inner.finish().map(|_| ()).map_err(|source| SinkError::Mcap { path: self.path.clone(), source })
+    }
+}
+
+/// A frame as sensor_msgs/msg/Image: 32FC1 (32FC2, channels interleaved, for two-channel frames).
+pub fn frame_to_image(f: &EventFrame, frame_id: &str) -> Image {
+    let (w, h, c) = (f.width, f.height, f.channels);
+    let mut data = Vec::with_capacity(w * h * c * 4);
+    let plane = w * h;
+    for i in 0..plane {
+        for k in 0..c {
+            data.extend_from_slice(&f.data[k * plane + i].to_le_bytes());
+        }
+    }
+    Image {
+        header: Header { stamp: ns_to_time(f.start_ns), frame_id: frame_id.into() },
+        height: h as u32,
+        width: w as u32,
+        encoding: if c == 1 { "32FC1".into() } else { format!("32FC{c}") },
+        is_bigendian: 0,
+        step: (w * c * 4) as u32,
+        data,
+    }
+}
+
+/// Topic of the frames the node can write.
+pub const FRAMES_TOPIC: &str = "/evox/frames";
+
+/// The node's MCAP output.
+pub struct McapSink {
+    writer: McapWriter,
+    frames: Option<u16>,
+    frame_id: String,
+}
+
+impl McapSink {
+    pub fn create(path: &Path, write_frames: bool, frame_id: &str) -> Result<Self, SinkError> {
+        let mut writer = McapWriter::create(path)?;
+        let frames = if write_frames { Some(writer.channel::<Image>(FRAMES_TOPIC)?) } else { None };
+        Ok(Self { writer, frames, frame_id: frame_id.into() })
+    }
+}
+
+impl Sink for McapSink {
+    fn wants_frames(&self) -> bool {
+        self.frames.is_some()
+    }
+    fn frame(&mut self, f: &EventFrame) -> Result<(), SinkError> {
+        match self.frames {
+            Some(ch) => self.writer.write(ch, f.end_ns, &frame_to_image(f, &self.frame_id)),
+            None => Ok(()),
+        }
+    }
+    fn scan(&mut self, _scan: &Scan) -> Result<(), SinkError> {
+        Ok(())
+    }
+    fn finish(&mut self) -> Result<(), SinkError> {
+        self.writer.finish()
+    }
+}
