@@ -1,1 +1,6 @@
+//! evox's one integration-test binary (one link instead of one per file).
 
+mod bad_input;
+mod common;
+mod pipeline;
+mod real_evk4;

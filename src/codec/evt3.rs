@@ -9,7 +9,7 @@
 //! | 0x5  | VECT_8       | bits 7..0 mask: events at base+i; base += 8       |
 //! | 0x6  | TIME_LOW     | bits 11..0: low 12 bits of the 24-bit us time     |
 //! | 0x7  | CONTINUED_4  | 4 bits of extra data for the previous word        |
-//! | 0x8  | TIME_HIGH    | bits 11..0: high 12 bits; low bits restart at 0   |
+//! | 0x8  | TIME_HIGH    | bits 11..0: high 12 bits; a new value restarts low |
 //! | 0xA  | EXT_TRIGGER  | bits 11..8 channel id, bit 0 value                |
 //! | 0xE  | OTHERS       | bits 11..0 subtype (monitoring etc.)              |
 //! | 0xF  | CONTINUED_12 | 12 bits of extra data                             |
@@ -32,6 +32,22 @@ const TYPE_TIME_HIGH: u16 = 0x8;
 const TYPE_EXT_TRIGGER: u16 = 0xA;
 const TYPE_OTHERS: u16 = 0xE;
 const TYPE_CONTINUED_12: u16 = 0xF;
+
+/// Set bits of every 12-bit mask: the baseline x86-64 target has no popcnt instruction.
+static POPCOUNT12: [u8; 4096] = {
+    let mut t = [0u8; 4096];
+    let mut i = 0;
+    while i < 4096 {
+        t[i] = (i as u32).count_ones() as u8;
+        i += 1;
+    }
+    t
+};
+
+#[inline(always)]
+fn popcount12(m: u32) -> u32 {
+    u32::from(POPCOUNT12[(m & 0xFFF) as usize])
+}
 
 /// Time-high ticks in one wrap of the 24-bit clock.
 const TIME_HIGH_RANGE: u64 = 1 << 12;
@@ -93,8 +109,8 @@ impl Evt3Decoder {
                     return &words[i + 1..];
                 }
                 TYPE_ADDR_X => self.stats.before_time_sync += 1,
-                TYPE_VECT_12 => self.stats.before_time_sync += u64::from((w & 0xFFF).count_ones()),
-                TYPE_VECT_8 => self.stats.before_time_sync += u64::from((w & 0xFF).count_ones()),
+                TYPE_VECT_12 => self.stats.before_time_sync += u64::from(popcount12(u32::from(w & 0xFFF))),
+                TYPE_VECT_8 => self.stats.before_time_sync += u64::from(popcount12(u32::from(w & 0xFF))),
                 // Row and base still matter: keep them so the first synced vector lands right.
                 TYPE_ADDR_Y => self.y = w & 0x7FF,
                 TYPE_VECT_BASE_X => {
@@ -148,9 +164,12 @@ impl Evt3Decoder {
                             self.stats.time_backwards += 1;
                         }
                     }
-                    self.time_high = ext;
-                    self.time_low = 0;
-                    sink.time(self.now_ns());
+                    // Sensors repeat TIME_HIGH as a keep-alive: the same tick keeps the low bits.
+                    if ext != self.time_high {
+                        self.time_high = ext;
+                        self.time_low = 0;
+                        sink.time(self.now_ns());
+                    }
                 }
                 TYPE_EXT_TRIGGER => self.stats.triggers += 1,
                 TYPE_OTHERS | TYPE_CONTINUED_4 | TYPE_CONTINUED_12 => self.stats.other_words += 1,
@@ -169,17 +188,18 @@ impl Evt3Decoder {
         }
         let x0w = u32::from(x0);
         if u32::from(self.y) >= self.height || x0w >= self.width {
-            self.stats.out_of_range += u64::from(mask.count_ones());
+            self.stats.out_of_range += u64::from(popcount12(mask));
             return;
         }
         let room = self.width - x0w;
-        if room < 32 {
+        if room < u32::from(span) {
             let keep = mask & ((1u32 << room) - 1);
-            self.stats.out_of_range += u64::from((mask ^ keep).count_ones());
+            self.stats.out_of_range += u64::from(popcount12(mask ^ keep));
             mask = keep;
         }
-        self.stats.events += u64::from(mask.count_ones());
-        sink.vector(x0, self.y, self.polarity, mask);
+        let n = popcount12(mask);
+        self.stats.events += u64::from(n);
+        sink.vector(x0, self.y, self.polarity, mask, n);
     }
 }
 
@@ -354,6 +374,14 @@ mod tests {
         let (evs, st) = decode_all(&bytes, 10, 10);
         assert_eq!(evs[1].t, (0xFu64 << 12) * 1000);
         assert_eq!(st.time_backwards, 1);
+    }
+
+    #[test]
+    fn repeated_time_high_keeps_the_low_bits() {
+        let bytes = words(&[0x8001, 0x6123, 0x8001, 0x0001, 0x2001]);
+        let (evs, st) = decode_all(&bytes, 10, 10);
+        assert_eq!(evs[0].t, ((1u64 << 12) | 0x123) * 1000);
+        assert_eq!(st.time_backwards, 0);
     }
 
     #[test]

@@ -31,9 +31,10 @@ pub trait EventSink {
     /// One event at the current time; coordinates already checked against the sensor size.
     fn event(&mut self, x: u16, y: u16, p: bool);
     /// Up to 32 events in one row at the current time: bit i of `mask` set = event at `x0 + i`.
-    /// Bits beyond the sensor width are already cleared.
+    /// Bits beyond the sensor width are already cleared; `n` = the number of set bits.
     #[inline]
-    fn vector(&mut self, x0: u16, y: u16, p: bool, mut mask: u32) {
+    fn vector(&mut self, x0: u16, y: u16, p: bool, mut mask: u32, n: u32) {
+        let _ = n;
         while mask != 0 {
             let i = mask.trailing_zeros() as u16;
             self.event(x0 + i, y, p);
@@ -65,8 +66,8 @@ impl EventSink for EventVec {
         self.events.push(Event { t: self.t, x, y, p });
     }
     #[inline]
-    fn vector(&mut self, x0: u16, y: u16, p: bool, mut mask: u32) {
-        self.events.reserve(32);
+    fn vector(&mut self, x0: u16, y: u16, p: bool, mut mask: u32, n: u32) {
+        self.events.reserve(n as usize);
         while mask != 0 {
             let i = mask.trailing_zeros() as u16;
             self.events.push(Event { t: self.t, x: x0 + i, y, p });

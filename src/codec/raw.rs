@@ -87,7 +87,7 @@ impl RawFile {
 /// `(start_us, byte range)` per packet; the first packet also holds any words before the first time.
 pub fn split_by_time(words: &[u8], period_us: u64) -> Vec<(u64, std::ops::Range<usize>)> {
     let mut out = Vec::new();
-    let (mut high, mut low, mut synced) = (0u64, 0u64, false);
+    let (mut high, mut synced) = (0u64, false);
     let mut start = 0usize;
     let mut period_start: Option<u64> = None;
     for (i, b) in words.as_chunks::<2>().0.iter().enumerate() {
@@ -101,6 +101,9 @@ pub fn split_by_time(words: &[u8], period_us: u64) -> Vec<(u64, std::ops::Range<
                     ext += 4096;
                 }
                 synced = true;
+                if ext == high && period_start.is_some() {
+                    continue; // keep-alive repeat: time unchanged
+                }
                 (ext, 0)
             }
             0x6 if synced => (high, u64::from(w & 0xFFF)),
@@ -116,9 +119,8 @@ pub fn split_by_time(words: &[u8], period_us: u64) -> Vec<(u64, std::ops::Range<
             }
             _ => {}
         }
-        (high, low) = (nh, nl);
+        high = nh;
     }
-    let _ = low;
     if start < words.len() {
         out.push((period_start.unwrap_or(0), start..words.len()));
     }

@@ -48,10 +48,10 @@ impl EventSink for Span {
         self.last = self.now;
         self.n += 1;
     }
-    fn vector(&mut self, _x0: u16, _y: u16, _p: bool, mask: u32) {
+    fn vector(&mut self, _x0: u16, _y: u16, _p: bool, _mask: u32, n: u32) {
         self.first.get_or_insert(self.now);
         self.last = self.now;
-        self.n += u64::from(mask.count_ones());
+        self.n += u64::from(n);
     }
 }
 

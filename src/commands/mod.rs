@@ -37,7 +37,13 @@ pub fn dispatch(cmd: Command) -> ExitCode {
     let r = match cmd {
         Command::Run(a) => run(a),
         Command::Frames(a) => frames(a),
-        Command::Info(a) => info(a).map(|i| print!("{i}")),
+        Command::Info(a) => info(a).and_then(|i| {
+            print!("{i}");
+            match &i.error {
+                Some(e) => Err(CommandError::Runtime(anyhow::anyhow!("{e}"))),
+                None => Ok(()),
+            }
+        }),
         Command::Convert(a) => convert(a),
     };
     match r {

@@ -12,6 +12,33 @@ pub(crate) const LAST_ON: u8 = 0b0100;
 pub(crate) const LAST_OFF: u8 = 0b1000;
 /// Bits written by an ON / OFF event; the "any" bits survive, the "last" bits are replaced.
 const WRITE: [u8; 2] = [ANY_OFF | LAST_OFF, ANY_ON | LAST_ON];
+const KEEP: u8 = ANY_ON | ANY_OFF;
+const BYTES: u64 = 0x0101_0101_0101_0101;
+
+/// 8 mask bits -> 8 bytes of 0x00 / 0xFF, to update 8 pixels with one load and store.
+static EXPAND8: [u64; 256] = {
+    let mut t = [0u64; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut b = 0;
+        while b < 8 {
+            if i & (1 << b) != 0 {
+                t[i] |= 0xFF << (8 * b);
+            }
+            b += 1;
+        }
+        i += 1;
+    }
+    t
+};
+
+/// Pixels `s` where `m` is 0xFF take an event's bits `f` (broadcast), the rest stay. Branch-free.
+#[inline(always)]
+fn merge8(s: &mut [u8], m: u64, f: u64) {
+    let b: &mut [u8; 8] = s.try_into().expect("8-byte slice");
+    let v = u64::from_le_bytes(*b);
+    *b = ((v & (u64::from(KEEP) * BYTES | !m)) | (f & m)).to_le_bytes();
+}
 
 /// One closed window of the stream.
 #[derive(Debug, Clone, PartialEq)]
@@ -149,14 +176,16 @@ impl EventSink for WindowAccumulator {
         }
         let i = y as usize * self.width as usize + x as usize;
         if let Some(s) = self.state.get_mut(i) {
-            *s = (*s & (ANY_ON | ANY_OFF)) | WRITE[p as usize];
+            *s = (*s & KEEP) | WRITE[p as usize];
             self.events += 1;
         }
     }
 
     #[inline]
-    fn vector(&mut self, x0: u16, y: u16, p: bool, mask: u32) {
-        if self.gate != Gate::Open {
+    fn vector(&mut self, x0: u16, y: u16, p: bool, mask: u32, n: u32) {
+        let i = y as usize * self.width as usize + x0 as usize;
+        if self.gate != Gate::Open || mask > 0xFFFF || i + 16 > self.state.len() {
+            // Rare: first event, late events, a wide mask, or the last 16 pixels of the sensor.
             let mut m = mask;
             while m != 0 {
                 self.event(x0 + m.trailing_zeros() as u16, y, p);
@@ -164,17 +193,13 @@ impl EventSink for WindowAccumulator {
             }
             return;
         }
-        let span = (32 - mask.leading_zeros()) as usize;
-        let i = y as usize * self.width as usize + x0 as usize;
-        let f = WRITE[p as usize];
-        if let Some(row) = self.state.get_mut(i..i + span) {
-            for (k, s) in row.iter_mut().enumerate() {
-                // m = 0xFF where the bit is set: s = (s & any) | f; else s unchanged. Branch-free.
-                let m = (((mask >> k) & 1) as u8).wrapping_neg();
-                *s = (*s & ((ANY_ON | ANY_OFF) | !m)) | (f & m);
-            }
-            self.events += u64::from(mask.count_ones());
+        let f = u64::from(WRITE[p as usize]) * BYTES;
+        let row = &mut self.state[i..i + 16];
+        merge8(&mut row[..8], EXPAND8[(mask & 0xFF) as usize], f);
+        if mask > 0xFF {
+            merge8(&mut row[8..], EXPAND8[(mask >> 8) as usize], f);
         }
+        self.events += u64::from(n);
     }
 }
 
@@ -209,14 +234,39 @@ mod tests {
         w.time(0);
         w.event(0, 0, true);
         w.event(0, 0, false);
-        w.vector(0, 0, true, 0b110);
-        w.vector(0, 0, false, 0b100);
+        w.vector(0, 0, true, 0b110, 2);
+        w.vector(0, 0, false, 0b100, 1);
         w.finish();
         let s = w.out[0].state.as_ref().unwrap();
         assert_eq!(s[0], ANY_ON | ANY_OFF | LAST_OFF);
         assert_eq!(s[1], ANY_ON | LAST_ON);
         assert_eq!(s[2], ANY_ON | ANY_OFF | LAST_OFF);
         assert_eq!(w.out[0].events, 5);
+    }
+
+    #[test]
+    fn vector_fast_path_equals_event_by_event() {
+        let (w, h) = (40u32, 3u32);
+        let mut fast = WindowAccumulator::new(w, h, 1000);
+        let mut slow = WindowAccumulator::new(w, h, 1000);
+        let mut seed = 7u64;
+        for t in 0..200u64 {
+            fast.time(t);
+            slow.time(t);
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let (y, x0, p) = ((seed >> 20) as u16 % 3, (seed >> 30) as u16 % 36, seed >> 40 & 1 == 1);
+            let mask = ((seed >> 44) as u32 & 0xFFF) & ((1 << (w - u32::from(x0)).min(12)) - 1);
+            fast.vector(x0, y, p, mask, mask.count_ones());
+            for i in 0..12 {
+                if mask >> i & 1 == 1 {
+                    slow.event(x0 + i, y, p);
+                }
+            }
+        }
+        fast.finish();
+        slow.finish();
+        assert_eq!(fast.out, slow.out);
+        assert!(fast.out.iter().map(|o| o.events).sum::<u64>() > 500);
     }
 
     #[test]
@@ -227,7 +277,7 @@ mod tests {
         w.time(6500);
         w.time(5200); // back into the closed window 0
         w.event(1, 0, true);
-        w.vector(0, 0, true, 0b11);
+        w.vector(0, 0, true, 0b11, 2);
         w.time(6600);
         w.event(1, 0, false);
         w.finish();

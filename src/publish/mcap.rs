@@ -115,3 +115,60 @@ impl Sink for McapSink {
         self.writer.finish()
     }
 }
+
+/// Records an event stream as EVT3 EventPackets of `period_ns` of sensor time each (1 ms, like
+/// metavision_driver), on one topic of a [`McapWriter`].
+pub struct EventPacketRecorder {
+    channel: u16,
+    width: u32,
+    height: u32,
+    period_ns: u64,
+    frame_id: String,
+    encoder: crate::codec::Evt3Encoder,
+    pending: Vec<crate::codec::Event>,
+    packet_start: Option<u64>,
+    seq: u64,
+}
+
+impl EventPacketRecorder {
+    pub fn new(writer: &mut McapWriter, topic: &str, width: u32, height: u32, period_ns: u64, frame_id: &str) -> Result<Self, SinkError> {
+        let channel = writer.channel::<crate::msgs::EventPacket>(topic)?;
+        Ok(Self { channel, width, height, period_ns, frame_id: frame_id.into(), encoder: Default::default(), pending: Vec::new(), packet_start: None, seq: 0 })
+    }
+
+    /// Adds events (time-sorted, continuing the previous ones).
+    pub fn push(&mut self, w: &mut McapWriter, events: &[crate::codec::Event]) -> Result<(), SinkError> {
+        for e in events {
+            let start = *self.packet_start.get_or_insert(e.t - e.t % self.period_ns);
+            if e.t >= start + self.period_ns {
+                self.flush(w)?;
+                self.packet_start = Some(e.t - e.t % self.period_ns);
+            }
+            self.pending.push(*e);
+        }
+        Ok(())
+    }
+
+    /// Writes the pending events as one packet.
+    pub fn flush(&mut self, w: &mut McapWriter) -> Result<(), SinkError> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        let mut bytes = Vec::new();
+        self.encoder.encode(&self.pending, &mut bytes);
+        let t = self.packet_start.unwrap_or(0);
+        self.seq += 1;
+        let msg = crate::msgs::EventPacket {
+            header: Header { stamp: ns_to_time(t), frame_id: self.frame_id.clone() },
+            height: self.height,
+            width: self.width,
+            seq: self.seq,
+            time_base: t,
+            encoding: "evt3".into(),
+            is_bigendian: false,
+            events: std::borrow::Cow::Owned(bytes),
+        };
+        self.pending.clear();
+        w.write(self.channel, t, &msg)
+    }
+}

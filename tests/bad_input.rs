@@ -1,0 +1,161 @@
+//! Bad input gives a clear error naming the input, or a counted drop; never a panic or a hang.
+
+use crate::common::*;
+use crate::pipeline::{Collect, run_file, sweeping_bar, write_evt3};
+use evox::codec::{Event, Evt3Encoder};
+use evox::config::Config;
+use evox::msgs::{EventPacket, Header, Image};
+use evox::publish::McapWriter;
+
+fn no_panic(o: &std::process::Output) {
+    let e = stderr(o);
+    assert!(!e.contains("panicked"), "{e}");
+}
+
+#[test]
+fn bad_config_exits_2_and_names_the_key() {
+    let dir = tmp();
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, "[frame]\nwindow_ms = 5\n").unwrap();
+    let o = evox(&[&"run", &"--config", &cfg]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("window_ms") && stderr(&o).contains("bad.toml"), "{}", stderr(&o));
+    std::fs::write(&cfg, "[scan]\nframes = 0\n").unwrap();
+    let o = evox(&[&"run", &"--config", &cfg]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("scan.frames"), "{}", stderr(&o));
+    let o = evox(&[&"run", &"--config", &dir.path().join("missing.toml")]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("missing.toml"));
+}
+
+#[test]
+fn corrupt_and_truncated_mcap_are_reported_by_name() {
+    let dir = tmp();
+    let good = dir.path().join("good.mcap");
+    let events = sweeping_bar(64, 48, 1200, 0);
+    write_evt3(&good, &events, 64, 48);
+    let bytes = std::fs::read(&good).unwrap();
+
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"this is not an mcap file at all").unwrap();
+    let o = evox(&[&"run", &"--input", &junk]);
+    no_panic(&o);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("junk.mcap"), "{}", stderr(&o));
+    let o = evox(&[&"info", &junk]);
+    no_panic(&o);
+    assert_ne!(o.status.code(), Some(0));
+
+    // Cut in the middle: what was complete is processed, the cut is an error naming the file.
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let rep = run_file(&Config::default(), &cut, Collect::default());
+    assert_eq!(rep.source.input_errors.len(), 1);
+    assert!(rep.source.input_errors[0].contains("cut.mcap"), "{:?}", rep.source.input_errors);
+    assert!(rep.framer.decode.events > events.len() as u64 / 4, "{rep}");
+    assert!(rep.framer.decode.events < events.len() as u64);
+    let o = evox(&[&"run", &"--input", &cut]);
+    no_panic(&o);
+    assert_eq!(o.status.code(), Some(1));
+
+    // Flipped bytes inside a chunk.
+    let mut flipped = bytes.clone();
+    for b in &mut flipped[200..260] {
+        *b ^= 0x5A;
+    }
+    let bad = dir.path().join("flipped.mcap");
+    std::fs::write(&bad, &flipped).unwrap();
+    let o = evox(&[&"run", &"--input", &bad]);
+    no_panic(&o);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+}
+
+fn packet(seq: u64, encoding: &str, w: u32, h: u32, events: Vec<u8>) -> EventPacket<'static> {
+    EventPacket { header: Header::default(), height: h, width: w, seq, time_base: 0, encoding: encoding.into(), is_bigendian: false, events: events.into() }
+}
+
+fn evt3(events: &[Event], enc: &mut Evt3Encoder) -> Vec<u8> {
+    let mut b = Vec::new();
+    enc.encode(events, &mut b);
+    b
+}
+
+#[test]
+fn bad_packets_are_counted_by_reason_and_the_rest_is_kept() {
+    let dir = tmp();
+    let f = dir.path().join("bad.mcap");
+    let ev = |t_ms: u64, x: u16, y: u16| Event { t: t_ms * 1_000_000, x, y, p: true };
+    {
+        let mut w = McapWriter::create(&f).unwrap();
+        let ch = w.channel::<EventPacket>("/event_camera/events").unwrap();
+        let other = w.channel::<Image>("/camera/image").unwrap();
+        let mut enc = Evt3Encoder::new();
+        w.write(ch, 1, &packet(1, "evt3", 64, 48, evt3(&[ev(1, 1, 1), ev(1, 2, 1)], &mut enc))).unwrap();
+        w.write(ch, 2, &packet(2, "evt5", 64, 48, vec![0; 8])).unwrap(); // unknown encoding
+        let mut odd = evt3(&[ev(2, 3, 3)], &mut enc);
+        odd.push(0xAB);
+        w.write(ch, 3, &packet(3, "evt3", 64, 48, odd)).unwrap(); // odd byte count: 1 event kept
+        // x = 100 and y = 60 are outside 64x48 (EVT3 carries 11-bit coordinates).
+        w.write(ch, 4, &packet(4, "evt3", 64, 48, evt3(&[ev(3, 100, 1), ev(3, 5, 60), ev(3, 6, 6)], &mut enc))).unwrap();
+        w.write(ch, 6, &packet(6, "evt3", 64, 48, evt3(&[ev(20, 7, 7)], &mut enc))).unwrap(); // seq 5 lost
+        // Time jumps back 18 ms, into a closed window: counted as late, dropped.
+        w.write(ch, 7, &packet(7, "evt3", 64, 48, evt3(&[ev(2, 8, 8)], &mut enc))).unwrap();
+        w.write(ch, 8, &packet(8, "evt3", 64, 48, evt3(&[ev(21, 9, 9)], &mut enc))).unwrap();
+        w.write(ch, 9, &packet(9, "evt3", 0, 48, vec![0; 4])).unwrap(); // empty sensor
+        w.write(ch, 10, &packet(10, "evt3", 32, 48, evt3(&[ev(22, 1, 1)], &mut enc))).unwrap(); // size changed
+        // A message whose CDR is cut short.
+        let mut cdr = evox::msgs::to_cdr(&packet(11, "evt3", 64, 48, vec![1, 2, 3, 4]));
+        cdr.truncate(cdr.len() - 6);
+        w.write(other, 12, &Image::default()).unwrap(); // another topic, not events
+        w.finish().unwrap();
+        // The truncated-CDR message goes into a file of its own, written with the raw mcap writer.
+        let mut raw = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(dir.path().join("cdr.mcap")).unwrap())).unwrap();
+        let text = evox::msgs::schema::ros2msg("event_camera_msgs/msg/EventPacket").unwrap();
+        let sid = raw.add_schema("event_camera_msgs/msg/EventPacket", "ros2msg", text.as_bytes()).unwrap();
+        let cid = raw.add_channel(sid, "/event_camera/events", "cdr", &Default::default()).unwrap();
+        raw.write_to_known_channel(&mcap::records::MessageHeader { channel_id: cid, sequence: 1, log_time: 1, publish_time: 1 }, &cdr).unwrap();
+        raw.finish().unwrap();
+    }
+    let mut cfg = Config::default();
+    cfg.frame.size = [16, 12];
+    cfg.scan.frames = 2;
+    let rep = run_file(&cfg, &f, Collect::default());
+    let (r, d) = (&rep.framer, &rep.framer.decode);
+    assert_eq!(r.packets, 9);
+    assert_eq!(r.unknown_encoding, 1);
+    assert_eq!(r.truncated_packets, 1);
+    assert_eq!(d.truncated_bytes, 1);
+    assert_eq!(d.out_of_range, 2);
+    assert_eq!(r.lost_packets, 1);
+    assert_eq!(r.late_events, 1);
+    assert_eq!(r.bad_sensor_size, 2);
+    assert_eq!(d.events, 7); // 2 + 1 + 1 + 1 + 1 late + 1
+    assert_eq!(rep.source.skipped_messages, 1);
+    assert!(rep.source.input_errors.is_empty());
+    // Windows 0..=4 (1..21 ms from t0 = 1 ms): 5 frames, 2 scans.
+    assert_eq!(rep.frames, 5);
+    assert_eq!(rep.scans, 2);
+
+    let rep = run_file(&cfg, &dir.path().join("cdr.mcap"), Collect::default());
+    assert_eq!(rep.source.bad_messages, 1);
+    assert_eq!(rep.framer.packets, 0);
+}
+
+#[test]
+fn raw_file_without_geometry_is_refused_by_name() {
+    let dir = tmp();
+    let raw = dir.path().join("nogeom.raw");
+    std::fs::write(&raw, b"% evt 3.0\n% end\n\x00\x80").unwrap();
+    let o = evox(&[&"convert", &raw, &dir.path().join("out.mcap")]);
+    no_panic(&o);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("nogeom.raw"), "{}", stderr(&o));
+}
+
+#[test]
+fn missing_input_is_a_usage_error() {
+    let o = evox(&[&"run", &"--input", &"/nonexistent/x.mcap"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("/nonexistent/x.mcap"));
+}

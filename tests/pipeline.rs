@@ -1,0 +1,211 @@
+//! The whole node on synthetic streams: scans, encodings, overload policies, outputs, signals.
+
+use crate::common::*;
+use evox::codec::Event;
+use evox::config::{Config, OverloadPolicy};
+use evox::msgs::{DvsEvent, DvsEventArray, EventPacket, Header, ns_to_time};
+use evox::pipeline::{self, RunReport};
+use evox::publish::mcap::EventPacketRecorder;
+use evox::publish::{McapWriter, Sink, SinkError};
+use evox::scan::{PartialScan, Scan};
+use evox::source::McapSource;
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+
+/// A bar sweeping right across a `w` x `h` sensor, ON at its leading edge and OFF at its trailing
+/// edge, for `ms` milliseconds starting at sensor time `t0_ns`.
+pub fn sweeping_bar(w: u16, h: u16, ms: u64, t0_ns: u64) -> Vec<Event> {
+    let mut out = Vec::new();
+    for t_us in (0..ms * 1000).step_by(50) {
+        let x = ((t_us / 50) % u64::from(w)) as u16;
+        for y in (0..h).step_by(3) {
+            out.push(Event { t: t0_ns + t_us * 1000, x, y, p: true });
+            out.push(Event { t: t0_ns + t_us * 1000 + 10_000, x: (x + w - 8) % w, y, p: false });
+        }
+    }
+    out
+}
+
+pub fn write_evt3(path: &Path, events: &[Event], w: u32, h: u32) {
+    let mut mw = McapWriter::create(path).unwrap();
+    let mut rec = EventPacketRecorder::new(&mut mw, "/event_camera/events", w, h, 1_000_000, "cam").unwrap();
+    rec.push(&mut mw, events).unwrap();
+    rec.flush(&mut mw).unwrap();
+    mw.finish().unwrap();
+}
+
+/// Keeps every scan (and counts frames) for inspection.
+#[derive(Clone, Default)]
+pub struct Collect {
+    pub scans: Arc<Mutex<Vec<Scan>>>,
+    pub delay: Option<std::time::Duration>,
+}
+
+impl Sink for Collect {
+    fn scan(&mut self, s: &Scan) -> Result<(), SinkError> {
+        if let Some(d) = self.delay {
+            std::thread::sleep(d);
+        }
+        self.scans.lock().unwrap().push(s.clone());
+        Ok(())
+    }
+    fn finish(&mut self) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
+
+pub fn run_file(cfg: &Config, path: &Path, sink: Collect) -> RunReport {
+    let src = McapSource::new(vec![path.to_path_buf()], None, 0.0);
+    pipeline::run(cfg, Box::new(src), Box::new(sink), &AtomicBool::new(false), &|| {})
+}
+
+fn small_cfg() -> Config {
+    let mut cfg = Config::default();
+    cfg.frame.size = [64, 48];
+    cfg
+}
+
+#[test]
+fn complete_scans_flow_and_the_partial_one_is_dropped_or_padded() {
+    let dir = tmp();
+    let f = dir.path().join("bar.mcap");
+    let events = sweeping_bar(320, 240, 1240, 3_000_000_000);
+    write_evt3(&f, &events, 320, 240);
+    for partial in [PartialScan::Drop, PartialScan::Pad] {
+        let mut cfg = small_cfg();
+        cfg.scan.partial = partial;
+        let sink = Collect::default();
+        let rep = run_file(&cfg, &f, sink.clone());
+        let scans = sink.scans.lock().unwrap();
+        assert_eq!(rep.framer.decode.events, events.len() as u64);
+        // Last event at 1239.96 ms -> windows 0..=247: 2 full scans + 48 frames.
+        assert_eq!(rep.frames, 248);
+        assert_eq!(rep.leftover.frames, 48);
+        match partial {
+            PartialScan::Drop => assert_eq!(scans.len(), 2),
+            PartialScan::Pad => {
+                assert_eq!(scans.len(), 3);
+                assert_eq!(scans[2].padded, 52);
+            }
+        }
+        for (i, s) in scans.iter().enumerate() {
+            assert_eq!(s.seq, i as u64);
+            assert_eq!((s.frames, s.channels, s.height, s.width), (100, 1, 48, 64));
+            assert_eq!(s.start_ns, 3_000_000_000 + i as u64 * 500_000_000);
+            assert!(s.data.iter().all(|v| (0.0..=1.0).contains(v)));
+        }
+        // Edges normalised to 1 at sensor size survive the 5x area downscale as clear peaks.
+        let peak = scans[0].frame(10).iter().cloned().fold(0.0f32, f32::max);
+        assert!(peak > 0.2, "{peak}");
+    }
+}
+
+#[test]
+fn mono_and_dvs_streams_give_the_same_scans_as_evt3() {
+    let dir = tmp();
+    let events = sweeping_bar(200, 100, 520, 1_000_000_000);
+    let evt3 = dir.path().join("evt3.mcap");
+    write_evt3(&evt3, &events, 200, 100);
+    let mono = dir.path().join("mono.mcap");
+    let dvs = dir.path().join("dvs.mcap");
+    {
+        let mut mw = McapWriter::create(&mono).unwrap();
+        let ch = mw.channel::<EventPacket>("/cam/events").unwrap();
+        let mut dw = McapWriter::create(&dvs).unwrap();
+        let dch = dw.channel::<DvsEventArray>("/dvs/events").unwrap();
+        for (seq, chunk) in events.chunk_by(|a, b| a.t / 1_000_000 == b.t / 1_000_000).enumerate() {
+            let base = chunk[0].t;
+            let mut bytes = Vec::new();
+            evox::codec::mono::encode(chunk, base, &mut bytes);
+            let p = EventPacket { height: 100, width: 200, seq: seq as u64 + 1, time_base: base, encoding: "mono".into(), events: bytes.into(), ..Default::default() };
+            mw.write(ch, base, &p).unwrap();
+            let a = DvsEventArray {
+                header: Header { stamp: ns_to_time(base), frame_id: "dvs".into() },
+                height: 100,
+                width: 200,
+                events: chunk.iter().map(|e| DvsEvent { x: e.x, y: e.y, ts: ns_to_time(e.t), polarity: e.p }).collect(),
+            };
+            dw.write(dch, base, &a).unwrap();
+        }
+        mw.finish().unwrap();
+        dw.finish().unwrap();
+    }
+    let cfg = small_cfg();
+    let get = |f: &Path| {
+        let sink = Collect::default();
+        let rep = run_file(&cfg, f, sink.clone());
+        assert_eq!(rep.framer.decode.events, events.len() as u64, "{}", f.display());
+        let s = sink.scans.lock().unwrap().clone();
+        s
+    };
+    let a = get(&evt3);
+    assert_eq!(a.len(), 1);
+    assert_eq!(a, get(&mono));
+    assert_eq!(a, get(&dvs));
+}
+
+#[test]
+fn drop_oldest_counts_what_a_slow_sink_loses_and_block_loses_nothing() {
+    let dir = tmp();
+    let f = dir.path().join("long.mcap");
+    write_evt3(&f, &sweeping_bar(64, 48, 3100, 0), 64, 48);
+    let mut cfg = small_cfg();
+    cfg.scan.frames = 10;
+    cfg.pipeline.capacity = 1;
+    cfg.pipeline.overload = OverloadPolicy::DropOldest;
+    let slow = Collect { delay: Some(std::time::Duration::from_millis(20)), ..Default::default() };
+    let rep = run_file(&cfg, &f, slow.clone());
+    let d = rep.edge_drops;
+    assert!(d.iter().sum::<u64>() > 0, "{rep}");
+    // Nothing vanishes silently: every item was either passed on or counted as dropped.
+    assert_eq!(rep.source.packets, 3100);
+    assert_eq!(rep.source.packets, rep.framer.packets + d[0], "{rep}");
+    assert_eq!(rep.frames, rep.framer.windows - d[1] - d[2], "{rep}");
+    cfg.pipeline.overload = OverloadPolicy::Block;
+    let rep = run_file(&cfg, &f, Collect { delay: Some(std::time::Duration::from_millis(1)), ..Default::default() });
+    assert_eq!(rep.edge_drops, [0; 4]);
+    assert_eq!((rep.frames, rep.scans), (620, 62));
+}
+
+#[test]
+fn run_writes_frames_that_python_mcap_ros2_decodes() {
+    let dir = tmp();
+    let input = dir.path().join("in.mcap");
+    let output = dir.path().join("out.mcap");
+    write_evt3(&input, &sweeping_bar(320, 240, 600, 0), 320, 240);
+    let o = evox(&[&"run", &"--input", &input, &"--output", &output, &"--frames", &"--mode", &"sep"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("scans             1"), "{err}");
+    let out = py("read_mcap.py", &[&output]);
+    assert!(out.contains("\"/evox/frames\": {\"schema\": \"sensor_msgs/msg/Image\", \"count\": 120}"), "{out}");
+    assert!(out.contains("\"encoding\": \"32FC2\""), "{out}");
+    assert_eq!(json_number(&out, "width"), Some(256.0));
+    assert_eq!(json_number(&out, "step"), Some(256.0 * 8.0));
+}
+
+#[test]
+fn sigint_stops_cleanly_with_final_counters() {
+    let dir = tmp();
+    let input = dir.path().join("in.mcap");
+    write_evt3(&input, &sweeping_bar(64, 48, 5000, 0), 64, 48);
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_evox"))
+        .args(["run", "--rate", "1.0", "--input"])
+        .arg(&input)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let st = std::process::Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(st.success());
+    let started = std::time::Instant::now();
+    let out = child.wait_with_output().unwrap();
+    assert!(started.elapsed() < std::time::Duration::from_secs(3), "did not stop promptly");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("evox run:") && err.contains("frames"), "{err}");
+    // Stopped early: fewer than the 1000 windows of the whole recording were framed.
+    let frames: u64 = err.lines().find(|l| l.trim_start().starts_with("frames")).unwrap().split_whitespace().nth(1).unwrap().parse().unwrap();
+    assert!(frames > 100 && frames < 900, "{err}");
+}

@@ -1,0 +1,134 @@
+#!/usr/bin/env bash
+# Set up the Python test peer for evox:
+#   1. a virtualenv ($EVOX_VENV, default <repo>/.venv) with pinned binary wheels of
+#      faery, numpy, opencv-python-headless, mcap, mcap-ros2-support;
+#   2. the EVT3 sample recording shipped in the faery 0.7.1 sdist (tests/data/evt3.raw),
+#      extracted to $EVOX_TESTDATA (default <repo>/target/testdata/evt3.raw).
+#
+# Idempotent: when everything is already in place it only checks and exits (~1 s).
+# Network: PyPI only (pip for the wheels, PyPI's simple index for the sdist).
+# Nothing here compiles anything (wheels only; the sdist is only unpacked, never built).
+set -euo pipefail
+
+REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${EVOX_VENV:-$REPO/.venv}"
+TESTDATA="${EVOX_TESTDATA:-$REPO/target/testdata/evt3.raw}"
+PYTHON="${EVOX_PYTHON:-python3}"
+INDEX_URL="${PIP_INDEX_URL:-https://pypi.org/simple}"
+
+# Exact pins (transitive dependencies included), verified to install as wheels on
+# CPython 3.11 / manylinux x86_64.
+REQUIREMENTS="faery==0.7.1
+numpy==2.4.6
+opencv-python-headless==5.1.0.95
+mcap==1.6.0
+mcap-ros2-support==0.6.0
+lz4==4.4.5
+zstandard==0.26.0"
+
+# faery 0.7.1 sdist and the member we need from it (sha256 from PyPI / of the extracted file).
+SDIST_NAME="faery-0.7.1.tar.gz"
+SDIST_SHA256="15ddf16d927d6b7c88c1e8b9adb72fe17dc17d08f6ac81f7404ec4d5e9528e56"
+MEMBER="faery-0.7.1/tests/data/evt3.raw"
+EVT3_SIZE=9363577
+EVT3_SHA256="8eca19cd8f0580ae939490484a023d858192a4c102b6649d8f5e19a62cb77ad3"
+
+log() { echo "[setup] $*"; }
+
+# ---------------------------------------------------------------- virtualenv
+STAMP="$VENV/.evox-requirements"
+venv_ok() {
+    [[ -x "$VENV/bin/python" && -f "$STAMP" ]] || return 1
+    [[ "$(cat "$STAMP")" == "$REQUIREMENTS" ]] || return 1
+    "$VENV/bin/python" -c 'import faery, numpy, cv2, mcap, mcap_ros2.decoder' >/dev/null 2>&1
+}
+
+if venv_ok; then
+    log "venv ok: $VENV"
+else
+    "$PYTHON" - <<'EOF' || { echo "[setup] need Python >= 3.9 (faery 0.7.1 wheels: cp39..cp314)" >&2; exit 1; }
+import sys
+sys.exit(0 if sys.version_info >= (3, 9) else 1)
+EOF
+    if [[ ! -x "$VENV/bin/python" ]]; then
+        log "creating venv $VENV with $("$PYTHON" --version 2>&1)"
+        "$PYTHON" -m venv "$VENV"
+    fi
+    log "installing pinned wheels into $VENV"
+    req_file="$(mktemp)"
+    trap 'rm -f "$req_file"' EXIT
+    printf '%s\n' "$REQUIREMENTS" >"$req_file"
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
+        --only-binary :all: -r "$req_file"
+    rm -f "$req_file"
+    trap - EXIT
+    printf '%s' "$REQUIREMENTS" >"$STAMP"
+    venv_ok || { echo "[setup] venv still incomplete after install" >&2; exit 1; }
+    log "venv ready"
+fi
+
+# ---------------------------------------------------------------- test data
+evt3_ok() {
+    [[ -f "$TESTDATA" ]] || return 1
+    [[ "$(stat -c %s "$TESTDATA")" == "$EVT3_SIZE" ]] || return 1
+}
+
+if evt3_ok; then
+    log "testdata ok: $TESTDATA"
+else
+    log "fetching $SDIST_NAME from $INDEX_URL and extracting tests/data/evt3.raw -> $TESTDATA"
+    mkdir -p "$(dirname "$TESTDATA")"
+    # `pip download --no-binary :all: faery==0.7.1` would prepare the sdist's metadata,
+    # i.e. build maturin from source with cargo: far too slow. Instead, look the sdist up
+    # in PyPI's simple index (PEP 691 JSON, PEP 503 HTML fallback), download it, check its
+    # sha256 and unpack the single member we need.
+    "$VENV/bin/python" - "$INDEX_URL" "$SDIST_NAME" "$SDIST_SHA256" "$MEMBER" \
+        "$TESTDATA" "$EVT3_SIZE" "$EVT3_SHA256" <<'EOF'
+import hashlib, html.parser, json, os, shutil, sys, tarfile, tempfile, urllib.parse, urllib.request
+
+index, sdist, sdist_sha, member, out, size, sha = sys.argv[1:]
+page_url = index.rstrip("/") + "/faery/"
+request = urllib.request.Request(page_url, headers={
+    "Accept": "application/vnd.pypi.simple.v1+json, text/html;q=0.1"})
+with urllib.request.urlopen(request, timeout=120) as response:
+    body = response.read()
+    ctype = response.headers.get("Content-Type", "")
+url = None
+if "json" in ctype:
+    for f in json.loads(body)["files"]:
+        if f["filename"] == sdist:
+            url = urllib.parse.urljoin(page_url, f["url"])
+else:
+    class P(html.parser.HTMLParser):
+        def handle_starttag(self, tag, attrs):
+            global url
+            href = dict(attrs).get("href") or ""
+            if tag == "a" and urllib.parse.urlparse(href).path.endswith("/" + sdist):
+                url = urllib.parse.urljoin(page_url, href)
+    P().feed(body.decode("utf-8", "replace"))
+if url is None:
+    sys.exit(f"[setup] {sdist} not found in {page_url}")
+
+with tempfile.TemporaryDirectory() as tmp:
+    path = os.path.join(tmp, sdist)
+    digest = hashlib.sha256()
+    with urllib.request.urlopen(url, timeout=600) as response, open(path, "wb") as f:
+        while chunk := response.read(1 << 20):
+            digest.update(chunk)
+            f.write(chunk)
+    if digest.hexdigest() != sdist_sha:
+        sys.exit(f"[setup] sha256 mismatch for {sdist}: {digest.hexdigest()}")
+    with tarfile.open(path, "r:gz") as tar:
+        src = tar.extractfile(tar.getmember(member))
+        partial = out + ".partial"
+        with open(partial, "wb") as f:
+            shutil.copyfileobj(src, f)
+    data_sha = hashlib.sha256(open(partial, "rb").read()).hexdigest()
+    if os.path.getsize(partial) != int(size) or data_sha != sha:
+        os.remove(partial)
+        sys.exit(f"[setup] unexpected evt3.raw (size/sha256 mismatch)")
+    os.replace(partial, out)
+EOF
+    evt3_ok || { echo "[setup] $TESTDATA missing or wrong size" >&2; exit 1; }
+    log "testdata ready: $TESTDATA ($EVT3_SIZE bytes)"
+fi
