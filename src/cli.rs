@@ -25,6 +25,24 @@ pub enum Command {
     Info(InfoArgs),
     /// Convert a Prophesee RAW (EVT 3.0) file into an MCAP of EventPackets.
     Convert(ConvertArgs),
+    /// Simulate a turntable event-camera scan of a procedural object into an MCAP recording.
+    Simulate(SimulateArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// Output MCAP.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed: fixes the object's proportions and the sensor's threshold mismatch.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Sensor width and height, pixels.
+    #[arg(long, default_value_t = 256)]
+    pub size: u32,
+    /// Full revolutions (0.5 s each) to record.
+    #[arg(long, default_value_t = 2)]
+    pub revolutions: u32,
 }
 
 #[derive(Debug, Args)]

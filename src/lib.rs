@@ -22,6 +22,7 @@ pub mod msgs;
 pub mod pipeline;
 pub mod publish;
 pub mod scan;
+pub mod sim;
 pub mod source;
 pub mod stage;
 pub mod commands;

@@ -4,11 +4,13 @@ mod convert;
 mod frames;
 mod info;
 mod run;
+mod simulate;
 
 pub use convert::convert;
 pub use frames::{contact_sheet, frames};
 pub use info::{McapInfo, info};
 pub use run::run;
+pub use simulate::simulate;
 
 use crate::cli::Command;
 use std::process::ExitCode;
@@ -45,6 +47,7 @@ pub fn dispatch(cmd: Command) -> ExitCode {
             }
         }),
         Command::Convert(a) => convert(a),
+        Command::Simulate(a) => simulate(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
