@@ -10,7 +10,7 @@ pub mod window;
 
 pub use framer::{Framer, FramerReport};
 pub use resize::AreaResizer;
-pub use window::{EventWindow, WindowAccumulator};
+pub use window::{EventWindow, WindowAccumulator, WindowState};
 
 use serde::{Deserialize, Serialize};
 use window::{ANY_OFF, ANY_ON, LAST_OFF, LAST_ON};
@@ -73,7 +73,8 @@ pub struct EventFrame {
     pub data: Vec<f32>,
 }
 
-/// Turns windows into frames: mode, then Sobel (optional), then area resize.
+/// Turns windows into frames: mode, then Sobel (optional), then area resize. Sparse windows are
+/// rendered in O(events) (sparse Sobel, scattered resize), dense ones plane by plane.
 #[derive(Debug, Clone)]
 pub struct FrameRenderer {
     mode: FrameMode,
@@ -82,6 +83,12 @@ pub struct FrameRenderer {
     resizer: Option<AreaResizer>,
     plane: Vec<i8>,
     native: Vec<f32>,
+    sobel: sobel::SobelScratch,
+    /// Sparse-path scratch, kept all zero / false between frames.
+    zero_plane: Vec<i8>,
+    mark: Vec<bool>,
+    values: Vec<(u32, i8)>,
+    magnitudes: Vec<(u32, f32)>,
 }
 
 impl crate::stage::Stage for FrameRenderer {
@@ -95,7 +102,19 @@ impl crate::stage::Stage for FrameRenderer {
 impl FrameRenderer {
     /// `out_size` = (width, height) of the model input, or None to keep the sensor size.
     pub fn new(mode: FrameMode, representation: Representation, out_size: Option<(usize, usize)>) -> Self {
-        Self { mode, representation, out_size, resizer: None, plane: Vec::new(), native: Vec::new() }
+        Self {
+            mode,
+            representation,
+            out_size,
+            resizer: None,
+            plane: Vec::new(),
+            native: Vec::new(),
+            sobel: Default::default(),
+            zero_plane: Vec::new(),
+            mark: Vec::new(),
+            values: Vec::new(),
+            magnitudes: Vec::new(),
+        }
     }
 
     pub fn mode(&self) -> FrameMode {
@@ -112,34 +131,64 @@ impl FrameRenderer {
         let (ow, oh) = self.output_size(sw, sh);
         let ch = self.mode.channels();
         let mut data = vec![0.0f32; ch * ow * oh];
-        if let Some(state) = &win.state {
-            if self.resizer.as_ref().map(AreaResizer::sizes) != Some((sw, sh, ow, oh)) {
-                self.resizer = Some(AreaResizer::new(sw, sh, ow, oh));
-            }
-            self.plane.resize(sw * sh, 0);
-            self.native.resize(sw * sh, 0.0);
-            for (c, out) in data.chunks_exact_mut(ow * oh).enumerate() {
-                self.mode.fill(c, state, &mut self.plane);
-                match self.representation {
-                    Representation::Sobel => sobel::sobel_normalised(&self.plane, sw, sh, &mut self.native),
-                    Representation::Plain => {
-                        for (n, &p) in self.native.iter_mut().zip(&self.plane) {
-                            *n = f32::from(p);
-                        }
+        if self.resizer.as_ref().map(AreaResizer::sizes) != Some((sw, sh, ow, oh)) {
+            self.resizer = Some(AreaResizer::new(sw, sh, ow, oh));
+        }
+        match &win.state {
+            WindowState::Empty => {}
+            WindowState::Dense(state) => self.render_dense(state, sw, sh, ow * oh, &mut data),
+            WindowState::Sparse { pixels, states } => self.render_sparse(pixels, states, sw, sh, ow * oh, &mut data),
+        }
+        EventFrame { index: win.index, start_ns: win.start_ns, end_ns: win.end_ns, events: win.events, channels: ch, height: oh, width: ow, data }
+    }
+
+    fn render_dense(&mut self, state: &[u8], sw: usize, sh: usize, plane_out: usize, data: &mut [f32]) {
+        self.plane.resize(sw * sh, 0);
+        self.native.resize(sw * sh, 0.0);
+        let resizer = self.resizer.as_ref().expect("set by render");
+        for (c, out) in data.chunks_exact_mut(plane_out).enumerate() {
+            self.mode.fill(c, state, &mut self.plane);
+            match self.representation {
+                Representation::Sobel => sobel::sobel_normalised_with(&self.plane, sw, sh, &mut self.native, &mut self.sobel),
+                Representation::Plain => {
+                    for (n, &p) in self.native.iter_mut().zip(&self.plane) {
+                        *n = f32::from(p);
                     }
                 }
-                self.resizer.as_ref().expect("set above").resize(&self.native, out);
             }
+            resizer.resize(&self.native, out);
         }
-        EventFrame {
-            index: win.index,
-            start_ns: win.start_ns,
-            end_ns: win.end_ns,
-            events: win.events,
-            channels: ch,
-            height: oh,
-            width: ow,
-            data,
+    }
+
+    fn render_sparse(&mut self, pixels: &[u32], states: &[u8], sw: usize, sh: usize, plane_out: usize, data: &mut [f32]) {
+        if self.representation == Representation::Sobel {
+            self.zero_plane.resize(sw * sh, 0);
+            self.mark.resize(sw * sh, false);
+        }
+        let resizer = self.resizer.as_ref().expect("set by render");
+        let mut one = [0i8];
+        for (c, out) in data.chunks_exact_mut(plane_out).enumerate() {
+            self.values.clear();
+            for (&p, &s) in pixels.iter().zip(states) {
+                self.mode.fill(c, &[s], &mut one);
+                if one[0] != 0 {
+                    self.values.push((p, one[0]));
+                }
+            }
+            self.magnitudes.clear();
+            match self.representation {
+                Representation::Sobel => sobel::sobel_sparse(&self.values, sw, sh, &mut self.zero_plane, &mut self.mark, &mut self.magnitudes),
+                Representation::Plain => self.magnitudes.extend(self.values.iter().map(|&(p, v)| (p, f32::from(v)))),
+            }
+            if resizer.is_identity() {
+                for &(p, v) in &self.magnitudes {
+                    out[p as usize] = v;
+                }
+            } else {
+                for &(p, v) in &self.magnitudes {
+                    resizer.scatter(p as usize, v, out);
+                }
+            }
         }
     }
 }
@@ -178,11 +227,40 @@ mod tests {
     }
 
     #[test]
+    fn sparse_and_dense_windows_render_the_same() {
+        let (w, h) = (50u32, 30u32);
+        let mut seed = 5u64;
+        let mut acc = WindowAccumulator::new(w, h, 1000);
+        acc.time(0);
+        for _ in 0..60 {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            acc.event((seed >> 33) as u16 % 50, (seed >> 45) as u16 % 30, seed >> 20 & 1 == 1);
+        }
+        acc.finish();
+        let sparse = acc.out.remove(0);
+        assert!(matches!(sparse.state, WindowState::Sparse { .. }));
+        let dense = EventWindow { state: WindowState::Dense(sparse.state.to_dense(1500)), ..sparse.clone() };
+        for mode in [FrameMode::Pos, FrameMode::Neg, FrameMode::Last, FrameMode::Any, FrameMode::Sep] {
+            for repr in [Representation::Plain, Representation::Sobel] {
+                for size in [None, Some((16, 12)), Some((64, 64))] {
+                    let mut r = FrameRenderer::new(mode, repr, size);
+                    let (a, b) = (r.render(&sparse), r.render(&dense));
+                    assert_eq!((a.width, a.height, a.channels), (b.width, b.height, b.channels));
+                    for (x, y) in a.data.iter().zip(&b.data) {
+                        assert!((x - y).abs() < 1e-5, "{mode:?} {repr:?} {size:?}: {x} vs {y}");
+                    }
+                    assert!(a.data.iter().any(|&v| v != 0.0));
+                }
+            }
+        }
+    }
+
+    #[test]
     fn sobel_frames_are_normalised_and_empty_windows_are_zero() {
         let f = FrameRenderer::new(FrameMode::Any, Representation::Sobel, Some((2, 2))).render(&window());
         assert_eq!((f.width, f.height, f.data.len()), (2, 2, 4));
         assert!(f.data.iter().all(|v| (0.0..=1.0).contains(v)));
-        let empty = EventWindow { index: 3, start_ns: 0, end_ns: 1, width: 3, height: 2, events: 0, state: None };
+        let empty = EventWindow { index: 3, start_ns: 0, end_ns: 1, width: 3, height: 2, events: 0, state: WindowState::Empty };
         let f = FrameRenderer::new(FrameMode::Sep, Representation::Sobel, Some((2, 2))).render(&empty);
         assert_eq!(f.data, vec![0.0; 8]);
     }

@@ -5,6 +5,8 @@
 #[derive(Debug, Clone)]
 struct Axis {
     taps: Vec<(usize, Vec<f32>)>,
+    /// The same weights by input index: (output index, weight).
+    inverse: Vec<Vec<(u32, f32)>>,
 }
 
 impl Axis {
@@ -20,8 +22,14 @@ impl Axis {
                     .collect();
                 (first, w)
             })
-            .collect();
-        Self { taps }
+            .collect::<Vec<(usize, Vec<f32>)>>();
+        let mut inverse = vec![Vec::new(); src];
+        for (o, (first, w)) in taps.iter().enumerate() {
+            for (k, &wk) in w.iter().enumerate() {
+                inverse[first + k].push((o as u32, wk));
+            }
+        }
+        Self { taps, inverse }
     }
 }
 
@@ -77,9 +85,41 @@ impl AreaResizer {
     }
 }
 
+impl AreaResizer {
+    /// Adds one input pixel's contribution (`value` at row-major `index`) to the resized `dst`:
+    /// resizing a sparse image costs O(its non-zero pixels).
+    #[inline]
+    pub fn scatter(&self, index: usize, value: f32, dst: &mut [f32]) {
+        let (x, y) = (index % self.src_w, index / self.src_w);
+        for &(oy, wy) in &self.y.inverse[y] {
+            let row = &mut dst[oy as usize * self.dst_w..][..self.dst_w];
+            for &(ox, wx) in &self.x.inverse[x] {
+                row[ox as usize] += value * wy * wx;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scatter_of_every_pixel_equals_resize() {
+        let src: Vec<f32> = (0..37 * 23).map(|i| ((i * 31) % 7) as f32).collect();
+        for (dw, dh) in [(10, 10), (37, 23), (50, 40), (8, 5)] {
+            let r = AreaResizer::new(37, 23, dw, dh);
+            let mut a = vec![0.0; dw * dh];
+            r.resize(&src, &mut a);
+            let mut b = vec![0.0; dw * dh];
+            for (i, &v) in src.iter().enumerate() {
+                r.scatter(i, v, &mut b);
+            }
+            for (x, y) in a.iter().zip(&b) {
+                assert!((x - y).abs() < 1e-4, "{dw}x{dh}: {x} vs {y}");
+            }
+        }
+    }
 
     #[test]
     fn integer_factor_is_block_mean() {

@@ -3,6 +3,10 @@
 //! Window k covers `[t0 + k*W, t0 + (k+1)*W)`, t0 = the stream's first decoded event. Each pixel keeps
 //! four bits: any ON, any OFF, last was ON, last was OFF, so all five modes come from one pass.
 //! Windows without events are still emitted (as empty windows): time never skips.
+//!
+//! A window that touched few pixels (most windows of a real sensor) leaves as a sparse list of
+//! (pixel, state), so closing and rendering it costs O(events), not O(pixels); a busy window leaves
+//! as the dense buffer.
 
 use crate::codec::EventSink;
 
@@ -33,11 +37,15 @@ static EXPAND8: [u64; 256] = {
 };
 
 /// Pixels `s` where `m` is 0xFF take an event's bits `f` (broadcast), the rest stay. Branch-free.
+/// Returns bit 0 set in each byte that was untouched (zero) before and is written now.
 #[inline(always)]
-fn merge8(s: &mut [u8], m: u64, f: u64) {
+fn merge8(s: &mut [u8], m: u64, f: u64) -> u64 {
     let b: &mut [u8; 8] = s.try_into().expect("8-byte slice");
     let v = u64::from_le_bytes(*b);
     *b = ((v & (u64::from(KEEP) * BYTES | !m)) | (f & m)).to_le_bytes();
+    // State bits live in bits 0..3 of each byte: fold them onto bit 0 of the same byte.
+    let nonzero = (v | v >> 1 | v >> 2 | v >> 3) & BYTES;
+    m & BYTES & !nonzero
 }
 
 /// One closed window of the stream.
@@ -51,9 +59,39 @@ pub struct EventWindow {
     pub height: u32,
     /// Events accumulated into it.
     pub events: u64,
-    /// Per-pixel state bits (row-major), or None for a window without events.
-    pub state: Option<Vec<u8>>,
+    pub state: WindowState,
 }
+
+/// The per-pixel state bits of a window.
+#[derive(Debug, Clone, PartialEq)]
+pub enum WindowState {
+    /// No events.
+    Empty,
+    /// The touched pixels (row-major index, ascending) and their state bits.
+    Sparse { pixels: Vec<u32>, states: Vec<u8> },
+    /// Every pixel's state bits, row-major.
+    Dense(Vec<u8>),
+}
+
+impl WindowState {
+    /// The state as a dense buffer of `n` pixels.
+    pub fn to_dense(&self, n: usize) -> Vec<u8> {
+        match self {
+            Self::Empty => vec![0; n],
+            Self::Dense(d) => d.clone(),
+            Self::Sparse { pixels, states } => {
+                let mut d = vec![0; n];
+                for (&p, &s) in pixels.iter().zip(states) {
+                    d[p as usize] = s;
+                }
+                d
+            }
+        }
+    }
+}
+
+/// A window leaves sparse while it touched fewer than 1/SPARSE_DIVISOR of the pixels.
+const SPARSE_DIVISOR: usize = 16;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Gate {
@@ -76,6 +114,9 @@ pub struct WindowAccumulator {
     start: u64,
     events: u64,
     state: Vec<u8>,
+    /// Pixels first touched in the open window, while few enough to leave sparse.
+    touched: Vec<u32>,
+    tracking: bool,
     /// Closed windows, oldest first; drain after each packet.
     pub out: Vec<EventWindow>,
     /// Events dropped because their time was before the open window (time went back).
@@ -95,6 +136,8 @@ impl WindowAccumulator {
             start: 0,
             events: 0,
             state: vec![0; width as usize * height as usize],
+            touched: Vec::new(),
+            tracking: true,
             out: Vec::new(),
             late_events: 0,
         }
@@ -114,10 +157,17 @@ impl WindowAccumulator {
 
     fn close(&mut self) {
         let state = if self.events == 0 {
-            None
+            WindowState::Empty
+        } else if self.tracking {
+            let mut pixels = std::mem::take(&mut self.touched);
+            pixels.sort_unstable();
+            let states = pixels.iter().map(|&p| std::mem::take(&mut self.state[p as usize])).collect();
+            WindowState::Sparse { pixels, states }
         } else {
-            Some(std::mem::replace(&mut self.state, vec![0; self.width as usize * self.height as usize]))
+            self.touched.clear();
+            WindowState::Dense(std::mem::replace(&mut self.state, vec![0; self.width as usize * self.height as usize]))
         };
+        self.tracking = true;
         self.out.push(EventWindow {
             index: self.index,
             start_ns: self.start,
@@ -137,6 +187,28 @@ impl WindowAccumulator {
         if self.gate != Gate::BeforeFirst {
             self.close();
             self.gate = Gate::BeforeFirst;
+        }
+    }
+
+    #[cold]
+    fn stop_tracking(&mut self) {
+        self.tracking = false;
+    }
+
+    #[inline(always)]
+    fn track(&mut self, i: usize) {
+        self.touched.push(i as u32);
+        if self.touched.len() * SPARSE_DIVISOR > self.state.len() {
+            self.stop_tracking();
+        }
+    }
+
+    /// Tracks the pixels `base + k` for each byte k with bit 0 set in `bits`.
+    #[inline]
+    fn track_bytes(&mut self, base: usize, mut bits: u64) {
+        while bits != 0 && self.tracking {
+            self.track(base + (bits.trailing_zeros() / 8) as usize);
+            bits &= bits - 1;
         }
     }
 
@@ -176,8 +248,12 @@ impl EventSink for WindowAccumulator {
         }
         let i = y as usize * self.width as usize + x as usize;
         if let Some(s) = self.state.get_mut(i) {
-            *s = (*s & KEEP) | WRITE[p as usize];
+            let old = *s;
+            *s = (old & KEEP) | WRITE[p as usize];
             self.events += 1;
+            if old == 0 && self.tracking {
+                self.track(i);
+            }
         }
     }
 
@@ -195,11 +271,13 @@ impl EventSink for WindowAccumulator {
         }
         let f = u64::from(WRITE[p as usize]) * BYTES;
         let row = &mut self.state[i..i + 16];
-        merge8(&mut row[..8], EXPAND8[(mask & 0xFF) as usize], f);
-        if mask > 0xFF {
-            merge8(&mut row[8..], EXPAND8[(mask >> 8) as usize], f);
-        }
+        let lo = merge8(&mut row[..8], EXPAND8[(mask & 0xFF) as usize], f);
+        let hi = if mask > 0xFF { merge8(&mut row[8..], EXPAND8[(mask >> 8) as usize], f) } else { 0 };
         self.events += u64::from(n);
+        if self.tracking && (lo | hi) != 0 {
+            self.track_bytes(i, lo);
+            self.track_bytes(i + 8, hi);
+        }
     }
 }
 
@@ -222,8 +300,8 @@ mod tests {
         w.finish();
         let idx: Vec<_> = w.out.iter().map(|o| (o.index, o.start_ns, o.events)).collect();
         assert_eq!(idx, vec![(0, 2_000_000, 2), (1, 7_000_000, 1), (2, 12_000_000, 0), (3, 17_000_000, 0), (4, 22_000_000, 0), (5, 27_000_000, 1)]);
-        assert!(w.out[2].state.is_none());
-        let s0 = w.out[0].state.as_ref().unwrap();
+        assert_eq!(w.out[2].state, WindowState::Empty);
+        let s0 = w.out[0].state.to_dense(8);
         assert_eq!(s0[1], ANY_ON | LAST_ON);
         assert_eq!(s0[2], ANY_OFF | LAST_OFF);
     }
@@ -237,7 +315,7 @@ mod tests {
         w.vector(0, 0, true, 0b110, 2);
         w.vector(0, 0, false, 0b100, 1);
         w.finish();
-        let s = w.out[0].state.as_ref().unwrap();
+        let s = w.out[0].state.to_dense(3);
         assert_eq!(s[0], ANY_ON | ANY_OFF | LAST_OFF);
         assert_eq!(s[1], ANY_ON | LAST_ON);
         assert_eq!(s[2], ANY_ON | ANY_OFF | LAST_OFF);
@@ -265,8 +343,33 @@ mod tests {
         }
         fast.finish();
         slow.finish();
-        assert_eq!(fast.out, slow.out);
+        let dense = |o: &Vec<EventWindow>| o.iter().map(|w| (w.index, w.events, w.state.to_dense(120))).collect::<Vec<_>>();
+        assert_eq!(dense(&fast.out), dense(&slow.out));
         assert!(fast.out.iter().map(|o| o.events).sum::<u64>() > 500);
+    }
+
+    #[test]
+    fn few_touched_pixels_leave_sparse_many_leave_dense_and_the_buffer_is_reset() {
+        let mut w = WindowAccumulator::new(64, 64, 1000);
+        w.time(0);
+        w.vector(10, 3, true, 0b1011, 3);
+        w.event(5, 5, false);
+        w.event(11, 3, false); // touched already
+        w.time(1000);
+        for y in 0..64 {
+            w.vector(0, y, true, 0xFFF, 12);
+        }
+        w.time(2000);
+        w.event(0, 0, true);
+        w.finish();
+        let WindowState::Sparse { pixels, states } = &w.out[0].state else { panic!("{:?}", w.out[0].state) };
+        assert_eq!(pixels, &vec![3 * 64 + 10, 3 * 64 + 11, 3 * 64 + 13, 5 * 64 + 5]);
+        assert_eq!(states, &vec![ANY_ON | LAST_ON, ANY_ON | ANY_OFF | LAST_OFF, ANY_ON | LAST_ON, ANY_OFF | LAST_OFF]);
+        // 768 of 4096 pixels > 1/16: dense.
+        assert!(matches!(w.out[1].state, WindowState::Dense(_)));
+        assert_eq!(w.out[1].state.to_dense(4096).iter().filter(|&&s| s != 0).count(), 768);
+        // The sparse close reset exactly its pixels: window 2 sees only its own event.
+        assert_eq!(w.out[2].state, WindowState::Sparse { pixels: vec![0], states: vec![ANY_ON | LAST_ON] });
     }
 
     #[test]
