@@ -1,4 +1,5 @@
-//! EVT3 decode, and decode + 5 ms Pos windows (+ Sobel), in events per second on one core, on the
+//! EVT3 decode, and decode + 5 ms Pos windows (+ Sobel frames at the model's 256x256 input, as the
+//! node makes them), in events per second on one core, on the
 //! real Prophesee EVK4 recording (fetched by tests/setup.sh) and on a dense synthetic stream; the
 //! `evt3` crate decodes the same bytes in the same run for comparison.
 
@@ -109,7 +110,7 @@ fn bench(c: &mut Criterion) {
             b.iter(|| {
                 let mut d = Evt3Decoder::new(s.width, s.height);
                 let mut acc = WindowAccumulator::new(s.width, s.height, WINDOW_NS);
-                let mut r = FrameRenderer::new(FrameMode::Pos, Representation::Sobel, None);
+                let mut r = FrameRenderer::new(FrameMode::Pos, Representation::Sobel, Some((256, 256)));
                 let mut n = 0.0f32;
                 for chunk in s.bytes.chunks(1 << 16) {
                     d.decode(chunk, &mut acc).unwrap();

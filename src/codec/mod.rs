@@ -85,8 +85,8 @@ pub struct DecodeStats {
     pub out_of_range: u64,
     /// EVT3 events dropped because they came before the stream's first TIME_HIGH (time unknown).
     pub before_time_sync: u64,
-    /// Times that went backwards by more than the rollover rules explain (the events are kept;
-    /// the window stage decides what to do with them).
+    /// Times that went backwards (EVT3: a TIME_HIGH step back that is no wrap; mono/dvs: an event
+    /// older than the one before). The events are kept; the window stage decides what to do with them.
     pub time_backwards: u64,
     /// External trigger words (counted, not turned into CD events).
     pub triggers: u64,

@@ -39,8 +39,7 @@ static EXPAND8: [u64; 256] = {
 /// Pixels `s` where `m` is 0xFF take an event's bits `f` (broadcast), the rest stay. Branch-free.
 /// Returns bit 0 set in each byte that was untouched (zero) before and is written now.
 #[inline(always)]
-fn merge8(s: &mut [u8], m: u64, f: u64) -> u64 {
-    let b: &mut [u8; 8] = s.try_into().expect("8-byte slice");
+fn merge8(b: &mut [u8; 8], m: u64, f: u64) -> u64 {
     let v = u64::from_le_bytes(*b);
     *b = ((v & (u64::from(KEEP) * BYTES | !m)) | (f & m)).to_le_bytes();
     // State bits live in bits 0..3 of each byte: fold them onto bit 0 of the same byte.
@@ -67,7 +66,7 @@ pub struct EventWindow {
 pub enum WindowState {
     /// No events.
     Empty,
-    /// The touched pixels (row-major index, ascending) and their state bits.
+    /// The touched pixels (row-major index, in first-touch order) and their state bits.
     Sparse { pixels: Vec<u32>, states: Vec<u8> },
     /// Every pixel's state bits, row-major.
     Dense(Vec<u8>),
@@ -114,8 +113,11 @@ pub struct WindowAccumulator {
     start: u64,
     events: u64,
     state: Vec<u8>,
-    /// Pixels first touched in the open window, while few enough to leave sparse.
+    /// Pixels first touched in the open window (`touched[..ntouched]`), while fewer than `cap`;
+    /// one spare slot takes the branch-free writes of untracked events.
     touched: Vec<u32>,
+    ntouched: usize,
+    cap: usize,
     tracking: bool,
     /// Closed windows, oldest first; drain after each packet.
     pub out: Vec<EventWindow>,
@@ -136,7 +138,9 @@ impl WindowAccumulator {
             start: 0,
             events: 0,
             state: vec![0; width as usize * height as usize],
-            touched: Vec::new(),
+            touched: vec![0; (width as usize * height as usize / SPARSE_DIVISOR).max(1) + 1],
+            ntouched: 0,
+            cap: (width as usize * height as usize / SPARSE_DIVISOR).max(1),
             tracking: true,
             out: Vec::new(),
             late_events: 0,
@@ -159,15 +163,14 @@ impl WindowAccumulator {
         let state = if self.events == 0 {
             WindowState::Empty
         } else if self.tracking {
-            let mut pixels = std::mem::take(&mut self.touched);
-            pixels.sort_unstable();
+            let pixels = self.touched[..self.ntouched].to_vec();
             let states = pixels.iter().map(|&p| std::mem::take(&mut self.state[p as usize])).collect();
             WindowState::Sparse { pixels, states }
         } else {
-            self.touched.clear();
             WindowState::Dense(std::mem::replace(&mut self.state, vec![0; self.width as usize * self.height as usize]))
         };
         self.tracking = true;
+        self.ntouched = 0;
         self.out.push(EventWindow {
             index: self.index,
             start_ns: self.start,
@@ -190,6 +193,22 @@ impl WindowAccumulator {
         }
     }
 
+    /// Window boundaries, time going back, and the time before the first event.
+    #[cold]
+    #[inline(never)]
+    fn time_slow(&mut self, t_ns: u64) {
+        match self.gate {
+            Gate::BeforeFirst => {}
+            _ if t_ns < self.start => self.gate = Gate::Late,
+            _ => {
+                self.gate = Gate::Open;
+                while t_ns >= self.start + self.window_ns {
+                    self.close();
+                }
+            }
+        }
+    }
+
     #[cold]
     fn stop_tracking(&mut self) {
         self.tracking = false;
@@ -197,8 +216,9 @@ impl WindowAccumulator {
 
     #[inline(always)]
     fn track(&mut self, i: usize) {
-        self.touched.push(i as u32);
-        if self.touched.len() * SPARSE_DIVISOR > self.state.len() {
+        self.touched[self.ntouched] = i as u32;
+        self.ntouched += 1;
+        if self.ntouched >= self.cap {
             self.stop_tracking();
         }
     }
@@ -229,16 +249,10 @@ impl EventSink for WindowAccumulator {
     #[inline]
     fn time(&mut self, t_ns: u64) {
         self.now = t_ns;
-        match self.gate {
-            Gate::BeforeFirst => {}
-            _ if t_ns < self.start => self.gate = Gate::Late,
-            _ => {
-                self.gate = Gate::Open;
-                while t_ns >= self.start + self.window_ns {
-                    self.close();
-                }
-            }
+        if self.gate == Gate::Open && t_ns >= self.start && t_ns < self.start + self.window_ns {
+            return;
         }
+        self.time_slow(t_ns);
     }
 
     #[inline]
@@ -251,8 +265,11 @@ impl EventSink for WindowAccumulator {
             let old = *s;
             *s = (old & KEEP) | WRITE[p as usize];
             self.events += 1;
-            if old == 0 && self.tracking {
-                self.track(i);
+            // Branch-free: always write the slot, advance only for a first touch while tracking.
+            self.touched[self.ntouched] = i as u32;
+            self.ntouched += usize::from(old == 0) & usize::from(self.tracking);
+            if self.tracking & (self.ntouched >= self.cap) {
+                self.stop_tracking();
             }
         }
     }
@@ -270,13 +287,21 @@ impl EventSink for WindowAccumulator {
             return;
         }
         let f = u64::from(WRITE[p as usize]) * BYTES;
-        let row = &mut self.state[i..i + 16];
-        let lo = merge8(&mut row[..8], EXPAND8[(mask & 0xFF) as usize], f);
-        let hi = if mask > 0xFF { merge8(&mut row[8..], EXPAND8[(mask >> 8) as usize], f) } else { 0 };
+        let (lo_m, hi_m) = (EXPAND8[(mask & 0xFF) as usize], EXPAND8[(mask >> 8) as usize]);
+        let row: &mut [u8; 16] = (&mut self.state[i..i + 16]).try_into().expect("16 bytes");
+        let (a, b) = row.split_at_mut(8);
+        let (a, b): (&mut [u8; 8], &mut [u8; 8]) = (a.try_into().expect("8"), b.try_into().expect("8"));
         self.events += u64::from(n);
-        if self.tracking && (lo | hi) != 0 {
-            self.track_bytes(i, lo);
-            self.track_bytes(i + 8, hi);
+        if self.tracking {
+            let lo = merge8(a, lo_m, f);
+            let hi = merge8(b, hi_m, f);
+            if (lo | hi) != 0 {
+                self.track_bytes(i, lo);
+                self.track_bytes(i + 8, hi);
+            }
+        } else {
+            merge8(a, lo_m, f);
+            merge8(b, hi_m, f);
         }
     }
 }
@@ -363,7 +388,7 @@ mod tests {
         w.event(0, 0, true);
         w.finish();
         let WindowState::Sparse { pixels, states } = &w.out[0].state else { panic!("{:?}", w.out[0].state) };
-        assert_eq!(pixels, &vec![3 * 64 + 10, 3 * 64 + 11, 3 * 64 + 13, 5 * 64 + 5]);
+        assert_eq!(pixels, &vec![3 * 64 + 10, 3 * 64 + 11, 3 * 64 + 13, 5 * 64 + 5]); // first-touch order
         assert_eq!(states, &vec![ANY_ON | LAST_ON, ANY_ON | ANY_OFF | LAST_OFF, ANY_ON | LAST_ON, ANY_OFF | LAST_OFF]);
         // 768 of 4096 pixels > 1/16: dense.
         assert!(matches!(w.out[1].state, WindowState::Dense(_)));
