@@ -29,20 +29,73 @@ pub enum Command {
     Simulate(SimulateArgs),
 }
 
+/// Dataset sizes `evox simulate --preset` knows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// SynthEVox3D-Tiny: 80 objects per category, 1,040 in all, split 80/10/10.
+    Tiny,
+}
+
+/// What `evox simulate --preset` writes per sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DataFormat {
+    /// events.npz + model_normalized.npz (the SynthEVox3D layout).
+    Synthevox,
+    /// scan.mcap: EVT3 EventPackets + ground truth + metadata.
+    Mcap,
+    Both,
+}
+
+/// Sensor noise presets (v2e's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Noise {
+    Clean,
+    Noisy,
+}
+
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
-    /// Output MCAP.
+    /// Output: an .mcap file (one recording), or a directory (with --preset).
     #[arg(long)]
     pub out: PathBuf,
-    /// Seed: fixes the object's proportions and the sensor's threshold mismatch.
+    /// Write a whole dataset in the SynthEVox3D layout.
+    #[arg(long, value_enum)]
+    pub preset: Option<Preset>,
+    /// Objects per category (default: the preset's, 80 for tiny).
+    #[arg(long)]
+    pub per_category: Option<usize>,
+    /// Only this split of the dataset.
+    #[arg(long, value_enum)]
+    pub split: Option<crate::dataset::Split>,
+    /// Per-sample files of a dataset.
+    #[arg(long, value_enum, default_value = "synthevox")]
+    pub format: DataFormat,
+    /// Category of a single recording.
+    #[arg(long, value_enum, default_value = "chair")]
+    pub category: crate::sim::Category,
+    /// Seed: fixes every object, pose jitter and the sensor's mismatch and noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Sensor width and height, pixels.
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 512)]
     pub size: u32,
-    /// Full revolutions (0.5 s each) to record.
-    #[arg(long, default_value_t = 2)]
+    /// Full revolutions (0.5 s each) per recording.
+    #[arg(long, default_value_t = 1)]
     pub revolutions: u32,
+    #[arg(long, value_enum, default_value = "noisy")]
+    pub noise: Noise,
+    /// Surface checker texture contrast (0 = plain surfaces).
+    #[arg(long, default_value_t = 0.0)]
+    pub texture: f64,
+    /// A textured, event-firing background instead of a constant one.
+    #[arg(long)]
+    pub textured_background: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Also write PNGs of the (first) sample: rendered view, Sobel event frames, ground-truth voxels.
+    #[arg(long)]
+    pub preview: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

@@ -17,6 +17,7 @@
 pub mod cli;
 pub mod codec;
 pub mod config;
+pub mod dataset;
 pub mod frame;
 pub mod msgs;
 pub mod pipeline;

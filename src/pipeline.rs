@@ -150,6 +150,32 @@ impl fmt::Display for RunReport {
     }
 }
 
+/// The node's framing stages (framer -> renderer -> scans) in the calling thread, over `packets`:
+/// the same code the threaded pipeline runs, for datasets and training.
+pub fn scans_offline(cfg: &Config, packets: impl IntoIterator<Item = crate::source::SourcePacket>) -> (Vec<crate::scan::Scan>, FramerReport) {
+    let mut framer = Framer::new(cfg.window_ns());
+    let mut renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size());
+    let mut scans = ScanStage::new(ScanAssembler::new(cfg.scan.frames, cfg.window_ns(), cfg.scan.partial), false);
+    let (mut windows, mut frames, mut outputs) = (Vec::new(), Vec::new(), Vec::new());
+    let mut drain = |windows: &mut Vec<_>, outputs: &mut Vec<ScanOutput>, scans: &mut ScanStage| {
+        for w in windows.drain(..) {
+            renderer.process(w, &mut frames);
+            for f in frames.drain(..) {
+                scans.process(f, outputs);
+            }
+        }
+    };
+    for p in packets {
+        framer.process(p, &mut windows);
+        drain(&mut windows, &mut outputs, &mut scans);
+    }
+    framer.finish(&mut windows);
+    drain(&mut windows, &mut outputs, &mut scans);
+    scans.finish(&mut outputs);
+    let out = outputs.into_iter().filter_map(|o| if let ScanOutput::Scan(s) = o { Some(s) } else { None }).collect();
+    (out, framer.report())
+}
+
 /// Called once per packet the source delivers (progress display).
 pub type Progress<'a> = &'a (dyn Fn() + Sync);
 

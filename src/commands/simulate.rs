@@ -1,80 +1,288 @@
-use super::{CommandError, progress_bar};
-use crate::cli::SimulateArgs;
+use super::{CommandError, contact_sheet, progress_bar};
+use crate::cli::{DataFormat, Noise, Preset, SimulateArgs};
+use crate::codec::Event;
+use crate::config::Config;
+use crate::dataset::{self, Entry, GRID, Split};
 use crate::msgs::{Header, Point, VoxelGrid, ns_to_time};
 use crate::publish::McapWriter;
 use crate::publish::mcap::EventPacketRecorder;
-use crate::sim::render::Mesh;
-use crate::sim::{Rng, SimConfig, simulate as run_sim};
+use crate::sim::mesh::Mesh;
+use crate::sim::render::{Camera, Renderer};
+use crate::sim::{Category, EventConfig, Orbit, Rng, SimConfig, simulate as run_sim};
 use anyhow::Context;
 use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// Ground-truth grid size, as SynthEVox3D.
-const GRID: usize = 32;
+/// One object to simulate.
+#[derive(Debug, Clone)]
+struct Job {
+    category: Category,
+    model_id: String,
+    split: Split,
+    seed: u64,
+}
 
-/// One recording: EVT3 EventPackets (1 ms) on /event_camera/events, the ground truth on
-/// /evox/ground_truth at the end of every revolution, the object and camera as metadata.
-pub fn simulate(a: SimulateArgs) -> Result<(), CommandError> {
-    if a.size == 0 || a.size > 2048 || a.revolutions == 0 {
-        return Err(CommandError::Usage("--size must be in 1..=2048 and --revolutions > 0".into()));
+impl Job {
+    fn new(category: Category, index: usize, per_category: usize, seed: u64) -> Self {
+        let k = (Category::ALL.iter().position(|&c| c == category).expect("listed") * 1_000_000 + index) as u64;
+        Self { category, model_id: format!("evox{seed}_{index:04}"), split: Split::of_index(index, per_category), seed: Rng::derive(seed, k).next_u64() }
     }
-    let cfg = SimConfig { width: a.size, height: a.size, revolutions: a.revolutions, seed: a.seed, ..Default::default() };
-    let mesh = Mesh::chair(&mut Rng::new(a.seed ^ 0xC4A1));
-    let mut w = McapWriter::create(&a.out).context("creating output")?;
-    let mut rec = EventPacketRecorder::new(&mut w, "/event_camera/events", cfg.width, cfg.height, 1_000_000, "event_camera").context("adding channel")?;
-    let gt = w.channel::<VoxelGrid>("/evox/ground_truth").context("adding channel")?;
-    let mut meta = BTreeMap::new();
-    for (k, v) in [
-        ("category", "chair".to_string()),
-        ("synset", "03001627".to_string()),
-        ("seed", a.seed.to_string()),
-        ("width", cfg.width.to_string()),
-        ("height", cfg.height.to_string()),
-        ("revolution_s", cfg.revolution_s.to_string()),
-        ("elevation_deg", cfg.elevation_deg.to_string()),
-        ("distance", cfg.distance.to_string()),
-        ("fov_deg", cfg.fov_deg.to_string()),
-        ("threshold", cfg.threshold.to_string()),
-        ("threshold_sigma", cfg.threshold_sigma.to_string()),
-        ("render_hz", cfg.render_hz.to_string()),
-    ] {
-        meta.insert(k.to_string(), v);
+}
+
+fn sim_config(a: &SimulateArgs) -> SimConfig {
+    SimConfig {
+        width: a.size,
+        height: a.size,
+        revolutions: a.revolutions,
+        events: match a.noise {
+            Noise::Clean => EventConfig::CLEAN,
+            Noise::Noisy => EventConfig::NOISY,
+        },
+        texture: a.texture,
+        textured_background: a.textured_background,
+        ..Default::default()
     }
-    w.metadata("evox.simulation", meta).context("writing metadata")?;
-    let steps = (cfg.revolution_s * f64::from(cfg.revolutions) * cfg.render_hz).round() as u64;
-    let pb = progress_bar(Some(steps), "render steps");
-    let mut result = Ok(());
+}
+
+fn ground_truth(occupancy: &[u8], seq: u64, start_ns: u64, end_ns: u64) -> VoxelGrid {
+    VoxelGrid {
+        header: Header { stamp: ns_to_time(end_ns), frame_id: "object".into() },
+        scan_seq: seq,
+        scan_start: ns_to_time(start_ns),
+        scan_end: ns_to_time(end_ns),
+        size_x: GRID as u32,
+        size_y: GRID as u32,
+        size_z: GRID as u32,
+        voxel_size: 1.0 / GRID as f32,
+        origin: Point { x: -0.5, y: -0.5, z: -0.5 },
+        threshold: 0.5,
+        occupancy: occupancy.to_vec(),
+        probability: Vec::new(),
+        model: "ground-truth".into(),
+    }
+}
+
+/// Simulates one object; events go to `emit` step by step. Returns mesh, ground truth and pose.
+fn run_job(job: &Job, cfg: &SimConfig, emit: impl FnMut(&[Event])) -> (Mesh, Vec<u8>, Orbit) {
+    let mut rng = Rng::new(job.seed);
+    let mesh = job.category.generate(&mut rng);
+    let occupancy = mesh.voxelize(GRID);
+    let orbit = run_sim(&mesh, cfg, &mut rng, emit);
+    (mesh, occupancy, orbit)
+}
+
+/// Writes one recording: EVT3 EventPackets (1 ms) on /event_camera/events, the ground truth on
+/// /evox/ground_truth at the end of every revolution, object and camera as metadata.
+fn write_mcap(path: &Path, job: &Job, cfg: &SimConfig) -> anyhow::Result<(Vec<u8>, u64)> {
+    let mut w = McapWriter::create(path)?;
+    let mut rec = EventPacketRecorder::new(&mut w, "/event_camera/events", cfg.width, cfg.height, 1_000_000, "event_camera")?;
+    let gt = w.channel::<VoxelGrid>("/evox/ground_truth")?;
     let mut n = 0u64;
-    run_sim(&mesh, &cfg, |events| {
+    let mut result = Ok(());
+    let (_, occupancy, orbit) = run_job(job, cfg, |events| {
         n += events.len() as u64;
         if result.is_ok() {
             result = rec.push(&mut w, events);
         }
-        pb.inc(1);
     });
-    result.context("writing events")?;
-    rec.flush(&mut w).context("writing events")?;
-    let occupancy = mesh.voxelize(GRID);
+    result?;
+    rec.flush(&mut w)?;
     let rev_ns = (cfg.revolution_s * 1e9) as u64;
     for r in 0..u64::from(cfg.revolutions) {
-        let msg = VoxelGrid {
-            header: Header { stamp: ns_to_time((r + 1) * rev_ns), frame_id: "object".into() },
-            scan_seq: r,
-            scan_start: ns_to_time(r * rev_ns),
-            scan_end: ns_to_time((r + 1) * rev_ns),
-            size_x: GRID as u32,
-            size_y: GRID as u32,
-            size_z: GRID as u32,
-            voxel_size: 1.0 / GRID as f32,
-            origin: Point { x: -0.5, y: -0.5, z: -0.5 },
-            threshold: 0.5,
-            occupancy: occupancy.clone(),
-            probability: Vec::new(),
-            model: "ground-truth".into(),
-        };
-        w.write(gt, (r + 1) * rev_ns, &msg).context("writing ground truth")?;
+        w.write(gt, (r + 1) * rev_ns, &ground_truth(&occupancy, r, r * rev_ns, (r + 1) * rev_ns))?;
     }
-    w.finish().context("finishing output")?;
+    let mut meta = BTreeMap::new();
+    for (k, v) in [
+        ("category", job.category.name().to_string()),
+        ("synset", job.category.synset().to_string()),
+        ("model_id", job.model_id.clone()),
+        ("seed", job.seed.to_string()),
+        ("width", cfg.width.to_string()),
+        ("height", cfg.height.to_string()),
+        ("revolution_s", cfg.revolution_s.to_string()),
+        ("azimuth_deg", format!("{:.4}", orbit.azimuth_deg)),
+        ("elevation_deg", format!("{:.4}", orbit.elevation_deg)),
+        ("distance", cfg.distance.to_string()),
+        ("fov_deg", cfg.fov_deg.to_string()),
+        ("render_hz", cfg.render_hz.to_string()),
+        ("threshold", cfg.events.threshold.to_string()),
+        ("threshold_sigma", cfg.events.threshold_sigma.to_string()),
+        ("shot_noise_hz", cfg.events.shot_hz.to_string()),
+        ("leak_hz", cfg.events.leak_hz.to_string()),
+    ] {
+        meta.insert(k.to_string(), v);
+    }
+    w.metadata("evox.simulation", meta)?;
+    w.finish()?;
+    Ok((occupancy, n))
+}
+
+fn write_synthevox(dir: &Path, job: &Job, cfg: &SimConfig) -> anyhow::Result<u64> {
+    let mut events = Vec::new();
+    let (_, occupancy, _) = run_job(job, cfg, |e| events.extend_from_slice(e));
+    dataset::write_events(&dir.join("events.npz"), &events)?;
+    dataset::write_voxels(&dir.join("model_normalized.npz"), &occupancy, GRID)?;
+    Ok(events.len() as u64)
+}
+
+pub fn simulate(a: SimulateArgs) -> Result<(), CommandError> {
+    if a.size == 0 || a.size > 2048 || a.revolutions == 0 {
+        return Err(CommandError::Usage("--size must be in 1..=2048 and --revolutions > 0".into()));
+    }
+    let cfg = sim_config(&a);
+    match a.preset {
+        None if a.per_category.is_none() => single(&a, &cfg),
+        _ => generate(&a, &cfg, a.preset.unwrap_or(Preset::Tiny)),
+    }
+}
+
+fn single(a: &SimulateArgs, cfg: &SimConfig) -> Result<(), CommandError> {
+    let job = Job { category: a.category, model_id: format!("evox{}_0000", a.seed), split: Split::Test, seed: a.seed };
+    let pb = progress_bar(None, "simulating");
+    let (occupancy, n) = write_mcap(&a.out, &job, cfg).with_context(|| format!("writing {}", a.out.display()))?;
     pb.finish_and_clear();
-    eprintln!("{}: {} events, {}x{}, {} revolution(s), ground truth {} occupied voxels", a.out.display(), n, cfg.width, cfg.height, cfg.revolutions, occupancy.iter().filter(|&&v| v == 1).count());
+    eprintln!("{}: {} {}, {n} events, {}x{}, {} revolution(s), {} occupied voxels", a.out.display(), job.category.name(), job.model_id, cfg.width, cfg.height, cfg.revolutions, occupancy.iter().filter(|&&v| v == 1).count());
+    if let Some(dir) = &a.preview {
+        preview(dir, &job, cfg)?;
+    }
     Ok(())
+}
+
+fn generate(a: &SimulateArgs, cfg: &SimConfig, preset: Preset) -> Result<(), CommandError> {
+    let per_category = a.per_category.unwrap_or(match preset {
+        Preset::Tiny => 80,
+    });
+    if per_category == 0 {
+        return Err(CommandError::Usage("--per-category must be > 0".into()));
+    }
+    let all: Vec<Job> = Category::ALL.iter().flat_map(|&c| (0..per_category).map(move |i| Job::new(c, i, per_category, a.seed))).collect();
+    let jobs: Vec<&Job> = all.iter().filter(|j| a.split.is_none_or(|s| s == j.split)).collect();
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let entries: Vec<Entry> = all.iter().map(|j| Entry { synset: j.category.synset().into(), model_id: j.model_id.clone(), split: j.split }).collect();
+    dataset::write_split(&a.out, "tiny", &entries).context("writing the split file")?;
+    let threads = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let pb = progress_bar(Some(jobs.len() as u64), "objects");
+    let next = AtomicUsize::new(0);
+    let events = AtomicUsize::new(0);
+    let started = std::time::Instant::now();
+    let failures: Vec<String> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut failed = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(job) = jobs.get(k) else { break };
+                        let dir = a.out.join(job.category.synset()).join(&job.model_id);
+                        let r = std::fs::create_dir_all(&dir).map_err(anyhow::Error::from).and_then(|()| {
+                            let mut n = 0;
+                            if matches!(a.format, DataFormat::Synthevox | DataFormat::Both) {
+                                n = write_synthevox(&dir, job, cfg)?;
+                            }
+                            if matches!(a.format, DataFormat::Mcap | DataFormat::Both) {
+                                n = write_mcap(&dir.join("scan.mcap"), job, cfg)?.1;
+                            }
+                            Ok(n)
+                        });
+                        match r {
+                            Ok(n) => {
+                                events.fetch_add(n as usize, Ordering::Relaxed);
+                            }
+                            Err(e) => failed.push(format!("{}: {e:#}", dir.display())),
+                        }
+                        pb.inc(1);
+                    }
+                    failed
+                })
+            })
+            .collect();
+        workers.into_iter().flat_map(|w| w.join().expect("worker panicked")).collect()
+    });
+    pb.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    eprintln!(
+        "{}: {} objects ({} categories x {per_category}{}) in {:.1} s on {threads} threads, {} events, {}x{}",
+        a.out.display(),
+        jobs.len() - failures.len(),
+        Category::ALL.len(),
+        a.split.map_or(String::new(), |s| format!(", split {}", s.as_str())),
+        secs,
+        events.load(Ordering::Relaxed),
+        cfg.width,
+        cfg.height
+    );
+    if let Some(dir) = &a.preview
+        && let Some(job) = jobs.first()
+    {
+        preview(dir, job, cfg)?;
+    }
+    if failures.is_empty() {
+        Ok(())
+    } else {
+        for f in &failures {
+            eprintln!("failed: {f}");
+        }
+        Err(anyhow::anyhow!("{} of {} objects failed", failures.len(), jobs.len()).into())
+    }
+}
+
+/// PNGs of a sample: the rendered first view, the Sobel Pos frames of its scan (through the node's
+/// own frame code), and the ground-truth voxels.
+fn preview(dir: &Path, job: &Job, cfg: &SimConfig) -> Result<(), CommandError> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let stem = format!("{}_{}", job.category.name(), job.model_id);
+    let mut events = Vec::new();
+    let (mesh, occupancy, orbit) = run_job(job, cfg, |e| events.extend_from_slice(e));
+    let mut r = Renderer::new(cfg.width, cfg.height, cfg.fov_deg);
+    r.texture = cfg.texture;
+    r.textured_background = cfg.textured_background;
+    let img = r.render(&mesh, &Camera::orbit(orbit.azimuth_deg.to_radians(), orbit.elevation_deg.to_radians(), cfg.distance));
+    let gray = image::GrayImage::from_fn(cfg.width, cfg.height, |x, y| image::Luma([(img[(y * cfg.width + x) as usize] * 255.0) as u8]));
+    let p = dir.join(format!("{stem}_view.png"));
+    gray.save(&p).with_context(|| format!("writing {}", p.display()))?;
+    let mut node = Config::default();
+    node.frame.size = [0, 0];
+    let (scans, _) = crate::pipeline::scans_offline(&node, dataset::events_to_packets(&events, cfg.width, cfg.height));
+    if let Some(scan) = scans.first() {
+        contact_sheet(scan, &dir.join(format!("{stem}_sobel_pos.png")))?;
+    }
+    let p = dir.join(format!("{stem}_voxels.png"));
+    voxel_image(&occupancy, GRID).save(&p).with_context(|| format!("writing {}", p.display()))?;
+    eprintln!("preview: {}/{stem}_{{view,sobel_pos,voxels}}.png", dir.display());
+    Ok(())
+}
+
+/// An oblique view of a voxel grid: each occupied voxel a small cube face, nearer ones brighter.
+pub fn voxel_image(grid: &[u8], n: usize) -> image::RgbImage {
+    voxel_image_colored(grid, n, |_| [200, 200, 200])
+}
+
+/// Like [`voxel_image`], with a colour per voxel index.
+pub fn voxel_image_colored(grid: &[u8], n: usize, color: impl Fn(usize) -> [u8; 3]) -> image::RgbImage {
+    let s = 8usize;
+    let size = (n * s + n * s / 2 + 8) as u32;
+    let mut img = image::RgbImage::from_pixel(size, size, image::Rgb([30, 30, 30]));
+    // Painter's order: far (large z) first; x right, y up, z towards the viewer and down-left.
+    for z in (0..n).rev() {
+        for y in 0..n {
+            for x in 0..n {
+                let i = (x * n + y) * n + z;
+                if grid[i] == 0 {
+                    continue;
+                }
+                let shade = 0.45 + 0.55 * (1.0 - z as f64 / n as f64);
+                let c = color(i).map(|v| (f64::from(v) * shade) as u8);
+                let (px, py) = (4 + x * s + (n - 1 - z) * s / 2, 4 + (n - 1 - y) * s + z * s / 2);
+                for dy in 0..s {
+                    for dx in 0..s {
+                        let edge = dx == 0 || dy == 0;
+                        let v = if edge { c.map(|v| v / 2) } else { c };
+                        img.put_pixel((px + dx) as u32, (py + dy) as u32, image::Rgb(v));
+                    }
+                }
+            }
+        }
+    }
+    img
 }

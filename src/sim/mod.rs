@@ -1,53 +1,66 @@
-//! The event-camera simulator: a turntable scan of an object rendered with a pinhole camera, turned
-//! into events with the ESIM / v2e model (log intensity, per-pixel contrast thresholds with mismatch,
-//! linear interpolation of crossing times between render steps, refractory period).
+//! The event-camera simulator: turntable scans of objects rendered with a pinhole camera and turned
+//! into events with the ESIM / v2e model.
 //!
-//! This is the core the dataset generator builds on: objects are unions of boxes (procedural
-//! shapes), the ground truth is a 32^3 occupancy grid in VoxelGrid order.
+//! - [`shapes`]: procedural objects of the 13 SynthEVox3D categories;
+//! - [`mesh`]: primitives, normalisation, voxelisation (the ground truth), real mesh files;
+//! - [`render`]: rasteriser and camera;
+//! - [`events`]: the per-pixel event model with noise.
+//!
+//! A scan: the camera orbits the object once in `revolution_s` (0.5 s) from a fixed start azimuth
+//! and elevation, each jittered per sample by up to `jitter_deg`, so time in the scan stays tied to
+//! the viewing angle (the network gets no trajectory).
 
+pub mod events;
+pub mod mesh;
 pub mod render;
+pub mod shapes;
 
 use crate::codec::Event;
-use render::{Camera, Mesh, Renderer};
+pub use events::{EventConfig, EventModel};
+use mesh::Mesh;
+use render::{Camera, Renderer};
+pub use shapes::Category;
 
 /// Simulation settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
     pub width: u32,
     pub height: u32,
-    /// Scan duration: one full revolution, seconds (the paper: 0.5).
+    /// One full revolution, seconds (the paper: 0.5).
     pub revolution_s: f64,
     /// Revolutions to record.
     pub revolutions: u32,
-    /// Render rate, Hz (fine enough that a pixel crosses only a few thresholds per step).
+    /// Render rate, Hz (>= 2 kHz: a pixel crosses only a few thresholds between steps).
     pub render_hz: f64,
-    /// Mean ON / OFF contrast thresholds (log intensity).
-    pub threshold: f64,
-    /// Per-pixel threshold mismatch (standard deviation).
-    pub threshold_sigma: f64,
-    pub refractory_ns: u64,
-    /// Camera elevation, degrees, and distance from the object centre (object fits the unit cube).
+    pub events: EventConfig,
+    /// Start azimuth and elevation, degrees, and the per-sample jitter of both.
+    pub azimuth_deg: f64,
     pub elevation_deg: f64,
+    pub jitter_deg: f64,
+    /// Camera distance from the object centre (the object fits the unit cube) and field of view.
     pub distance: f64,
     pub fov_deg: f64,
-    pub seed: u64,
+    /// Surface checker texture contrast (0 = plain) and a moving textured background.
+    pub texture: f64,
+    pub textured_background: bool,
 }
 
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
-            width: 256,
-            height: 256,
+            width: 512,
+            height: 512,
             revolution_s: 0.5,
-            revolutions: 2,
-            render_hz: 4000.0,
-            threshold: 0.2,
-            threshold_sigma: 0.03,
-            refractory_ns: 100_000,
+            revolutions: 1,
+            render_hz: 2000.0,
+            events: EventConfig::NOISY,
+            azimuth_deg: 0.0,
             elevation_deg: 25.0,
-            distance: 2.4,
+            jitter_deg: 3.0,
+            distance: 2.2,
             fov_deg: 40.0,
-            seed: 1,
+            texture: 0.0,
+            textured_background: false,
         }
     }
 }
@@ -59,6 +72,12 @@ pub struct Rng(u64);
 impl Rng {
     pub fn new(seed: u64) -> Self {
         Self(seed)
+    }
+    /// A generator for sub-stream `k` of `seed` (independent of how many numbers others drew).
+    pub fn derive(seed: u64, k: u64) -> Self {
+        let mut r = Self(seed ^ k.wrapping_mul(0xD1B5_4A32_D192_ED03));
+        r.next_u64();
+        r
     }
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -76,137 +95,105 @@ impl Rng {
     }
     /// Standard normal (Box-Muller).
     pub fn normal(&mut self) -> f64 {
-        let (u, v) = (self.uniform().max(1e-12), self.uniform());
+        let (u, v) = (self.uniform().max(1e-300), self.uniform());
         (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
     }
-}
-
-/// Per-pixel ESIM state: reference log intensity, thresholds, last event time.
-pub struct EventModel {
-    reference: Vec<f64>,
-    last_log: Vec<f64>,
-    on: Vec<f64>,
-    off: Vec<f64>,
-    last_event: Vec<u64>,
-    refractory_ns: u64,
-    width: u32,
-}
-
-/// log(I + EPS): keeps dark pixels finite.
-const EPS: f64 = 1e-3;
-
-impl EventModel {
-    pub fn new(first: &[f32], width: u32, cfg: &SimConfig, rng: &mut Rng) -> Self {
-        let l: Vec<f64> = first.iter().map(|&i| (f64::from(i) + EPS).ln()).collect();
-        let n = l.len();
-        let mut th = || (cfg.threshold + cfg.threshold_sigma * rng.normal()).max(0.01);
-        let on = (0..n).map(|_| th()).collect();
-        let off = (0..n).map(|_| th()).collect();
-        Self { reference: l.clone(), last_log: l, on, off, last_event: vec![0; n], refractory_ns: cfg.refractory_ns, width }
-    }
-
-    /// Emits the events between the previous frame (at `t0`) and `frame` (at `t1`), sorted by time.
-    pub fn step(&mut self, frame: &[f32], t0: u64, t1: u64, out: &mut Vec<Event>) {
-        let start = out.len();
-        let dt = (t1 - t0) as f64;
-        for (i, &v) in frame.iter().enumerate() {
-            let l1 = (f64::from(v) + EPS).ln();
-            let l0 = self.last_log[i];
-            self.last_log[i] = l1;
-            if l1 == l0 {
-                continue;
-            }
-            let (x, y) = ((i as u32 % self.width) as u16, (i as u32 / self.width) as u16);
-            loop {
-                let r = self.reference[i];
-                let (level, p) = if l1 >= r + self.on[i] {
-                    (r + self.on[i], true)
-                } else if l1 <= r - self.off[i] {
-                    (r - self.off[i], false)
-                } else {
-                    break;
-                };
-                self.reference[i] = level;
-                // Linear in log intensity between the two render steps.
-                let frac = ((level - l0) / (l1 - l0)).clamp(0.0, 1.0);
-                let t = t0 + (frac * dt) as u64;
-                if t >= self.last_event[i] + self.refractory_ns || self.last_event[i] == 0 {
-                    self.last_event[i] = t.max(1);
-                    out.push(Event { t, x, y, p });
-                }
-            }
+    /// Poisson with mean `mean` (Knuth below 30, normal approximation above).
+    pub fn poisson(&mut self, mean: f64) -> u64 {
+        if mean <= 0.0 {
+            return 0;
         }
-        out[start..].sort_unstable_by_key(|e| (e.t, e.y, e.x));
+        if mean > 30.0 {
+            return (mean + mean.sqrt() * self.normal()).round().max(0.0) as u64;
+        }
+        let (limit, mut k, mut p) = ((-mean).exp(), 0u64, 1.0);
+        loop {
+            p *= self.uniform();
+            if p <= limit {
+                return k;
+            }
+            k += 1;
+        }
     }
 }
 
-/// Simulates a turntable scan of `mesh`, calling `emit` with each render step's events in time order.
-pub fn simulate(mesh: &Mesh, cfg: &SimConfig, mut emit: impl FnMut(&[Event])) {
-    let mut rng = Rng::new(cfg.seed);
-    let renderer = Renderer::new(cfg.width, cfg.height, cfg.fov_deg);
-    let camera_at = |t_s: f64| Camera::orbit(std::f64::consts::TAU * t_s / cfg.revolution_s, cfg.elevation_deg.to_radians(), cfg.distance);
-    let steps = (cfg.revolution_s * f64::from(cfg.revolutions) * cfg.render_hz).round() as u64;
+/// The camera pose actually used for one sample (stored as metadata with the recording).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Orbit {
+    pub azimuth_deg: f64,
+    pub elevation_deg: f64,
+}
+
+impl SimConfig {
+    /// The jittered start pose for a sample drawn from `rng`.
+    pub fn orbit(&self, rng: &mut Rng) -> Orbit {
+        Orbit {
+            azimuth_deg: self.azimuth_deg + self.jitter_deg * (2.0 * rng.uniform() - 1.0),
+            elevation_deg: self.elevation_deg + self.jitter_deg * (2.0 * rng.uniform() - 1.0),
+        }
+    }
+
+    pub fn steps(&self) -> u64 {
+        (self.revolution_s * f64::from(self.revolutions) * self.render_hz).round() as u64
+    }
+}
+
+/// Simulates a turntable scan of `mesh`, calling `emit` with each render step's events (time-sorted,
+/// times continuing across steps). Returns the pose used.
+pub fn simulate(mesh: &Mesh, cfg: &SimConfig, rng: &mut Rng, mut emit: impl FnMut(&[Event])) -> Orbit {
+    let orbit = cfg.orbit(rng);
+    let mut renderer = Renderer::new(cfg.width, cfg.height, cfg.fov_deg);
+    renderer.texture = cfg.texture;
+    renderer.textured_background = cfg.textured_background;
+    let camera_at = |t_s: f64| {
+        let az = orbit.azimuth_deg.to_radians() + std::f64::consts::TAU * t_s / cfg.revolution_s;
+        Camera::orbit(az, orbit.elevation_deg.to_radians(), cfg.distance)
+    };
     let step_ns = (1e9 / cfg.render_hz) as u64;
-    let mut image = renderer.render(mesh, &camera_at(0.0));
-    let mut model = EventModel::new(&image, cfg.width, cfg, &mut rng);
+    let mut image = vec![0.0f32; (cfg.width * cfg.height) as usize];
+    renderer.render_into(mesh, &camera_at(0.0), &mut image, events::log_intensity);
+    let mut model = EventModel::new(&image, cfg.width, cfg.events, Rng::new(rng.next_u64()));
     let mut events = Vec::new();
-    for k in 1..=steps {
+    for k in 1..=cfg.steps() {
         let t1 = k * step_ns;
-        renderer.render_into(mesh, &camera_at(t1 as f64 * 1e-9), &mut image);
+        renderer.render_into(mesh, &camera_at(t1 as f64 * 1e-9), &mut image, events::log_intensity);
         events.clear();
         model.step(&image, t1 - step_ns, t1, &mut events);
         emit(&events);
     }
+    orbit
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[test]
-    fn brightening_pixel_fires_expected_events_at_expected_times() {
-        // One pixel going from I = 0.1 to 0.1 * e^1 linearly in log over 1 ms: with threshold 0.2
-        // (no mismatch) it crosses 5 ON levels at 0.2, 0.4, ... 1.0 of the way.
-        let cfg = SimConfig { threshold_sigma: 0.0, refractory_ns: 0, ..Default::default() };
-        let mut m = EventModel::new(&[0.1 - EPS as f32], 1, &cfg, &mut Rng::new(1));
-        let mut out = Vec::new();
-        let i1 = (0.1f64 * 1f64.exp() - EPS) as f32;
-        m.step(&[i1], 0, 1_000_000, &mut out);
-        assert_eq!(out.len(), 5, "{out:?}");
-        for (k, e) in out.iter().enumerate() {
-            assert!(e.p);
-            let want = (k as f64 + 1.0) * 0.2 * 1e6;
-            assert!((e.t as f64 - want).abs() < 2e4, "event {k} at {} want {want}", e.t);
-        }
-        let mut out = Vec::new();
-        m.step(&[0.1 - EPS as f32], 1_000_000, 2_000_000, &mut out);
-        assert_eq!(out.iter().filter(|e| !e.p).count(), 5);
+    fn small() -> SimConfig {
+        SimConfig { width: 64, height: 64, render_hz: 1000.0, ..Default::default() }
     }
 
     #[test]
-    fn static_scene_fires_nothing_and_rotation_fires_edges() {
-        let mesh = Mesh::chair(&mut Rng::new(3));
-        let cfg = SimConfig { width: 64, height: 64, revolutions: 1, render_hz: 1000.0, ..Default::default() };
-        let mut n = 0usize;
-        simulate(&mesh, &cfg, |e| n += e.len());
-        assert!(n > 1000, "{n} events");
-        let r = Renderer::new(64, 64, 40.0);
-        let img = r.render(&mesh, &Camera::orbit(0.0, 0.4, 2.4));
-        let mut m = EventModel::new(&img, 64, &cfg, &mut Rng::new(1));
-        let mut out = Vec::new();
-        m.step(&img, 0, 1_000_000, &mut out);
-        assert!(out.is_empty());
-    }
-
-    #[test]
-    fn same_seed_same_events() {
-        let run = || {
-            let mesh = Mesh::chair(&mut Rng::new(9));
-            let cfg = SimConfig { width: 48, height: 48, revolutions: 1, render_hz: 500.0, ..Default::default() };
+    fn rotation_fires_events_on_the_object_and_same_seed_same_events() {
+        let run = |seed| {
+            let mesh = Category::Chair.generate(&mut Rng::new(3));
             let mut all = Vec::new();
-            simulate(&mesh, &cfg, |e| all.extend_from_slice(e));
+            simulate(&mesh, &SimConfig { events: EventConfig::CLEAN, ..small() }, &mut Rng::new(seed), |e| all.extend_from_slice(e));
             all
         };
-        assert_eq!(run(), run());
+        let a = run(9);
+        assert!(a.len() > 1000, "{} events", a.len());
+        assert!(a.windows(2).all(|w| w[0].t <= w[1].t));
+        assert_eq!(a, run(9));
+        assert_ne!(a, run(10));
+    }
+
+    #[test]
+    fn poisson_mean() {
+        let mut r = Rng::new(5);
+        for mean in [0.5, 7.0, 400.0] {
+            let n = 4000;
+            let avg = (0..n).map(|_| r.poisson(mean) as f64).sum::<f64>() / n as f64;
+            assert!((avg - mean).abs() / mean < 0.05, "{mean}: {avg}");
+        }
     }
 }

@@ -1,0 +1,290 @@
+//! Datasets: the SynthEVox3D layout (written by `evox simulate`, or the real SynthEVox3D-Tiny) and
+//! MCAP recordings with ground truth. Samples become scans through the node's own framing code
+//! ([`crate::pipeline::frames_offline`]), so training and serving share one implementation of
+//! windows, modes and Sobel.
+//!
+//! Layout:
+//! ```text
+//! <root>/<synset>/<model_id>/events.npz            arr_0: float64 (N, 4) = t [s], x, y, polarity +1/-1, sorted by t
+//! <root>/<synset>/<model_id>/model_normalized.npz  arr_0: bool (32, 32, 32), index [x][y][z]
+//! <root>/data_split/<name>_data_split.csv          rows: synset,model_id,train|val|test
+//! ```
+
+use crate::codec::Event;
+use crate::sim::Category;
+use std::io::{Read, Seek, Write};
+use std::path::{Path, PathBuf};
+
+/// Ground-truth grid edge, as SynthEVox3D.
+pub const GRID: usize = 32;
+
+/// Which part of the data a sample belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    Train,
+    Val,
+    Test,
+}
+
+impl Split {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Train => "train",
+            Self::Val => "val",
+            Self::Test => "test",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Self> {
+        match s.trim() {
+            "train" => Some(Self::Train),
+            "val" | "valid" | "validation" => Some(Self::Val),
+            "test" => Some(Self::Test),
+            _ => None,
+        }
+    }
+    /// The split of sample `i` of `n` in a category: 80 / 10 / 10.
+    pub fn of_index(i: usize, n: usize) -> Self {
+        let (train, val) = ((n * 8).div_ceil(10), n.div_ceil(10));
+        if i < train {
+            Self::Train
+        } else if i < train + val {
+            Self::Val
+        } else {
+            Self::Test
+        }
+    }
+}
+
+/// One row of the split file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Entry {
+    pub synset: String,
+    pub model_id: String,
+    pub split: Split,
+}
+
+impl Entry {
+    pub fn category(&self) -> Option<Category> {
+        Category::from_synset(&self.synset)
+    }
+}
+
+/// Why a dataset file could not be used. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DatasetError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Format { path: PathBuf, message: String },
+}
+
+type Result<T> = std::result::Result<T, DatasetError>;
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
+    move |source| DatasetError::Io { path: path.into(), source }
+}
+fn format(path: &Path, message: impl Into<String>) -> DatasetError {
+    DatasetError::Format { path: path.into(), message: message.into() }
+}
+
+/// Writes `arr_0` into a zip (.npz) deterministically: fixed timestamps, deflate.
+fn write_npz<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(path: &Path, arr: &ndarray::Array<A, D>) -> Result<()> {
+    let file = std::fs::File::create(path).map_err(io(path))?;
+    let mut npz = ndarray_npy::NpzWriter::new_compressed(std::io::BufWriter::new(file));
+    npz.add_array("arr_0", arr).map_err(|e| format(path, e.to_string()))?;
+    let mut w = npz.finish().map_err(|e| format(path, e.to_string()))?;
+    w.flush().map_err(io(path))
+}
+
+fn read_npz<A: ndarray_npy::ReadableElement, D: ndarray::Dimension, R: Read + Seek>(path: &Path, reader: R) -> Result<ndarray::Array<A, D>> {
+    let mut npz = ndarray_npy::NpzReader::new(reader).map_err(|e| format(path, e.to_string()))?;
+    let names = npz.names().map_err(|e| format(path, e.to_string()))?;
+    let name = names.iter().find(|n| n.trim_end_matches(".npy") == "arr_0").cloned().ok_or_else(|| format(path, format!("no arr_0 (has {names:?})")))?;
+    npz.by_name(&name).map_err(|e| format(path, format!("arr_0: {e}")))
+}
+
+/// events.npz: float64 (N, 4) = t [s], x, y, polarity +1/-1.
+pub fn write_events(path: &Path, events: &[Event]) -> Result<()> {
+    let mut a = ndarray::Array2::<f64>::zeros((events.len(), 4));
+    for (mut row, e) in a.rows_mut().into_iter().zip(events) {
+        row[0] = e.t as f64 * 1e-9;
+        row[1] = f64::from(e.x);
+        row[2] = f64::from(e.y);
+        row[3] = if e.p { 1.0 } else { -1.0 };
+    }
+    write_npz(path, &a)
+}
+
+/// Reads events.npz. SynthEVox3D-Tiny releases store time in seconds or in microseconds: a 0.5 s
+/// scan whose time column spans more than 1000 units is taken to be in microseconds.
+pub fn read_events(path: &Path) -> Result<Vec<Event>> {
+    let f = std::fs::File::open(path).map_err(io(path))?;
+    let a: ndarray::Array2<f64> = read_npz(path, std::io::BufReader::new(f))?;
+    if a.ncols() != 4 {
+        return Err(format(path, format!("events array has shape {:?}, expected (N, 4)", a.shape())));
+    }
+    let (t0, t1) = a.column(0).iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &t| (lo.min(t), hi.max(t)));
+    let scale = if t1 - t0 > 1000.0 { 1e3 } else { 1e9 };
+    let mut out = Vec::with_capacity(a.nrows());
+    for (i, r) in a.rows().into_iter().enumerate() {
+        let (t, x, y, p) = (r[0], r[1], r[2], r[3]);
+        if !(t.is_finite() && t >= 0.0 && (0.0..65536.0).contains(&x) && (0.0..65536.0).contains(&y)) {
+            return Err(format(path, format!("row {i}: bad event ({t}, {x}, {y}, {p})")));
+        }
+        out.push(Event { t: (t * scale).round() as u64, x: x as u16, y: y as u16, p: p > 0.0 });
+    }
+    Ok(out)
+}
+
+/// model_normalized.npz: bool (n, n, n) in [x][y][z] order.
+pub fn write_voxels(path: &Path, grid: &[u8], n: usize) -> Result<()> {
+    let a = ndarray::Array3::from_shape_vec((n, n, n), grid.iter().map(|&v| v != 0).collect()).map_err(|e| format(path, e.to_string()))?;
+    write_npz(path, &a)
+}
+
+/// Reads model_normalized.npz (bool, or any number type: non-zero = occupied) as 0/1 bytes.
+pub fn read_voxels(path: &Path) -> Result<Vec<u8>> {
+    let open = || std::fs::File::open(path).map(std::io::BufReader::new).map_err(io(path));
+    let grid: Vec<u8> = match read_npz::<bool, ndarray::Ix3, _>(path, open()?) {
+        Ok(a) => a.iter().map(|&b| u8::from(b)).collect(),
+        Err(_) => {
+            let a: ndarray::Array3<f32> = read_npz(path, open()?)?;
+            a.iter().map(|&v| u8::from(v != 0.0)).collect()
+        }
+    };
+    if grid.len() != GRID * GRID * GRID {
+        return Err(format(path, format!("voxel grid has {} cells, expected {GRID}^3", grid.len())));
+    }
+    Ok(grid)
+}
+
+/// A dataset in the SynthEVox3D layout.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    pub root: PathBuf,
+    pub entries: Vec<Entry>,
+}
+
+impl Dataset {
+    /// Reads every `data_split/*_data_split.csv` under `root` (header optional).
+    pub fn open(root: &Path) -> Result<Self> {
+        let dir = root.join("data_split");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .map_err(io(&dir))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.to_string_lossy().ends_with("_data_split.csv"))
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(format(&dir, "no *_data_split.csv file"));
+        }
+        let mut entries = Vec::new();
+        for f in files {
+            let text = std::fs::read_to_string(&f).map_err(io(&f))?;
+            for (n, line) in text.lines().enumerate() {
+                let cols: Vec<&str> = line.split(',').map(str::trim).collect();
+                if line.trim().is_empty() || (n == 0 && cols.first() == Some(&"synset")) {
+                    continue;
+                }
+                let [synset, model_id, split] = cols[..] else {
+                    return Err(format(&f, format!("line {}: expected synset,model_id,split", n + 1)));
+                };
+                let split = Split::parse(split).ok_or_else(|| format(&f, format!("line {}: unknown split {split:?}", n + 1)))?;
+                entries.push(Entry { synset: synset.into(), model_id: model_id.into(), split });
+            }
+        }
+        Ok(Self { root: root.into(), entries })
+    }
+
+    pub fn split(&self, split: Split) -> impl Iterator<Item = &Entry> {
+        self.entries.iter().filter(move |e| e.split == split)
+    }
+
+    pub fn sample_dir(&self, e: &Entry) -> PathBuf {
+        self.root.join(&e.synset).join(&e.model_id)
+    }
+
+    pub fn events(&self, e: &Entry) -> Result<Vec<Event>> {
+        read_events(&self.sample_dir(e).join("events.npz"))
+    }
+
+    pub fn voxels(&self, e: &Entry) -> Result<Vec<u8>> {
+        read_voxels(&self.sample_dir(e).join("model_normalized.npz"))
+    }
+}
+
+/// Writes `data_split/<name>_data_split.csv`.
+pub fn write_split(root: &Path, name: &str, entries: &[Entry]) -> Result<()> {
+    let dir = root.join("data_split");
+    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    let path = dir.join(format!("{name}_data_split.csv"));
+    let mut text = String::from("synset,model_id,split\n");
+    for e in entries {
+        text.push_str(&format!("{},{},{}\n", e.synset, e.model_id, e.split.as_str()));
+    }
+    std::fs::write(&path, text).map_err(io(&path))
+}
+
+/// Events as `mono` packets (at most `per_packet` events, within 4.29 s of their time base), the
+/// form every decoder path of the node accepts.
+pub fn events_to_packets(events: &[Event], width: u32, height: u32) -> Vec<crate::source::SourcePacket> {
+    const PER_PACKET: usize = 1 << 16;
+    let mut out: Vec<crate::source::SourcePacket> = Vec::new();
+    let mut i = 0;
+    while i < events.len() {
+        let base = events[i].t;
+        let mut j = i;
+        while j < events.len() && j - i < PER_PACKET && events[j].t >= base && events[j].t - base <= u64::from(u32::MAX) {
+            j += 1;
+        }
+        let j = j.max(i + 1);
+        let mut payload = Vec::with_capacity(8 * (j - i));
+        crate::codec::mono::encode(&events[i..j], base, &mut payload);
+        out.push(crate::source::SourcePacket {
+            stream: "dataset".into(),
+            encoding: "mono".into(),
+            width,
+            height,
+            seq: out.len() as u64 + 1,
+            time_base_ns: base,
+            log_time_ns: base,
+            big_endian: false,
+            payload,
+        });
+        i = j;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_of_index_is_80_10_10() {
+        let count = |s| (0..80).filter(|&i| Split::of_index(i, 80) == s).count();
+        assert_eq!((count(Split::Train), count(Split::Val), count(Split::Test)), (64, 8, 8));
+    }
+
+    #[test]
+    fn npz_round_trip_and_units() {
+        let dir = tempfile::tempdir().unwrap();
+        let evs = vec![Event { t: 1_000, x: 3, y: 4, p: true }, Event { t: 499_999_000, x: 511, y: 0, p: false }];
+        let p = dir.path().join("events.npz");
+        write_events(&p, &evs).unwrap();
+        assert_eq!(read_events(&p).unwrap(), evs);
+        // Microsecond files (t up to 5e5 "units") are recognised.
+        let us = ndarray::arr2(&[[1.0, 3.0, 4.0, 1.0], [499_999.0, 511.0, 0.0, -1.0]]);
+        write_npz(&p, &us).unwrap();
+        assert_eq!(read_events(&p).unwrap(), evs);
+        let g: Vec<u8> = (0..GRID * GRID * GRID).map(|i| u8::from(i % 7 == 0)).collect();
+        let v = dir.path().join("model_normalized.npz");
+        write_voxels(&v, &g, GRID).unwrap();
+        assert_eq!(read_voxels(&v).unwrap(), g);
+        let bad = ndarray::arr2(&[[1.0, 2.0, 3.0]]);
+        write_npz(&p, &bad).unwrap();
+        assert!(read_events(&p).unwrap_err().to_string().contains("events.npz"));
+    }
+}

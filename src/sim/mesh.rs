@@ -1,0 +1,390 @@
+//! Triangle meshes: primitives, ShapeNet-style normalisation, voxelisation, and loading real meshes
+//! (OBJ, OFF, PLY, STL).
+//!
+//! Voxelisation rule (the ground truth): the grid covers the unit cube [-0.5, 0.5]^3 with n^3 voxels;
+//! a voxel is occupied when its centre is inside the solid. "Inside" is decided by ray parity along
+//! +z for each (x, y) column of voxel centres, so a closed (watertight) mesh voxelises exactly,
+//! holes included. A union of parts is voxelised part by part and OR-ed (parity would cancel
+//! overlaps). Voxel (x, y, z) is at index (x * n + y) * n + z, the order of evox_msgs/msg/VoxelGrid.
+
+use std::path::{Path, PathBuf};
+
+pub type V3 = [f64; 3];
+
+pub(crate) fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+pub(crate) fn dot(a: V3, b: V3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+pub(crate) fn cross(a: V3, b: V3) -> V3 {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+pub(crate) fn norm(a: V3) -> V3 {
+    let l = dot(a, a).sqrt().max(1e-12);
+    [a[0] / l, a[1] / l, a[2] / l]
+}
+
+/// A closed triangle mesh (outward, counter-clockwise winding) with one albedo.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Part {
+    pub triangles: Vec<[V3; 3]>,
+    pub albedo: f64,
+}
+
+/// An object: a union of closed parts.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Mesh {
+    pub parts: Vec<Part>,
+}
+
+/// A rotation as a 3x3 matrix (rows).
+pub type Rot = [[f64; 3]; 3];
+
+pub const IDENTITY: Rot = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
+/// Rotation by `a` radians about x, y or z (axis 0, 1, 2).
+pub fn rotation(axis: usize, a: f64) -> Rot {
+    let (s, c) = a.sin_cos();
+    match axis {
+        0 => [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]],
+        1 => [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]],
+        _ => [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]],
+    }
+}
+
+fn apply(r: &Rot, v: V3) -> V3 {
+    [dot(r[0], v), dot(r[1], v), dot(r[2], v)]
+}
+
+impl Mesh {
+    fn push(&mut self, triangles: Vec<[V3; 3]>, albedo: f64) {
+        self.parts.push(Part { triangles, albedo });
+    }
+
+    /// A box with half extents `half`, rotated by `rot`, at `centre`.
+    pub fn cuboid(&mut self, centre: V3, half: V3, rot: Rot, albedo: f64) {
+        let c = |sx: f64, sy: f64, sz: f64| {
+            let p = apply(&rot, [sx * half[0], sy * half[1], sz * half[2]]);
+            [centre[0] + p[0], centre[1] + p[1], centre[2] + p[2]]
+        };
+        let faces = [
+            [c(1., -1., -1.), c(1., 1., -1.), c(1., 1., 1.), c(1., -1., 1.)],
+            [c(-1., -1., 1.), c(-1., 1., 1.), c(-1., 1., -1.), c(-1., -1., -1.)],
+            [c(-1., 1., -1.), c(-1., 1., 1.), c(1., 1., 1.), c(1., 1., -1.)],
+            [c(-1., -1., 1.), c(-1., -1., -1.), c(1., -1., -1.), c(1., -1., 1.)],
+            [c(-1., -1., 1.), c(1., -1., 1.), c(1., 1., 1.), c(-1., 1., 1.)],
+            [c(1., -1., -1.), c(-1., -1., -1.), c(-1., 1., -1.), c(1., 1., -1.)],
+        ];
+        let tris = faces.iter().flat_map(|f| [[f[0], f[1], f[2]], [f[0], f[2], f[3]]]).collect();
+        self.push(tris, albedo);
+    }
+
+    /// A frustum (cylinder when `r0 == r1`) along the local y axis from -h to +h, radius r0 at the
+    /// bottom and r1 at the top, rotated by `rot`, at `centre`.
+    pub fn frustum(&mut self, centre: V3, r0: f64, r1: f64, h: f64, rot: Rot, albedo: f64) {
+        const SEG: usize = 24;
+        let at = |r: f64, y: f64, k: usize| {
+            let a = std::f64::consts::TAU * k as f64 / SEG as f64;
+            let p = apply(&rot, [r * a.cos(), y, -r * a.sin()]);
+            [centre[0] + p[0], centre[1] + p[1], centre[2] + p[2]]
+        };
+        let (bot, top) = (apply(&rot, [0.0, -h, 0.0]), apply(&rot, [0.0, h, 0.0]));
+        let (bot, top) = ([centre[0] + bot[0], centre[1] + bot[1], centre[2] + bot[2]], [centre[0] + top[0], centre[1] + top[1], centre[2] + top[2]]);
+        let mut t = Vec::with_capacity(SEG * 4);
+        for k in 0..SEG {
+            let (a0, a1) = (at(r0, -h, k), at(r0, -h, k + 1));
+            let (b0, b1) = (at(r1, h, k), at(r1, h, k + 1));
+            t.push([a0, a1, b1]);
+            t.push([a0, b1, b0]);
+            t.push([top, b0, b1]);
+            t.push([bot, a1, a0]);
+        }
+        self.push(t, albedo);
+    }
+
+    /// An ellipsoid with semi-axes `r`, rotated by `rot`, at `centre`.
+    pub fn ellipsoid(&mut self, centre: V3, r: V3, rot: Rot, albedo: f64) {
+        // Fine enough that the inscribed polyhedron loses < 1% of the volume.
+        const LAT: usize = 32;
+        const LON: usize = 64;
+        let at = |i: usize, k: usize| {
+            let th = std::f64::consts::PI * i as f64 / LAT as f64;
+            let ph = std::f64::consts::TAU * k as f64 / LON as f64;
+            let p = apply(&rot, [r[0] * th.sin() * ph.cos(), r[1] * th.cos(), -r[2] * th.sin() * ph.sin()]);
+            [centre[0] + p[0], centre[1] + p[1], centre[2] + p[2]]
+        };
+        let mut t = Vec::new();
+        for i in 0..LAT {
+            for k in 0..LON {
+                let (a, b, c, d) = (at(i, k), at(i + 1, k), at(i + 1, k + 1), at(i, k + 1));
+                if i != 0 {
+                    t.push([a, b, d]);
+                }
+                if i != LAT - 1 {
+                    t.push([d, b, c]);
+                }
+            }
+        }
+        self.push(t, albedo);
+    }
+
+    /// Axis-aligned bounds (min, max) of all vertices.
+    pub fn bounds(&self) -> (V3, V3) {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for v in self.parts.iter().flat_map(|p| p.triangles.iter().flatten()) {
+            for a in 0..3 {
+                lo[a] = lo[a].min(v[a]);
+                hi[a] = hi[a].max(v[a]);
+            }
+        }
+        (lo, hi)
+    }
+
+    /// ShapeNet-style normalisation: bounding box centred at the origin, largest extent 1, so the
+    /// object fits the unit cube [-0.5, 0.5]^3.
+    pub fn normalise(&mut self) {
+        let (lo, hi) = self.bounds();
+        let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, (lo[2] + hi[2]) / 2.0];
+        let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max).max(1e-12);
+        for v in self.parts.iter_mut().flat_map(|p| p.triangles.iter_mut().flatten()) {
+            for a in 0..3 {
+                v[a] = (v[a] - centre[a]) / extent;
+            }
+        }
+    }
+
+    /// n^3 occupancy (see the module doc for the rule and the order).
+    pub fn voxelize(&self, n: usize) -> Vec<u8> {
+        let mut grid = vec![0u8; n * n * n];
+        for part in &self.parts {
+            voxelize_part(&part.triangles, n, &mut grid);
+        }
+        grid
+    }
+
+    pub fn triangle_count(&self) -> usize {
+        self.parts.iter().map(|p| p.triangles.len()).sum()
+    }
+}
+
+/// ORs the parity voxelisation of one closed triangle set into `grid`.
+fn voxelize_part(tris: &[[V3; 3]], n: usize, grid: &mut [u8]) {
+    let centre = |i: usize| -0.5 + (i as f64 + 0.5) / n as f64;
+    let index = |c: f64| ((c + 0.5) * n as f64 - 0.5).round() as i64;
+    let mut hits: Vec<Vec<f64>> = vec![Vec::new(); n * n];
+    // The ray origin is nudged off the voxel-centre lattice so it never passes exactly through an
+    // edge or vertex of axis-aligned geometry (which would count a crossing twice or not at all).
+    const NUDGE: [f64; 2] = [1.3e-7, 0.7e-7];
+    for t in tris {
+        let (xs, ys) = ([t[0][0], t[1][0], t[2][0]], [t[0][1], t[1][1], t[2][1]]);
+        let x0 = index(xs.iter().cloned().fold(f64::INFINITY, f64::min)).max(0);
+        let x1 = index(xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max)).min(n as i64 - 1);
+        let y0 = index(ys.iter().cloned().fold(f64::INFINITY, f64::min)).max(0);
+        let y1 = index(ys.iter().cloned().fold(f64::NEG_INFINITY, f64::max)).min(n as i64 - 1);
+        let det = (t[1][0] - t[0][0]) * (t[2][1] - t[0][1]) - (t[2][0] - t[0][0]) * (t[1][1] - t[0][1]);
+        if det.abs() < 1e-15 {
+            continue; // edge-on to the ray: no crossing
+        }
+        for ix in x0..=x1 {
+            for iy in y0..=y1 {
+                let (px, py) = (centre(ix as usize) + NUDGE[0], centre(iy as usize) + NUDGE[1]);
+                let l1 = ((px - t[0][0]) * (t[2][1] - t[0][1]) - (t[2][0] - t[0][0]) * (py - t[0][1])) / det;
+                let l2 = ((t[1][0] - t[0][0]) * (py - t[0][1]) - (px - t[0][0]) * (t[1][1] - t[0][1])) / det;
+                let l0 = 1.0 - l1 - l2;
+                if l0 < 0.0 || l1 < 0.0 || l2 < 0.0 {
+                    continue;
+                }
+                hits[ix as usize * n + iy as usize].push(l0 * t[0][2] + l1 * t[1][2] + l2 * t[2][2]);
+            }
+        }
+    }
+    for (col, zs) in hits.iter_mut().enumerate() {
+        if zs.len() < 2 {
+            continue;
+        }
+        zs.sort_by(f64::total_cmp);
+        for pair in zs.chunks_exact(2) {
+            for iz in 0..n {
+                let z = centre(iz);
+                if z > pair[0] && z < pair[1] {
+                    grid[col * n + iz] = 1;
+                }
+            }
+        }
+    }
+}
+
+/// Why a mesh file could not be used.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MeshError {
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: unknown mesh format (use .obj, .off, .ply or .stl)")]
+    Format { path: PathBuf },
+    #[error("{path}: the mesh has no triangles")]
+    Empty { path: PathBuf },
+}
+
+/// Loads a mesh file (OBJ, OFF, PLY, STL) as one part, normalised like ShapeNet's model_normalized.
+pub fn load(path: &Path) -> Result<Mesh, MeshError> {
+    let parse = |message: String| MeshError::Parse { path: path.into(), message };
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
+    let tris: Vec<[V3; 3]> = match ext.as_str() {
+        "obj" => {
+            let (models, _) = tobj::load_obj(path, &tobj::LoadOptions { triangulate: true, single_index: true, ..Default::default() }).map_err(|e| parse(e.to_string()))?;
+            let mut t = Vec::new();
+            for m in models {
+                let p = &m.mesh.positions;
+                let v = |i: u32| [f64::from(p[3 * i as usize]), f64::from(p[3 * i as usize + 1]), f64::from(p[3 * i as usize + 2])];
+                for f in m.mesh.indices.chunks_exact(3) {
+                    t.push([v(f[0]), v(f[1]), v(f[2])]);
+                }
+            }
+            t
+        }
+        "stl" => {
+            let mut f = std::fs::File::open(path).map_err(|source| MeshError::Io { path: path.into(), source })?;
+            let m = stl_io::read_stl(&mut f).map_err(|e| parse(e.to_string()))?;
+            let v = |i: usize| {
+                let p = m.vertices[i];
+                [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]
+            };
+            m.faces.iter().map(|f| [v(f.vertices[0]), v(f.vertices[1]), v(f.vertices[2])]).collect()
+        }
+        "ply" => load_ply(path).map_err(parse)?,
+        "off" => {
+            let text = std::fs::read_to_string(path).map_err(|source| MeshError::Io { path: path.into(), source })?;
+            parse_off(&text).map_err(parse)?
+        }
+        _ => return Err(MeshError::Format { path: path.into() }),
+    };
+    if tris.is_empty() {
+        return Err(MeshError::Empty { path: path.into() });
+    }
+    let mut mesh = Mesh { parts: vec![Part { triangles: tris, albedo: 0.8 }] };
+    mesh.normalise();
+    Ok(mesh)
+}
+
+fn load_ply(path: &Path) -> Result<Vec<[V3; 3]>, String> {
+    use ply_rs_bw::{parser::Parser, ply::{DefaultElement, Property}};
+    let mut f = std::io::BufReader::new(std::fs::File::open(path).map_err(|e| e.to_string())?);
+    let ply = Parser::<DefaultElement>::new().read_ply(&mut f).map_err(|e| e.to_string())?;
+    let num = |p: Option<&Property>| -> Option<f64> {
+        match p? {
+            Property::Float(v) => Some(f64::from(*v)),
+            Property::Double(v) => Some(*v),
+            Property::Int(v) => Some(f64::from(*v)),
+            Property::UInt(v) => Some(f64::from(*v)),
+            Property::Short(v) => Some(f64::from(*v)),
+            Property::UShort(v) => Some(f64::from(*v)),
+            Property::Char(v) => Some(f64::from(*v)),
+            Property::UChar(v) => Some(f64::from(*v)),
+            _ => None,
+        }
+    };
+    let verts: Vec<V3> = ply
+        .payload
+        .get("vertex")
+        .ok_or("no vertex element")?
+        .iter()
+        .map(|e| Ok([num(e.get("x")).ok_or("vertex without x")?, num(e.get("y")).ok_or("vertex without y")?, num(e.get("z")).ok_or("vertex without z")?]))
+        .collect::<Result<_, &str>>()?;
+    let mut tris = Vec::new();
+    for face in ply.payload.get("face").ok_or("no face element")? {
+        let idx: Vec<usize> = match face.get("vertex_indices").or_else(|| face.get("vertex_index")) {
+            Some(Property::ListInt(v)) => v.iter().map(|&i| i as usize).collect(),
+            Some(Property::ListUInt(v)) => v.iter().map(|&i| i as usize).collect(),
+            Some(Property::ListUChar(v)) => v.iter().map(|&i| usize::from(i)).collect(),
+            Some(Property::ListUShort(v)) => v.iter().map(|&i| usize::from(i)).collect(),
+            Some(Property::ListShort(v)) => v.iter().map(|&i| i as usize).collect(),
+            _ => return Err("face without vertex_indices".into()),
+        };
+        fan(&idx, &verts, &mut tris)?;
+    }
+    Ok(tris)
+}
+
+/// Triangulates a polygon (as a fan) into `out`, checking its indices.
+fn fan(idx: &[usize], verts: &[V3], out: &mut Vec<[V3; 3]>) -> Result<(), String> {
+    if let Some(&bad) = idx.iter().find(|&&i| i >= verts.len()) {
+        return Err(format!("face refers to vertex {bad} of {}", verts.len()));
+    }
+    for k in 1..idx.len().saturating_sub(1) {
+        out.push([verts[idx[0]], verts[idx[k]], verts[idx[k + 1]]]);
+    }
+    Ok(())
+}
+
+/// Object File Format: `OFF`, then `V F E`, V vertex lines, F face lines `n i0 i1 ...`.
+pub fn parse_off(text: &str) -> Result<Vec<[V3; 3]>, String> {
+    let mut tokens = text.lines().map(|l| l.split('#').next().unwrap_or("")).flat_map(str::split_whitespace);
+    let head = tokens.next().ok_or("empty file")?;
+    let mut rest: Vec<&str> = Vec::new();
+    if head != "OFF" {
+        // Some writers glue the counts to the keyword: "OFF8 6 0".
+        let counts = head.strip_prefix("OFF").ok_or("does not start with OFF")?;
+        if !counts.is_empty() {
+            rest.push(counts);
+        }
+    }
+    let mut next = || -> Result<&str, String> { if rest.is_empty() { tokens.next().ok_or_else(|| "unexpected end of file".to_string()) } else { Ok(rest.remove(0)) } };
+    let num = |s: &str| s.parse::<f64>().map_err(|_| format!("bad number {s:?}"));
+    let int = |s: &str| s.parse::<usize>().map_err(|_| format!("bad count {s:?}"));
+    let nv = int(next()?)?;
+    let nf = int(next()?)?;
+    let _ne = next()?;
+    let mut verts = Vec::with_capacity(nv);
+    for _ in 0..nv {
+        verts.push([num(next()?)?, num(next()?)?, num(next()?)?]);
+    }
+    let mut tris = Vec::new();
+    for _ in 0..nf {
+        let k = int(next()?)?;
+        let idx = (0..k).map(|_| next().and_then(|s| int(s))).collect::<Result<Vec<_>, _>>()?;
+        fan(&idx, &verts, &mut tris)?;
+    }
+    Ok(tris)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sphere_volume_within_two_percent() {
+        let mut m = Mesh::default();
+        m.ellipsoid([0.0; 3], [0.45; 3], IDENTITY, 1.0);
+        let g = m.voxelize(32);
+        let vol = g.iter().filter(|&&v| v == 1).count() as f64 / 32f64.powi(3);
+        let want = 4.0 / 3.0 * std::f64::consts::PI * 0.45f64.powi(3);
+        assert!((vol - want).abs() / want < 0.02, "{vol} vs {want}");
+    }
+
+    #[test]
+    fn box_voxelises_exactly_and_overlapping_parts_union() {
+        let mut m = Mesh::default();
+        m.cuboid([0.0; 3], [0.25; 3], IDENTITY, 1.0);
+        assert_eq!(m.voxelize(32).iter().filter(|&&v| v == 1).count(), 16 * 16 * 16);
+        m.cuboid([0.125, 0.0, 0.0], [0.25; 3], IDENTITY, 1.0);
+        // Union: x in [-0.25, 0.375] -> 20 voxels wide.
+        assert_eq!(m.voxelize(32).iter().filter(|&&v| v == 1).count(), 20 * 16 * 16);
+    }
+
+    #[test]
+    fn normalise_centres_and_fits_unit_cube() {
+        let mut m = Mesh::default();
+        m.cuboid([3.0, 1.0, 0.0], [2.0, 0.5, 1.0], IDENTITY, 1.0);
+        m.normalise();
+        let (lo, hi) = m.bounds();
+        assert!((hi[0] - lo[0] - 1.0).abs() < 1e-12);
+        for a in 0..3 {
+            assert!((lo[a] + hi[a]).abs() < 1e-12);
+        }
+    }
+}
