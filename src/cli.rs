@@ -67,8 +67,9 @@ pub struct SimulateArgs {
     /// Only this split of the dataset.
     #[arg(long, value_enum)]
     pub split: Option<crate::dataset::Split>,
-    /// Per-sample files of a dataset.
-    #[arg(long, value_enum, default_value = "synthevox")]
+    /// Per-sample files of a dataset. `mcap` (EVT3, ~3 bytes an event) is the default because a
+    /// 512x512 scan has millions of events: as SynthEVox3D's float64 events.npz that is ~30 bytes each.
+    #[arg(long, value_enum, default_value = "mcap")]
     pub format: DataFormat,
     /// Category of a single recording.
     #[arg(long, value_enum, default_value = "chair")]

@@ -4,3 +4,4 @@ mod bad_input;
 mod common;
 mod pipeline;
 mod real_evk4;
+mod sim;

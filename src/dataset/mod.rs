@@ -9,6 +9,9 @@
 //! <root>/<synset>/<model_id>/model_normalized.npz  arr_0: bool (32, 32, 32), index [x][y][z]
 //! <root>/data_split/<name>_data_split.csv          rows: synset,model_id,train|val|test
 //! ```
+//! evox may write `<root>/<synset>/<model_id>/scan.mcap` instead of (or beside) the two .npz files:
+//! EVT3 EventPackets on /event_camera/events and the ground truth on /evox/ground_truth
+//! (evox_msgs/msg/VoxelGrid). Either form is read; the .npz files win when both exist.
 
 use crate::codec::Event;
 use crate::sim::Category;
@@ -206,13 +209,77 @@ impl Dataset {
         self.root.join(&e.synset).join(&e.model_id)
     }
 
-    pub fn events(&self, e: &Entry) -> Result<Vec<Event>> {
-        read_events(&self.sample_dir(e).join("events.npz"))
+    /// The sample's events (and its sensor size: from the MCAP, else SynthEVox3D's 512x512).
+    pub fn events(&self, e: &Entry) -> Result<(Vec<Event>, (u32, u32))> {
+        let dir = self.sample_dir(e);
+        let npz = dir.join("events.npz");
+        if npz.exists() {
+            return Ok((read_events(&npz)?, SYNTHEVOX_SENSOR));
+        }
+        let rec = read_recording(&dir.join("scan.mcap"))?;
+        Ok((rec.events, rec.sensor))
     }
 
     pub fn voxels(&self, e: &Entry) -> Result<Vec<u8>> {
-        read_voxels(&self.sample_dir(e).join("model_normalized.npz"))
+        let dir = self.sample_dir(e);
+        let npz = dir.join("model_normalized.npz");
+        if npz.exists() {
+            return read_voxels(&npz);
+        }
+        let path = dir.join("scan.mcap");
+        read_recording(&path)?.ground_truth.ok_or_else(|| format(&path, "no /evox/ground_truth message"))
     }
+}
+
+/// Sensor size of SynthEVox3D's event files, which do not record it.
+pub const SYNTHEVOX_SENSOR: (u32, u32) = (512, 512);
+
+/// An MCAP recording read whole: decoded events, sensor size, and the first ground-truth grid.
+#[derive(Debug, Clone, Default)]
+pub struct Recording {
+    pub events: Vec<Event>,
+    pub sensor: (u32, u32),
+    pub ground_truth: Option<Vec<u8>>,
+}
+
+/// Reads a recording's events (first event stream, any encoding evox decodes) and ground truth.
+pub fn read_recording(path: &Path) -> Result<Recording> {
+    use crate::codec::{Encoding, EventVec, StreamDecoder};
+    use crate::source::mcap::{EventSchema, message_to_packets};
+    let map = crate::source::mcap::map_file(path).map_err(io(path))?;
+    let stream = mcap::MessageStream::new(&map).map_err(|e| format(path, e.to_string()))?;
+    let mut rec = Recording::default();
+    let mut decoder: Option<(String, StreamDecoder)> = None;
+    let mut sink = EventVec::new();
+    for m in stream {
+        let m = m.map_err(|e| format(path, e.to_string()))?;
+        let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+        if schema == <crate::msgs::VoxelGrid as crate::msgs::RosMessage>::NAME {
+            if rec.ground_truth.is_none() {
+                let g: crate::msgs::VoxelGrid = crate::msgs::from_cdr(&m.data).map_err(|e| format(path, format!("ground truth: {e}")))?;
+                if (g.size_x, g.size_y, g.size_z) != (GRID as u32, GRID as u32, GRID as u32) || g.occupancy.len() != GRID * GRID * GRID {
+                    return Err(format(path, format!("ground truth is {}x{}x{}, expected {GRID}^3", g.size_x, g.size_y, g.size_z)));
+                }
+                rec.ground_truth = Some(g.occupancy);
+            }
+            continue;
+        }
+        let Some(es) = EventSchema::from_name(schema) else { continue };
+        for p in message_to_packets(es, &m.channel.topic, &m.data, m.log_time).map_err(|e| format(path, format!("{}: {e}", m.channel.topic)))? {
+            let enc = Encoding::parse(&p.encoding).map_err(|e| format(path, e.to_string()))?;
+            let (topic, d) = decoder.get_or_insert_with(|| (p.stream.clone(), StreamDecoder::new(enc, p.width, p.height)));
+            if *topic != p.stream {
+                continue; // a second event stream: not this sample's
+            }
+            rec.sensor = (p.width, p.height);
+            d.decode(&p.payload, p.time_base_ns, &mut sink).map_err(|e| format(path, e.to_string()))?;
+        }
+    }
+    if decoder.is_none() {
+        return Err(format(path, "no event messages"));
+    }
+    rec.events = sink.events;
+    Ok(rec)
 }
 
 /// Writes `data_split/<name>_data_split.csv`.

@@ -1,0 +1,179 @@
+//! The simulator and the dataset layout: determinism, loader round trips, real mesh files, the
+//! Python mcap-ros2 reader on simulated recordings.
+
+use crate::common::*;
+use evox::config::Config;
+use evox::dataset::{Dataset, Split, events_to_packets};
+use evox::sim::mesh::{self, IDENTITY, Mesh};
+use std::path::Path;
+
+fn files(root: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() { stack.push(p) } else { out.push(p.strip_prefix(root).unwrap().to_path_buf()) }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn simulate_set(out: &Path) {
+    let o = evox(&[&"simulate", &"--preset", &"tiny", &"--per-category", &"10", &"--split", &"test", &"--size", &"32", &"--format", &"both", &"--seed", &"7", &"--out", &out]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn same_seed_gives_byte_identical_files_and_the_loader_reads_them_back() {
+    let dir = tmp();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    simulate_set(&a);
+    simulate_set(&b);
+    let fa = files(&a);
+    assert_eq!(fa, files(&b));
+    // 13 test samples x (events.npz, model_normalized.npz, scan.mcap) + the split file.
+    assert_eq!(fa.len(), 13 * 3 + 1, "{fa:?}");
+    for f in &fa {
+        assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{} differs", f.display());
+    }
+
+    let ds = Dataset::open(&a).unwrap();
+    assert_eq!(ds.entries.len(), 130);
+    assert_eq!(ds.split(Split::Train).count(), 104);
+    assert_eq!(ds.split(Split::Val).count(), 13);
+    let test: Vec<_> = ds.split(Split::Test).cloned().collect();
+    assert_eq!(test.len(), 13);
+    let cats: std::collections::BTreeSet<_> = test.iter().map(|e| e.category().unwrap()).collect();
+    assert_eq!(cats.len(), 13);
+    let mut cfg = Config::default();
+    cfg.frame.size = [16, 16];
+    for e in &test {
+        let (npz_events, sensor) = ds.events(e).unwrap();
+        let voxels = ds.voxels(e).unwrap();
+        assert_eq!(sensor, (512, 512)); // .npz files do not record the sensor size
+        let rec = evox::dataset::read_recording(&ds.sample_dir(e).join("scan.mcap")).unwrap();
+        assert_eq!(rec.sensor, (32, 32));
+        assert_eq!(rec.ground_truth.as_deref(), Some(voxels.as_slice()));
+        assert!(voxels.iter().filter(|&&v| v == 1).count() > 20);
+        // The same events both ways (EVT3 keeps microseconds and orders a microsecond by row).
+        let key = |ev: &evox::codec::Event| (ev.t / 1000, ev.y, ev.x, ev.p);
+        let (mut x, mut y): (Vec<_>, Vec<_>) = (npz_events.iter().map(key).collect(), rec.events.iter().map(key).collect());
+        x.sort();
+        y.sort();
+        assert_eq!(x, y, "{}", e.model_id);
+        // Through the node's own framing code: one 0.5 s scan.
+        let (scans, report) = evox::pipeline::scans_offline(&cfg, events_to_packets(&rec.events, 32, 32));
+        assert_eq!(scans.len(), 1, "{}", e.model_id);
+        assert_eq!(report.decode.events, rec.events.len() as u64);
+    }
+}
+
+#[test]
+fn simulated_recording_reads_with_python_mcap_ros2_and_previews_are_written() {
+    let dir = tmp();
+    let out = dir.path().join("lamp.mcap");
+    let prev = dir.path().join("preview");
+    let o = evox(&[&"simulate", &"--out", &out, &"--category", &"lamp", &"--size", &"64", &"--preview", &prev]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let json = py("read_mcap.py", &[&out]);
+    assert!(json.contains("\"/event_camera/events\": {\"schema\": \"event_camera_msgs/msg/EventPacket\", \"count\": 500}"), "{json}");
+    assert!(json.contains("\"/evox/ground_truth\": {\"schema\": \"evox_msgs/msg/VoxelGrid\", \"count\": 1}"), "{json}");
+    let pngs: Vec<_> = files(&prev);
+    assert_eq!(pngs.len(), 3, "{pngs:?}");
+    for p in pngs {
+        let img = image::open(prev.join(&p)).unwrap();
+        assert!(img.width() > 32, "{}", p.display());
+    }
+    let info = evox::commands::info(evox::cli::InfoArgs { input: out }).unwrap();
+    assert!(info.metadata.iter().any(|(n, kv)| n == "evox.simulation" && kv["category"] == "lamp" && kv["synset"] == "03636649"));
+}
+
+/// A unit cube as OBJ, OFF, ASCII STL and ASCII PLY text.
+fn cube_files(dir: &Path) -> Vec<std::path::PathBuf> {
+    let v: [[f64; 3]; 8] = [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.], [0., 0., 1.], [1., 0., 1.], [1., 1., 1.], [0., 1., 1.]];
+    // Outward quads.
+    let q: [[usize; 4]; 6] = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [2, 3, 7, 6], [1, 2, 6, 5], [0, 4, 7, 3]];
+    let mut obj = String::new();
+    let mut off = format!("OFF\n8 6 0\n");
+    let mut ply = format!("ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\nelement face 6\nproperty list uchar int vertex_indices\nend_header\n");
+    for p in &v {
+        obj += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+        off += &format!("{} {} {}\n", p[0], p[1], p[2]);
+        ply += &format!("{} {} {}\n", p[0], p[1], p[2]);
+    }
+    let mut stl = String::from("solid cube\n");
+    for f in &q {
+        obj += &format!("f {} {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1, f[3] + 1);
+        off += &format!("4 {} {} {} {}\n", f[0], f[1], f[2], f[3]);
+        ply += &format!("4 {} {} {} {}\n", f[0], f[1], f[2], f[3]);
+        for t in [[f[0], f[1], f[2]], [f[0], f[2], f[3]]] {
+            stl += "facet normal 0 0 0\nouter loop\n";
+            for i in t {
+                stl += &format!("vertex {} {} {}\n", v[i][0], v[i][1], v[i][2]);
+            }
+            stl += "endloop\nendfacet\n";
+        }
+    }
+    stl += "endsolid cube\n";
+    let mut out = Vec::new();
+    for (name, text) in [("cube.obj", obj), ("cube.off", off), ("cube.stl", stl), ("cube.ply", ply)] {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        out.push(p);
+    }
+    out
+}
+
+#[test]
+fn real_mesh_files_load_normalise_and_voxelise_like_primitives() {
+    let dir = tmp();
+    let mut reference = Mesh::default();
+    reference.cuboid([0.0; 3], [0.5; 3], IDENTITY, 1.0);
+    let want = reference.voxelize(32);
+    assert_eq!(want.iter().filter(|&&v| v == 1).count(), 32 * 32 * 32);
+    for f in cube_files(dir.path()) {
+        let m = mesh::load(&f).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(m.voxelize(32), want, "{}", f.display());
+    }
+    let bad = dir.path().join("bad.off");
+    std::fs::write(&bad, "OFF\n3 1 0\n0 0 0\n1 0 0\n").unwrap();
+    assert!(mesh::load(&bad).unwrap_err().to_string().contains("bad.off"));
+    assert!(mesh::load(&dir.path().join("x.fbx")).is_err());
+}
+
+#[test]
+fn torus_voxelises_watertight_with_its_hole_empty() {
+    // A torus (genus 1) as an OFF file: R = 0.3, r = 0.12, in the xz plane.
+    let (big, small, nu, nv) = (0.3f64, 0.12f64, 96usize, 48usize);
+    let mut text = format!("OFF\n{} {} 0\n", nu * nv, nu * nv);
+    for i in 0..nu {
+        for j in 0..nv {
+            let (u, v) = (std::f64::consts::TAU * i as f64 / nu as f64, std::f64::consts::TAU * j as f64 / nv as f64);
+            let rr = big + small * v.cos();
+            text += &format!("{} {} {}\n", rr * u.cos(), small * v.sin(), rr * u.sin());
+        }
+    }
+    for i in 0..nu {
+        for j in 0..nv {
+            let (a, b) = (i * nv + j, ((i + 1) % nu) * nv + j);
+            let (c, d) = (((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv);
+            text += &format!("4 {a} {d} {c} {b}\n");
+        }
+    }
+    let dir = tmp();
+    let p = dir.path().join("torus.off");
+    std::fs::write(&p, text).unwrap();
+    let m = mesh::load(&p).unwrap();
+    let g = m.voxelize(32);
+    // Normalised to extent 1: R = 0.3 / 0.84, r = 0.12 / 0.84.
+    let s = 2.0 * (big + small);
+    let want = 2.0 * std::f64::consts::PI.powi(2) * (big / s) * (small / s).powi(2);
+    let got = g.iter().filter(|&&v| v == 1).count() as f64 / 32f64.powi(3);
+    assert!((got - want).abs() / want < 0.05, "{got} vs {want}");
+    // The hole: the column through the centre is empty.
+    for y in 0..32 {
+        assert_eq!(g[(16 * 32 + y) * 32 + 16], 0);
+    }
+}
