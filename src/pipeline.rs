@@ -4,7 +4,8 @@
 //! source -> [packets] -> framer -> [windows] -> renderer -> [frames] -> scans -> [scans] -> sink
 //! ```
 //! A full channel blocks (`block`, files: nothing lost) or drops its oldest item and counts it
-//! (`drop-oldest`, live sources: the source never waits). The end of the source's input (or a stop
+//! (`drop-oldest`, live sources: the source never waits). The last edge, into the sink, always
+//! blocks: a finished scan is never dropped, so a slow sink shows up as dropped frames upstream. The end of the source's input (or a stop
 //! request) closes the channels one after the other; every stage flushes and the report is returned.
 
 use crate::config::{Config, OverloadPolicy};

@@ -33,8 +33,7 @@ pub trait EventSink {
     /// Up to 32 events in one row at the current time: bit i of `mask` set = event at `x0 + i`.
     /// Bits beyond the sensor width are already cleared; `n` = the number of set bits.
     #[inline]
-    fn vector(&mut self, x0: u16, y: u16, p: bool, mut mask: u32, n: u32) {
-        let _ = n;
+    fn vector(&mut self, x0: u16, y: u16, p: bool, mut mask: u32, _n: u32) {
         while mask != 0 {
             let i = mask.trailing_zeros() as u16;
             self.event(x0 + i, y, p);
