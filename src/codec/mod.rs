@@ -95,19 +95,6 @@ pub struct DecodeStats {
     pub truncated_bytes: u64,
 }
 
-impl DecodeStats {
-    /// Adds another decoder's counts into this one.
-    pub fn merge(&mut self, o: &DecodeStats) {
-        self.events += o.events;
-        self.out_of_range += o.out_of_range;
-        self.before_time_sync += o.before_time_sync;
-        self.time_backwards += o.time_backwards;
-        self.triggers += o.triggers;
-        self.other_words += o.other_words;
-        self.truncated_bytes += o.truncated_bytes;
-    }
-}
-
 /// Why a packet could not be decoded (whole or in part).
 #[derive(Debug, thiserror::Error, Clone, PartialEq, Eq)]
 #[non_exhaustive]

@@ -253,13 +253,8 @@ fn preview(dir: &Path, job: &Job, cfg: &SimConfig) -> Result<(), CommandError> {
     Ok(())
 }
 
-/// An oblique view of a voxel grid: each occupied voxel a small cube face, nearer ones brighter.
-pub fn voxel_image(grid: &[u8], n: usize) -> image::RgbImage {
-    voxel_image_colored(grid, n, |_| [200, 200, 200])
-}
-
-/// Like [`voxel_image`], with a colour per voxel index.
-pub fn voxel_image_colored(grid: &[u8], n: usize, color: impl Fn(usize) -> [u8; 3]) -> image::RgbImage {
+/// An oblique view of a voxel grid: each occupied voxel a small square, nearer ones brighter.
+fn voxel_image(grid: &[u8], n: usize) -> image::RgbImage {
     let s = 8usize;
     let size = (n * s + n * s / 2 + 8) as u32;
     let mut img = image::RgbImage::from_pixel(size, size, image::Rgb([30, 30, 30]));
@@ -272,7 +267,7 @@ pub fn voxel_image_colored(grid: &[u8], n: usize, color: impl Fn(usize) -> [u8; 
                     continue;
                 }
                 let shade = 0.45 + 0.55 * (1.0 - z as f64 / n as f64);
-                let c = color(i).map(|v| (f64::from(v) * shade) as u8);
+                let c = [200u8; 3].map(|v| (f64::from(v) * shade) as u8);
                 let (px, py) = (4 + x * s + (n - 1 - z) * s / 2, 4 + (n - 1 - y) * s + z * s / 2);
                 for dy in 0..s {
                     for dx in 0..s {

@@ -117,10 +117,6 @@ impl FrameRenderer {
         }
     }
 
-    pub fn mode(&self) -> FrameMode {
-        self.mode
-    }
-
     /// Output (width, height) for a sensor of the given size.
     pub fn output_size(&self, sensor_w: usize, sensor_h: usize) -> (usize, usize) {
         self.out_size.unwrap_or((sensor_w, sensor_h))

@@ -154,11 +154,6 @@ impl WindowAccumulator {
         self.height
     }
 
-    /// t0 of the stream, once an event has been seen.
-    pub fn t0(&self) -> Option<u64> {
-        (self.gate != Gate::BeforeFirst).then(|| self.start - self.index * self.window_ns)
-    }
-
     fn close(&mut self) {
         let state = if self.events == 0 {
             WindowState::Empty

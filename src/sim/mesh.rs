@@ -163,10 +163,6 @@ impl Mesh {
         }
         grid
     }
-
-    pub fn triangle_count(&self) -> usize {
-        self.parts.iter().map(|p| p.triangles.len()).sum()
-    }
 }
 
 /// ORs the parity voxelisation of one closed triangle set into `grid`.
