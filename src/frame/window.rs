@@ -47,6 +47,15 @@ fn merge8(b: &mut [u8; 8], m: u64, f: u64) -> u64 {
     m & BYTES & !nonzero
 }
 
+/// [`merge8`] for 4 pixels.
+#[inline(always)]
+fn merge4(b: &mut [u8; 4], m: u32, f: u32) -> u32 {
+    let v = u32::from_le_bytes(*b);
+    *b = ((v & (u32::from(KEEP) * 0x0101_0101 | !m)) | (f & m)).to_le_bytes();
+    let nonzero = (v | v >> 1 | v >> 2 | v >> 3) & 0x0101_0101;
+    m & 0x0101_0101 & !nonzero
+}
+
 /// One closed window of the stream.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EventWindow {
@@ -269,7 +278,7 @@ impl EventSink for WindowAccumulator {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn vector(&mut self, x0: u16, y: u16, p: bool, mask: u32, n: u32) {
         let i = y as usize * self.width as usize + x0 as usize;
         if self.gate != Gate::Open || mask > 0xFFFF || i + 16 > self.state.len() {
@@ -283,20 +292,21 @@ impl EventSink for WindowAccumulator {
         }
         let f = u64::from(WRITE[p as usize]) * BYTES;
         let (lo_m, hi_m) = (EXPAND8[(mask & 0xFF) as usize], EXPAND8[(mask >> 8) as usize]);
-        let row: &mut [u8; 16] = (&mut self.state[i..i + 16]).try_into().expect("16 bytes");
-        let (a, b) = row.split_at_mut(8);
-        let (a, b): (&mut [u8; 8], &mut [u8; 8]) = (a.try_into().expect("8"), b.try_into().expect("8"));
         self.events += u64::from(n);
-        if self.tracking {
-            let lo = merge8(a, lo_m, f);
-            let hi = merge8(b, hi_m, f);
-            if (lo | hi) != 0 {
-                self.track_bytes(i, lo);
-                self.track_bytes(i + 8, hi);
-            }
+        // Touch exactly 12 bytes for an EVT3 vector (8 + 4): the next vector starts 12 pixels on,
+        // and a load that straddles an earlier, wider store would stall on store forwarding.
+        let (a, rest) = self.state[i..i + 16].split_at_mut(8);
+        let a: &mut [u8; 8] = a.try_into().expect("8 bytes");
+        let (lo, hi) = if mask <= 0xFFF {
+            let b: &mut [u8; 4] = (&mut rest[..4]).try_into().expect("4 bytes");
+            (merge8(a, lo_m, f), u64::from(merge4(b, hi_m as u32, f as u32)))
         } else {
-            merge8(a, lo_m, f);
-            merge8(b, hi_m, f);
+            let b: &mut [u8; 8] = rest.try_into().expect("8 bytes");
+            (merge8(a, lo_m, f), merge8(b, hi_m, f))
+        };
+        if self.tracking && (lo | hi) != 0 {
+            self.track_bytes(i, lo);
+            self.track_bytes(i + 8, hi);
         }
     }
 }
