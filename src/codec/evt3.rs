@@ -52,6 +52,18 @@ fn popcount12(m: u32) -> u32 {
 /// Time-high ticks in one wrap of the 24-bit clock.
 const TIME_HIGH_RANGE: u64 = 1 << 12;
 
+/// The extended time-high tick of TIME_HIGH word `w` after tick `prev` (extended over wraps): a
+/// value that falls back by more than half the range is a wrap. Also says whether it stepped back
+/// without wrapping.
+pub(crate) fn extend_time_high(prev: u64, w: u16) -> (u64, bool) {
+    let ext = ((prev >> 12) << 12) | u64::from(w & 0xFFF);
+    match ext < prev {
+        true if prev - ext > TIME_HIGH_RANGE / 2 => (ext + TIME_HIGH_RANGE, false),
+        true => (ext, true),
+        false => (ext, false),
+    }
+}
+
 /// Stateful EVT 3.0 decoder for one stream.
 #[derive(Debug, Clone)]
 pub struct Evt3Decoder {
@@ -154,16 +166,8 @@ impl Evt3Decoder {
                 }
                 TYPE_VECT_8 => self.vector(u32::from(w & 0xFF), 8, sink),
                 TYPE_TIME_HIGH => {
-                    let high = u64::from(w & 0xFFF);
-                    let wraps = self.time_high >> 12;
-                    let mut ext = (wraps << 12) | high;
-                    if ext < self.time_high {
-                        if self.time_high - ext > TIME_HIGH_RANGE / 2 {
-                            ext += TIME_HIGH_RANGE;
-                        } else {
-                            self.stats.time_backwards += 1;
-                        }
-                    }
+                    let (ext, back) = extend_time_high(self.time_high, w);
+                    self.stats.time_backwards += u64::from(back);
                     // Sensors repeat TIME_HIGH as a keep-alive: the same tick keeps the low bits.
                     if ext != self.time_high {
                         self.time_high = ext;

@@ -94,12 +94,7 @@ pub fn split_by_time(words: &[u8], period_us: u64) -> Vec<(u64, std::ops::Range<
         let w = u16::from_le_bytes(*b);
         let (nh, nl) = match w >> 12 {
             0x8 => {
-                let h = u64::from(w & 0xFFF);
-                let wraps = high >> 12;
-                let mut ext = (wraps << 12) | h;
-                if synced && ext < high && high - ext > 2048 {
-                    ext += 4096;
-                }
+                let ext = if synced { super::evt3::extend_time_high(high, w).0 } else { u64::from(w & 0xFFF) };
                 synced = true;
                 if ext == high && period_start.is_some() {
                     continue; // keep-alive repeat: time unchanged
