@@ -104,7 +104,8 @@ pub struct RunArgs {
     /// TOML config (see config/default.toml); flags below override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Input MCAP recordings (default: source.inputs of the config, recordings/default.mcap).
+    /// Input MCAP files of one recording, replayed as one stream, e.g. a split bag (default:
+    /// source.inputs of the config, recordings/default.mcap).
     #[arg(long = "input", num_args = 1..)]
     pub inputs: Vec<PathBuf>,
     /// Output MCAP.

@@ -35,7 +35,7 @@ pub enum OverloadPolicy {
 pub struct SourceConfig {
     /// MCAP recordings to replay, in order.
     pub inputs: Vec<PathBuf>,
-    /// Only this topic; empty = every channel with an event schema.
+    /// Only this topic; empty = the first channel with an event schema.
     pub topic: String,
     /// Replay speed as a multiple of recorded time; 0 = as fast as possible.
     pub rate: f64,
@@ -136,7 +136,7 @@ impl Config {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
         let cfg = Self::from_toml(&text).map_err(|e| match e {
             ConfigError::Parse { message, .. } => ConfigError::Parse { path: path.into(), message },
-            other => other,
+            other => ConfigError::Parse { path: path.into(), message: other.to_string() },
         })?;
         Ok(cfg)
     }
@@ -151,11 +151,12 @@ impl Config {
     /// Checks every value whose type alone does not rule out nonsense.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |key, rule, value: String| Err(ConfigError::Invalid { key, rule, value });
-        if !(self.source.rate >= 0.0 && self.source.rate.is_finite()) {
-            return bad("source.rate", "must be a finite number >= 0 (0 = as fast as possible)", self.source.rate.to_string());
+        let r = self.source.rate;
+        if !(r == 0.0 || (1e-3..=1e3).contains(&r)) {
+            return bad("source.rate", "must be 0 (as fast as possible) or in 0.001..=1000", r.to_string());
         }
-        if self.frame.window_us == 0 {
-            return bad("frame.window_us", "must be > 0", "0".into());
+        if !(1..=10_000_000).contains(&self.frame.window_us) {
+            return bad("frame.window_us", "must be in 1..=10000000 (10 s)", self.frame.window_us.to_string());
         }
         let [w, h] = self.frame.size;
         if (w == 0) != (h == 0) || w > 8192 || h > 8192 {
@@ -197,5 +198,8 @@ mod tests {
         assert!(e.contains("frame.size"), "{e}");
         let e = Config::from_toml("[source]\nrate = -1.0\n").unwrap_err().to_string();
         assert!(e.contains("source.rate"), "{e}");
+        assert!(Config::from_toml("[source]\nrate = 1e-300\n").is_err());
+        let e = Config::from_toml("[frame]\nwindow_us = 2305843009213693952\n").unwrap_err().to_string();
+        assert!(e.contains("frame.window_us"), "{e}");
     }
 }

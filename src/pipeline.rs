@@ -125,6 +125,9 @@ impl fmt::Display for RunReport {
             "  events dropped    {} out of range, {} before time sync, {} late (time went back; {} backward steps)",
             d.out_of_range, d.before_time_sync, r.late_events, d.time_backwards
         )?;
+        if r.time_jumps > 0 {
+            writeln!(f, "  time jumps        {} (forward gaps over 60 s: window grid restarted)", r.time_jumps)?;
+        }
         writeln!(f, "  other words       {} triggers, {} other", d.triggers, d.other_words)?;
         writeln!(f, "  frames            {}", self.frames)?;
         let left = match (self.leftover.frames, self.leftover.padded) {

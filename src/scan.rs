@@ -26,7 +26,8 @@ pub struct Scan {
     pub height: usize,
     pub width: usize,
     pub events: u64,
-    /// Zero frames appended at the end of the stream (0 for a complete scan).
+    /// Zero frames standing in for frames that never came: the end of the stream, or frames an
+    /// overload policy dropped (0 for a complete scan).
     pub padded: usize,
     pub data: Vec<f32>,
 }
@@ -54,55 +55,67 @@ pub struct ScanAssembler {
     partial: PartialScan,
     current: Option<Scan>,
     filled: usize,
-    next_seq: u64,
 }
 
 impl ScanAssembler {
     pub fn new(frames_per_scan: usize, window_ns: u64, partial: PartialScan) -> Self {
         assert!(frames_per_scan > 0);
-        Self { frames_per_scan, window_ns, partial, current: None, filled: 0, next_seq: 0 }
+        Self { frames_per_scan, window_ns, partial, current: None, filled: 0 }
     }
 
-    /// Adds the next frame (frames arrive in window order); returns a scan when one completes.
-    pub fn push(&mut self, f: &EventFrame) -> Option<Scan> {
+    /// Adds the next frame (in window order, possibly with gaps where an overload policy dropped
+    /// some): each frame goes to position `index % N` of scan `index / N`. Pushes each scan that
+    /// completes into `out`; a scan whose later frames never came is pushed, zero-filled, as soon as
+    /// a frame of a later scan arrives.
+    pub fn push(&mut self, f: &EventFrame, out: &mut Vec<Scan>) {
+        let per = self.frames_per_scan as u64;
+        let (seq, pos) = (f.index / per, (f.index % per) as usize);
+        if self.current.as_ref().is_some_and(|s| s.seq != seq) {
+            out.extend(self.take());
+        }
         let n = f.channels * f.height * f.width;
-        let scan = self.current.get_or_insert_with(|| Scan {
-            seq: f.index / self.frames_per_scan as u64,
-            start_ns: f.start_ns,
-            end_ns: f.start_ns + self.window_ns * self.frames_per_scan as u64,
-            frames: self.frames_per_scan,
-            channels: f.channels,
-            height: f.height,
-            width: f.width,
-            events: 0,
-            padded: 0,
-            data: Vec::with_capacity(n * self.frames_per_scan),
+        let window_ns = self.window_ns;
+        let scan = self.current.get_or_insert_with(|| {
+            let start_ns = f.start_ns - pos as u64 * window_ns;
+            Scan {
+                seq,
+                start_ns,
+                end_ns: start_ns + window_ns * per,
+                frames: per as usize,
+                channels: f.channels,
+                height: f.height,
+                width: f.width,
+                events: 0,
+                padded: 0,
+                data: vec![0.0; n * per as usize],
+            }
         });
-        scan.data.extend_from_slice(&f.data);
+        scan.data[pos * n..(pos + 1) * n].copy_from_slice(&f.data);
         scan.events += f.events;
         self.filled += 1;
-        if self.filled == self.frames_per_scan {
-            self.filled = 0;
-            self.next_seq = scan.seq + 1;
-            self.current.take()
-        } else {
-            None
+        if pos + 1 == per as usize {
+            out.extend(self.take());
         }
+    }
+
+    /// Takes the open scan, counting the frames that never came as padding.
+    fn take(&mut self) -> Option<Scan> {
+        let filled = std::mem::take(&mut self.filled);
+        self.current.take().map(|mut s| {
+            s.padded = s.frames - filled;
+            s
+        })
     }
 
     /// End of stream: the padded last scan if configured, and what was left over.
     pub fn finish(&mut self) -> (Option<Scan>, Leftover) {
-        let filled = std::mem::take(&mut self.filled);
-        let Some(mut scan) = self.current.take() else {
+        let filled = self.filled;
+        let Some(scan) = self.take() else {
             return (None, Leftover::default());
         };
         match self.partial {
             PartialScan::Drop => (None, Leftover { frames: filled, padded: false }),
-            PartialScan::Pad => {
-                scan.padded = self.frames_per_scan - filled;
-                scan.data.resize(scan.channels * scan.height * scan.width * self.frames_per_scan, 0.0);
-                (Some(scan), Leftover { frames: filled, padded: true })
-            }
+            PartialScan::Pad => (Some(scan), Leftover { frames: filled, padded: true }),
         }
     }
 }
@@ -134,14 +147,13 @@ impl crate::stage::Stage for ScanStage {
     type Out = ScanOutput;
     fn process(&mut self, f: EventFrame, out: &mut Vec<ScanOutput>) {
         self.frames += 1;
-        let scan = self.assembler.push(&f);
+        let mut done = Vec::new();
+        self.assembler.push(&f, &mut done);
         if self.forward_frames {
             out.push(ScanOutput::Frame(f));
         }
-        if let Some(s) = scan {
-            self.scans += 1;
-            out.push(ScanOutput::Scan(s));
-        }
+        self.scans += done.len() as u64;
+        out.extend(done.into_iter().map(ScanOutput::Scan));
     }
     fn finish(&mut self, out: &mut Vec<ScanOutput>) {
         let (scan, left) = self.assembler.finish();
@@ -172,7 +184,8 @@ mod tests {
     fn scans_are_consecutive_blocks_and_partial_is_dropped_or_padded() {
         for partial in [PartialScan::Drop, PartialScan::Pad] {
             let mut a = ScanAssembler::new(3, 10, partial);
-            let scans: Vec<Scan> = (0..8).filter_map(|i| a.push(&frame(i))).collect();
+            let mut scans = Vec::new();
+            (0..8).for_each(|i| a.push(&frame(i), &mut scans));
             assert_eq!(scans.len(), 2);
             assert_eq!((scans[1].seq, scans[1].start_ns, scans[1].end_ns), (1, 30, 60));
             assert_eq!(scans[1].data, vec![3., 3., 4., 4., 5., 5.]);
@@ -187,5 +200,19 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn dropped_frames_leave_zero_frames_in_place_and_scans_never_mix() {
+        let mut a = ScanAssembler::new(3, 10, PartialScan::Drop);
+        let mut scans = Vec::new();
+        // Frame 3 (first of scan 1) and frames 7, 8 (end of scan 2) were dropped upstream.
+        for i in [0, 1, 2, 4, 5, 6, 9] {
+            a.push(&frame(i), &mut scans);
+        }
+        assert_eq!(scans.iter().map(|s| (s.seq, s.padded, s.start_ns)).collect::<Vec<_>>(), vec![(0, 0, 0), (1, 1, 30), (2, 2, 60)]);
+        assert_eq!(scans[1].data, vec![0., 0., 4., 4., 5., 5.]);
+        assert_eq!(scans[2].data, vec![6., 6., 0., 0., 0., 0.]);
+        assert_eq!(a.finish().1.frames, 1);
     }
 }

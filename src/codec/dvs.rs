@@ -14,7 +14,7 @@ pub fn to_mono(msg: &DvsEventArray) -> Vec<(u64, Vec<u8>)> {
         let t = time_to_ns(&e.ts);
         let fits = out.last().is_some_and(|(base, _)| t >= *base && t - *base <= u64::from(u32::MAX));
         if !fits {
-            out.push((t, Vec::with_capacity(8 * msg.events.len())));
+            out.push((t, Vec::new()));
         }
         let (base, bytes) = out.last_mut().expect("pushed above");
         super::mono::encode(&[Event { t, x: e.x, y: e.y, p: e.polarity }], *base, bytes);

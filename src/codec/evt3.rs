@@ -121,8 +121,14 @@ impl Evt3Decoder {
                     return &words[i + 1..];
                 }
                 TYPE_ADDR_X => self.stats.before_time_sync += 1,
-                TYPE_VECT_12 => self.stats.before_time_sync += u64::from(popcount12(u32::from(w & 0xFFF))),
-                TYPE_VECT_8 => self.stats.before_time_sync += u64::from(popcount12(u32::from(w & 0xFF))),
+                TYPE_VECT_12 => {
+                    self.stats.before_time_sync += u64::from(popcount12(u32::from(w & 0xFFF)));
+                    self.base_x = self.base_x.wrapping_add(12);
+                }
+                TYPE_VECT_8 => {
+                    self.stats.before_time_sync += u64::from(popcount12(u32::from(w & 0xFF)));
+                    self.base_x = self.base_x.wrapping_add(8);
+                }
                 // Row and base still matter: keep them so the first synced vector lands right.
                 TYPE_ADDR_Y => self.y = w & 0x7FF,
                 TYPE_VECT_BASE_X => {

@@ -47,10 +47,12 @@ impl MonoDecoder {
 }
 
 /// Encodes events as "mono" words relative to `time_base_ns` (each event within 4.29 s of it).
+/// y has 15 bits: a larger y saturates to 0x7FFF, which every sensor evox accepts (height < 32768)
+/// then counts as out of range, instead of wrapping onto a valid row.
 pub fn encode(events: &[Event], time_base_ns: u64, out: &mut Vec<u8>) {
     for e in events {
         let dt = (e.t - time_base_ns) & 0xFFFF_FFFF;
-        let w = (u64::from(e.p) << 63) | ((u64::from(e.y) & 0x7FFF) << 48) | (u64::from(e.x) << 32) | dt;
+        let w = (u64::from(e.p) << 63) | (u64::from(e.y.min(0x7FFF)) << 48) | (u64::from(e.x) << 32) | dt;
         out.extend_from_slice(&w.to_le_bytes());
     }
 }

@@ -9,8 +9,8 @@ use std::collections::BTreeMap;
 
 /// RAW (EVT 3.0) -> MCAP of event_camera_msgs/msg/EventPacket, <= `period_us` of sensor time each.
 pub fn convert(a: ConvertArgs) -> Result<(), CommandError> {
-    if a.period_us == 0 {
-        return Err(CommandError::Usage("--period-us must be > 0".into()));
+    if !(1..=10_000_000).contains(&a.period_us) {
+        return Err(CommandError::Usage("--period-us must be in 1..=10000000 (10 s)".into()));
     }
     let raw = RawFile::open(&a.input).context("reading RAW file")?;
     let data = raw.data();

@@ -95,7 +95,7 @@ pub fn contact_sheet(scan: &Scan, path: &Path) -> Result<(), CommandError> {
             for tx in 0..tw {
                 // Max over the tile's block, so thin edges survive the downscale.
                 let val = |c: usize| {
-                    let mut m = if signed { -1.0f32 } else { 0.0 };
+                    let mut m = 0.0f32;
                     for y in ty * step..((ty + 1) * step).min(h) {
                         for x in tx * step..((tx + 1) * step).min(w) {
                             let v = f[c * w * h + y * w + x];

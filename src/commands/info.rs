@@ -30,7 +30,7 @@ pub struct McapInfo {
     pub error: Option<String>,
 }
 
-/// Counts events and remembers the first and last event time.
+/// Counts events and remembers the earliest and latest event time.
 #[derive(Default)]
 struct Span {
     now: u64,
@@ -39,18 +39,24 @@ struct Span {
     n: u64,
 }
 
+impl Span {
+    fn seen(&mut self) {
+        let f = self.first.get_or_insert(self.now);
+        *f = (*f).min(self.now);
+        self.last = self.last.max(self.now);
+    }
+}
+
 impl EventSink for Span {
     fn time(&mut self, t: u64) {
         self.now = t;
     }
     fn event(&mut self, _x: u16, _y: u16, _p: bool) {
-        self.first.get_or_insert(self.now);
-        self.last = self.now;
+        self.seen();
         self.n += 1;
     }
     fn vector(&mut self, _x0: u16, _y: u16, _p: bool, _mask: u32, n: u32) {
-        self.first.get_or_insert(self.now);
-        self.last = self.now;
+        self.seen();
         self.n += u64::from(n);
     }
 }

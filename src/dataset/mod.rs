@@ -1,6 +1,6 @@
 //! Datasets: the SynthEVox3D layout (written by `evox simulate`, or the real SynthEVox3D-Tiny) and
 //! MCAP recordings with ground truth. Samples become scans through the node's own framing code
-//! ([`crate::pipeline::frames_offline`]), so training and serving share one implementation of
+//! ([`crate::pipeline::scans_offline`]), so training and serving share one implementation of
 //! windows, modes and Sobel.
 //!
 //! Layout:
@@ -147,7 +147,7 @@ pub fn write_voxels(path: &Path, grid: &[u8], n: usize) -> Result<()> {
     write_npz(path, &a)
 }
 
-/// Reads model_normalized.npz (bool, or any number type: non-zero = occupied) as 0/1 bytes.
+/// Reads model_normalized.npz (bool, or f32 with non-zero = occupied) as 0/1 bytes.
 pub fn read_voxels(path: &Path) -> Result<Vec<u8>> {
     let open = || std::fs::File::open(path).map(std::io::BufReader::new).map_err(io(path));
     let grid: Vec<u8> = match read_npz::<bool, ndarray::Ix3, _>(path, open()?) {

@@ -15,6 +15,8 @@ pub struct FramerReport {
     pub decode: DecodeStats,
     /// Events dropped because their time fell before the open window (time jumped back).
     pub late_events: u64,
+    /// Forward jumps so large that the window grid restarted (see `frame::window::MAX_GAP_WINDOWS`).
+    pub time_jumps: u64,
     pub unknown_encoding: u64,
     pub truncated_packets: u64,
     pub bad_sensor_size: u64,
@@ -42,6 +44,7 @@ impl Framer {
         if let Some((d, acc)) = &self.decoder {
             r.decode = d.stats();
             r.late_events = acc.late_events;
+            r.time_jumps = acc.time_jumps;
         }
         r
     }
@@ -82,7 +85,7 @@ impl Stage for Framer {
             self.report.big_endian += 1;
             return Self::refuse(&p, &CodecError::BigEndian(p.encoding.clone()));
         }
-        if p.width == 0 || p.height == 0 || p.width > 1 << 15 || p.height > 1 << 15 {
+        if p.width == 0 || p.height == 0 || p.width > 1 << 15 || p.height >= 1 << 15 {
             self.report.bad_sensor_size += 1;
             return Self::refuse(&p, &CodecError::EmptySensor { width: p.width, height: p.height });
         }

@@ -2,7 +2,8 @@
 //!
 //! Window k covers `[t0 + k*W, t0 + (k+1)*W)`, t0 = the stream's first decoded event. Each pixel keeps
 //! four bits: any ON, any OFF, last was ON, last was OFF, so all five modes come from one pass.
-//! Windows without events are still emitted (as empty windows): time never skips.
+//! Windows without events are still emitted (as empty windows): time never skips, up to a gap of
+//! [`MAX_GAP_WINDOWS`]; a longer forward jump (a clock reset) is counted and restarts the grid.
 //!
 //! A window that touched few pixels (most windows of a real sensor) leaves as a sparse list of
 //! (pixel, state), so closing and rendering it costs O(events), not O(pixels); a busy window leaves
@@ -98,6 +99,10 @@ impl WindowState {
     }
 }
 
+/// Silence up to this many windows (60 s of 5 ms windows) is filled with empty windows; a longer
+/// forward jump restarts the window grid at the new time (counted as a time jump).
+pub const MAX_GAP_WINDOWS: u64 = 12_000;
+
 /// A window leaves sparse while it touched fewer than 1/SPARSE_DIVISOR of the pixels.
 const SPARSE_DIVISOR: usize = 16;
 
@@ -132,6 +137,8 @@ pub struct WindowAccumulator {
     pub out: Vec<EventWindow>,
     /// Events dropped because their time was before the open window (time went back).
     pub late_events: u64,
+    /// Forward jumps of more than [`MAX_GAP_WINDOWS`] windows, after which the grid restarted.
+    pub time_jumps: u64,
 }
 
 impl WindowAccumulator {
@@ -153,6 +160,7 @@ impl WindowAccumulator {
             tracking: true,
             out: Vec::new(),
             late_events: 0,
+            time_jumps: 0,
         }
     }
 
@@ -206,7 +214,15 @@ impl WindowAccumulator {
             _ if t_ns < self.start => self.gate = Gate::Late,
             _ => {
                 self.gate = Gate::Open;
-                while t_ns >= self.start + self.window_ns {
+                if (t_ns - self.start) / self.window_ns > MAX_GAP_WINDOWS {
+                    // A jump this far forward is a clock reset, not silence: close the open window
+                    // and continue the window grid from here rather than emit millions of empty ones.
+                    self.close();
+                    self.time_jumps += 1;
+                    self.start = t_ns;
+                    return;
+                }
+                while t_ns >= self.start.saturating_add(self.window_ns) {
                     self.close();
                 }
             }
@@ -253,7 +269,7 @@ impl EventSink for WindowAccumulator {
     #[inline]
     fn time(&mut self, t_ns: u64) {
         self.now = t_ns;
-        if self.gate == Gate::Open && t_ns >= self.start && t_ns < self.start + self.window_ns {
+        if self.gate == Gate::Open && t_ns >= self.start && t_ns < self.start.saturating_add(self.window_ns) {
             return;
         }
         self.time_slow(t_ns);
@@ -400,6 +416,20 @@ mod tests {
         assert_eq!(w.out[1].state.to_dense(4096).iter().filter(|&&s| s != 0).count(), 768);
         // The sparse close reset exactly its pixels: window 2 sees only its own event.
         assert_eq!(w.out[2].state, WindowState::Sparse { pixels: vec![0], states: vec![ANY_ON | LAST_ON] });
+    }
+
+    #[test]
+    fn a_huge_forward_jump_restarts_the_grid_instead_of_emitting_empty_windows() {
+        let mut w = WindowAccumulator::new(4, 4, 1000);
+        w.time(0);
+        w.event(0, 0, true);
+        w.time(u64::MAX / 2);
+        w.event(1, 1, true);
+        w.time(u64::MAX / 2 + 2500);
+        w.finish();
+        assert_eq!(w.time_jumps, 1);
+        assert_eq!(w.out.iter().map(|o| (o.index, o.events)).collect::<Vec<_>>(), vec![(0, 1), (1, 1), (2, 0), (3, 0)]);
+        assert_eq!(w.out[1].start_ns, u64::MAX / 2);
     }
 
     #[test]

@@ -335,7 +335,7 @@ pub fn parse_off(text: &str) -> Result<Vec<[V3; 3]>, String> {
     let nv = int(next()?)?;
     let nf = int(next()?)?;
     let _ne = next()?;
-    let mut verts = Vec::with_capacity(nv);
+    let mut verts = Vec::with_capacity(nv.min(text.len() / 6));
     for _ in 0..nv {
         verts.push([num(next()?)?, num(next()?)?, num(next()?)?]);
     }
