@@ -9,15 +9,6 @@ use crate::msgs::{DvsEventArray, time_to_ns};
 
 /// `(time_base_ns, mono payload)` pieces for one EventArray, in order.
 pub fn to_mono(msg: &DvsEventArray) -> Vec<(u64, Vec<u8>)> {
-    let mut out: Vec<(u64, Vec<u8>)> = Vec::new();
-    for e in &msg.events {
-        let t = time_to_ns(&e.ts);
-        let fits = out.last().is_some_and(|(base, _)| t >= *base && t - *base <= u64::from(u32::MAX));
-        if !fits {
-            out.push((t, Vec::new()));
-        }
-        let (base, bytes) = out.last_mut().expect("pushed above");
-        super::mono::encode(&[Event { t, x: e.x, y: e.y, p: e.polarity }], *base, bytes);
-    }
-    out
+    let events: Vec<Event> = msg.events.iter().map(|e| Event { t: time_to_ns(&e.ts), x: e.x, y: e.y, p: e.polarity }).collect();
+    super::mono::pack(&events, usize::MAX)
 }

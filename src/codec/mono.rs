@@ -57,6 +57,25 @@ pub fn encode(events: &[Event], time_base_ns: u64, out: &mut Vec<u8>) {
     }
 }
 
+/// Packs time-sorted events into `(time_base_ns, payload)` pieces of at most `per_piece` events,
+/// each within the 32-bit ns offset (4.29 s) of its base; a step back in time starts a new piece.
+pub fn pack(events: &[Event], per_piece: usize) -> Vec<(u64, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < events.len() {
+        let base = events[i].t;
+        let mut j = i + 1;
+        while j < events.len() && j - i < per_piece && events[j].t >= base && events[j].t - base <= u64::from(u32::MAX) {
+            j += 1;
+        }
+        let mut payload = Vec::with_capacity(8 * (j - i));
+        encode(&events[i..j], base, &mut payload);
+        out.push((base, payload));
+        i = j;
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -297,32 +297,21 @@ pub fn write_split(root: &Path, name: &str, entries: &[Entry]) -> Result<()> {
 /// Events as `mono` packets (at most `per_packet` events, within 4.29 s of their time base), the
 /// form every decoder path of the node accepts.
 pub fn events_to_packets(events: &[Event], width: u32, height: u32) -> Vec<crate::source::SourcePacket> {
-    const PER_PACKET: usize = 1 << 16;
-    let mut out: Vec<crate::source::SourcePacket> = Vec::new();
-    let mut i = 0;
-    while i < events.len() {
-        let base = events[i].t;
-        let mut j = i;
-        while j < events.len() && j - i < PER_PACKET && events[j].t >= base && events[j].t - base <= u64::from(u32::MAX) {
-            j += 1;
-        }
-        let j = j.max(i + 1);
-        let mut payload = Vec::with_capacity(8 * (j - i));
-        crate::codec::mono::encode(&events[i..j], base, &mut payload);
-        out.push(crate::source::SourcePacket {
+    crate::codec::mono::pack(events, 1 << 16)
+        .into_iter()
+        .enumerate()
+        .map(|(k, (base, payload))| crate::source::SourcePacket {
             stream: "dataset".into(),
             encoding: "mono".into(),
             width,
             height,
-            seq: out.len() as u64 + 1,
+            seq: k as u64 + 1,
             time_base_ns: base,
             log_time_ns: base,
             big_endian: false,
             payload,
-        });
-        i = j;
-    }
-    out
+        })
+        .collect()
 }
 
 #[cfg(test)]

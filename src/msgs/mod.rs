@@ -75,33 +75,6 @@ pub struct Image {
     pub data: Vec<u8>,
 }
 
-/// sensor_msgs/msg/PointField
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct PointField {
-    pub name: String,
-    pub offset: u32,
-    pub datatype: u8,
-    pub count: u32,
-}
-
-/// sensor_msgs/msg/PointField datatype for float32.
-pub const POINT_FIELD_FLOAT32: u8 = 7;
-
-/// sensor_msgs/msg/PointCloud2
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct PointCloud2 {
-    pub header: Header,
-    pub height: u32,
-    pub width: u32,
-    pub fields: Vec<PointField>,
-    pub is_bigendian: bool,
-    pub point_step: u32,
-    pub row_step: u32,
-    #[serde(with = "serde_bytes")]
-    pub data: Vec<u8>,
-    pub is_dense: bool,
-}
-
 /// geometry_msgs/msg/Point
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Point {
@@ -143,9 +116,6 @@ impl RosMessage for DvsEventArray {
 }
 impl RosMessage for Image {
     const NAME: &'static str = "sensor_msgs/msg/Image";
-}
-impl RosMessage for PointCloud2 {
-    const NAME: &'static str = "sensor_msgs/msg/PointCloud2";
 }
 impl RosMessage for VoxelGrid {
     const NAME: &'static str = "evox_msgs/msg/VoxelGrid";
