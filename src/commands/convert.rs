@@ -1,7 +1,7 @@
 use super::{CommandError, progress_bar};
 use crate::cli::ConvertArgs;
 use crate::codec::raw::{RawFile, split_by_time};
-use crate::msgs::{EventPacket, Header, ns_to_time};
+use crate::msgs::EventPacket;
 use crate::publish::McapWriter;
 use anyhow::Context;
 use std::borrow::Cow;
@@ -29,16 +29,7 @@ pub fn convert(a: ConvertArgs) -> Result<(), CommandError> {
     let pb = progress_bar(Some(packets.len() as u64), "packets");
     for (seq, (start_us, range)) in packets.iter().enumerate() {
         let t_ns = start_us * 1000;
-        let msg = EventPacket {
-            header: Header { stamp: ns_to_time(t_ns), frame_id: a.frame_id.clone() },
-            height: raw.height,
-            width: raw.width,
-            seq: seq as u64 + 1,
-            time_base: t_ns,
-            encoding: "evt3".into(),
-            is_bigendian: false,
-            events: Cow::Borrowed(&data[range.clone()]),
-        };
+        let msg = EventPacket::evt3(t_ns, &a.frame_id, raw.width, raw.height, seq as u64 + 1, Cow::Borrowed(&data[range.clone()]));
         w.write(ch, t_ns, &msg).context("writing packet")?;
         pb.inc(1);
     }

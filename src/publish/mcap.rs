@@ -158,16 +158,7 @@ impl EventPacketRecorder {
         self.encoder.encode(&self.pending, &mut bytes);
         let t = self.packet_start.unwrap_or(0);
         self.seq += 1;
-        let msg = crate::msgs::EventPacket {
-            header: Header { stamp: ns_to_time(t), frame_id: self.frame_id.clone() },
-            height: self.height,
-            width: self.width,
-            seq: self.seq,
-            time_base: t,
-            encoding: "evt3".into(),
-            is_bigendian: false,
-            events: std::borrow::Cow::Owned(bytes),
-        };
+        let msg = crate::msgs::EventPacket::evt3(t, &self.frame_id, self.width, self.height, self.seq, std::borrow::Cow::Owned(bytes));
         self.pending.clear();
         w.write(self.channel, t, &msg)
     }
