@@ -2,6 +2,7 @@
 
 use crate::config::OverloadPolicy;
 use crate::frame::FrameMode;
+use crate::model::BackendKind;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -27,6 +28,93 @@ pub enum Command {
     Convert(ConvertArgs),
     /// Simulate a turntable event-camera scan of a procedural object into an MCAP recording.
     Simulate(SimulateArgs),
+    /// Train a model (focal loss, Adam; a checkpoint every epoch) from a TOML config.
+    Train(TrainArgs),
+    /// Evaluate a model: p* on the validation split, mIoU and F-Score on the test split.
+    Eval(EvalArgs),
+    /// Render predicted vs ground-truth voxels of dataset samples or a recording as PNG.
+    Render(RenderArgs),
+    /// Measure reconstruction latency (p50/p99), scan-complete -> VoxelGrid written, and peak RSS.
+    Bench(BenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Training config (see config/train/*.toml).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Dataset root (overrides `data` of the config).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Model directory written (overrides `out`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Epochs (overrides `epochs`).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Continue from the checkpoint in the model directory.
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendKind>,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Model directory.
+    #[arg(long, default_value = crate::config::DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// Dataset root (SynthEVox3D layout).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Split reported (p* is chosen on val unless this is val or there is none).
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// JSON report; a Markdown table (.md) and a threshold plot (.png) are written beside it.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Store the p* chosen here in the model's model.toml (what the node binarises with).
+    #[arg(long)]
+    pub store_threshold: bool,
+    /// At most this many samples per split.
+    #[arg(long)]
+    pub limit: Option<usize>,
+    #[arg(long, default_value_t = 2)]
+    pub workers: usize,
+    #[arg(long, value_enum, default_value = "flex")]
+    pub backend: BackendKind,
+}
+
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    #[arg(long, default_value = crate::config::DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// A dataset root (renders `--count` samples of `--split`) or an MCAP recording with ground truth.
+    #[arg(long, default_value = crate::config::DEFAULT_RECORDING)]
+    pub input: PathBuf,
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    #[arg(long, default_value_t = 13)]
+    pub count: usize,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, value_enum, default_value = "flex")]
+    pub backend: BackendKind,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    #[arg(long, default_value = crate::config::DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// Recording replayed through the whole node for the end-to-end figures.
+    #[arg(long, default_value = crate::config::DEFAULT_RECORDING)]
+    pub input: PathBuf,
+    /// Scans timed through the model alone.
+    #[arg(long, default_value_t = 30)]
+    pub scans: usize,
+    #[arg(long, value_enum, default_value = "flex")]
+    pub backend: BackendKind,
 }
 
 /// Dataset sizes `evox simulate --preset` knows.
@@ -129,6 +217,15 @@ pub struct RunArgs {
     /// Overload policy of every channel between stages.
     #[arg(long, value_enum)]
     pub overload: Option<OverloadPolicy>,
+    /// Model directory (default: model.path of the config, models/evox-tiny).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Run without reconstruction (frames and scans only).
+    #[arg(long, conflicts_with = "model")]
+    pub no_model: bool,
+    /// burn backend for the model.
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendKind>,
 }
 
 #[derive(Debug, Args)]

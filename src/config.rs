@@ -49,6 +49,23 @@ impl Default for SourceConfig {
 
 /// The recording `evox run` replays when given none.
 pub const DEFAULT_RECORDING: &str = "recordings/default.mcap";
+/// The shipped model `evox run` loads.
+pub const DEFAULT_MODEL: &str = "models/evox-tiny";
+
+/// Reconstruction: which trained model directory, on which burn backend.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelSection {
+    /// Model directory (model.toml + model.bpk); "" = no reconstruction (frames and scans only).
+    pub path: PathBuf,
+    pub backend: crate::model::BackendKind,
+}
+
+impl Default for ModelSection {
+    fn default() -> Self {
+        Self { path: PathBuf::from(DEFAULT_MODEL), backend: crate::model::BackendKind::Flex }
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -127,6 +144,7 @@ pub struct Config {
     pub frame: FrameConfig,
     pub scan: ScanConfig,
     pub pipeline: PipelineConfig,
+    pub model: ModelSection,
     pub output: OutputConfig,
 }
 

@@ -2,7 +2,8 @@
 //!
 //! The data's way, one module per stage: [`source`] (MCAP, ...) -> [`codec`] (EVT3, mono, dvs)
 //! -> [`frame`] (5 ms windows, the five modes, Sobel, resize) -> [`scan`] (100 frames) ->
-//! [`publish`] (MCAP, ...), wired by [`pipeline`].
+//! [`model`] (ECA 3D ResNet + E2V decoder -> 32^3 voxels) -> [`publish`] (MCAP, ...), wired by
+//! [`pipeline`].
 //!
 //! ```no_run
 //! use evox::{config::Config, pipeline, publish::NullSink, source::McapSource};
@@ -10,7 +11,7 @@
 //!
 //! let cfg = Config::default();
 //! let source = McapSource::new(cfg.source.inputs.clone(), None, 0.0);
-//! let report = pipeline::run(&cfg, Box::new(source), Box::new(NullSink), &AtomicBool::new(false), &|| {});
+//! let report = pipeline::run(&cfg, Box::new(source), None, Box::new(NullSink), &AtomicBool::new(false), &|| {});
 //! println!("{report}");
 //! ```
 
@@ -19,6 +20,7 @@ pub mod codec;
 pub mod config;
 pub mod dataset;
 pub mod frame;
+pub mod model;
 pub mod msgs;
 pub mod pipeline;
 pub mod publish;

@@ -1,7 +1,8 @@
 //! Wiring only: each stage on its own thread, joined by bounded crossbeam channels.
 //!
 //! ```text
-//! source -> [packets] -> framer -> [windows] -> renderer -> [frames] -> scans -> [scans] -> sink
+//! source -> [packets] -> framer -> [windows] -> renderer -> [frames] -> scans -> [scans]
+//!        -> reconstruct (when a model is loaded) -> [voxels] -> sink
 //! ```
 //! A full channel blocks (`block`, files: nothing lost) or drops its oldest item and counts it
 //! (`drop-oldest`, live sources: the source never waits). The last edge, into the sink, always
@@ -10,6 +11,7 @@
 
 use crate::config::{Config, OverloadPolicy};
 use crate::frame::{FrameRenderer, Framer, FramerReport};
+use crate::model::reconstruct::{NodeOutput, ReconstructReport, Reconstructor};
 use crate::publish::Sink;
 use crate::scan::{Leftover, ScanAssembler, ScanOutput, ScanStage};
 use crate::source::{EventSource, SourceReport};
@@ -94,8 +96,9 @@ pub struct RunReport {
     pub leftover: Leftover,
     /// Items dropped by `drop-oldest` edges: packets, windows, frames, scan outputs.
     pub edge_drops: [u64; 4],
-    /// Busy time of source, framer, renderer, scans, sink.
-    pub busy: [Duration; 5],
+    /// Busy time of source, framer, renderer, scans, reconstruct, sink.
+    pub busy: [Duration; 6],
+    pub reconstruct: Option<ReconstructReport>,
     pub sink_error: Option<String>,
     pub elapsed: Duration,
     pub sensor: Option<(u32, u32)>,
@@ -138,7 +141,17 @@ impl fmt::Display for RunReport {
         writeln!(f, "  scans             {}{left}", self.scans)?;
         let e = &self.edge_drops;
         writeln!(f, "  overload drops    {} packets, {} windows, {} frames, {} outputs", e[0], e[1], e[2], e[3])?;
-        let b: Vec<String> = ["source", "framer", "renderer", "scans", "sink"]
+        if let Some(rc) = &self.reconstruct {
+            let mut ms: Vec<f64> = rc.inference.iter().map(|d| d.as_secs_f64() * 1e3).collect();
+            ms.sort_by(f64::total_cmp);
+            let p50 = ms.get(ms.len() / 2).copied().unwrap_or(0.0);
+            write!(f, "  voxel grids       {} ({} scans refused), inference p50 {p50:.1} ms", rc.reconstructed, rc.rejected.len())?;
+            if !rc.ious.is_empty() {
+                write!(f, ", mean IoU {:.3} against the ground truth", rc.ious.iter().sum::<f64>() / rc.ious.len() as f64)?;
+            }
+            writeln!(f)?;
+        }
+        let b: Vec<String> = ["source", "framer", "renderer", "scans", "reconstruct", "sink"]
             .iter()
             .zip(&self.busy)
             .map(|(n, t)| format!("{n} {:.3}", t.as_secs_f64()))
@@ -183,13 +196,15 @@ pub fn scans_offline(cfg: &Config, packets: impl IntoIterator<Item = crate::sour
 /// Called once per packet the source delivers (progress display).
 pub type Progress<'a> = &'a (dyn Fn() + Sync);
 
-/// Runs source -> framer -> renderer -> scans -> sink until the source ends or `stop` is set.
-pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, mut sink: Box<dyn Sink>, stop: &AtomicBool, progress: Progress) -> RunReport {
+/// Runs source -> framer -> renderer -> scans [-> reconstruct] -> sink until the source ends or
+/// `stop` is set.
+pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option<Reconstructor>, mut sink: Box<dyn Sink>, stop: &AtomicBool, progress: Progress) -> RunReport {
     let (cap, policy) = (cfg.pipeline.capacity, cfg.pipeline.overload);
     let (p_tx, p_rx, p_drop) = edge(cap, policy);
     let (w_tx, w_rx, w_drop) = edge(cap, policy);
     let (f_tx, f_rx, f_drop) = edge(cap, policy);
     let (o_tx, o_rx, o_drop) = edge(cap, OverloadPolicy::Block);
+    let (v_tx, v_rx, _) = edge::<NodeOutput>(cap, OverloadPolicy::Block);
     let framer = Framer::new(cfg.window_ns());
     let renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size());
     let scans = ScanStage::new(ScanAssembler::new(cfg.scan.frames, cfg.window_ns(), cfg.scan.partial), sink.wants_frames());
@@ -206,14 +221,29 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, mut sink: Box<dyn Sin
         let fr = s.spawn(move || run_stage(framer, p_rx, w_tx));
         let rd = s.spawn(move || run_stage(renderer, w_rx, f_tx));
         let sc = s.spawn(move || run_stage(scans, f_rx, o_tx));
+        let rc = s.spawn(move || match reconstructor {
+            Some(r) => {
+                let (r, busy) = run_stage(r, o_rx, v_tx);
+                (Some(r.report), busy)
+            }
+            None => {
+                for item in o_rx.iter() {
+                    if v_tx.send(item.into()).is_err() {
+                        break;
+                    }
+                }
+                (None, Duration::ZERO)
+            }
+        });
         let sk = s.spawn(move || {
             let mut busy = Duration::ZERO;
             let mut error = None;
-            for item in o_rx.iter() {
+            for item in v_rx.iter() {
                 let t = Instant::now();
                 let r = match &item {
-                    ScanOutput::Frame(f) => sink.frame(f),
-                    ScanOutput::Scan(sc) => sink.scan(sc),
+                    NodeOutput::Frame(f) => sink.frame(f),
+                    NodeOutput::Scan(sc) => sink.scan(sc),
+                    NodeOutput::Voxels(v) => sink.voxels(v),
                 };
                 busy += t.elapsed();
                 if let Err(e) = r {
@@ -221,7 +251,7 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, mut sink: Box<dyn Sin
                     break;
                 }
             }
-            drop(o_rx);
+            drop(v_rx);
             if let Err(e) = sink.finish() {
                 error.get_or_insert(e.to_string());
             }
@@ -231,6 +261,7 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, mut sink: Box<dyn Sin
         let (framer, fr_busy) = fr.join().expect("framer thread panicked");
         let (_, rd_busy) = rd.join().expect("renderer thread panicked");
         let (scans, sc_busy) = sc.join().expect("scan thread panicked");
+        let (reconstruct, rc_busy) = rc.join().expect("reconstruction thread panicked");
         let (sink_error, sk_busy) = sk.join().expect("sink thread panicked");
         RunReport {
             source,
@@ -240,7 +271,8 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, mut sink: Box<dyn Sin
             scans: scans.scans,
             leftover: scans.leftover,
             edge_drops: [0; 4],
-            busy: [src_busy, fr_busy, rd_busy, sc_busy, sk_busy],
+            busy: [src_busy, fr_busy, rd_busy, sc_busy, rc_busy, sk_busy],
+            reconstruct,
             sink_error,
             elapsed: Duration::ZERO,
         }

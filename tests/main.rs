@@ -1,6 +1,7 @@
 //! evox's one integration-test binary (one link instead of one per file).
 
 mod bad_input;
+mod model;
 mod common;
 mod pipeline;
 mod real_evk4;

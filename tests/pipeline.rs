@@ -57,7 +57,7 @@ impl Sink for Collect {
 
 pub fn run_file(cfg: &Config, path: &Path, sink: Collect) -> RunReport {
     let src = McapSource::new(vec![path.to_path_buf()], None, 0.0);
-    pipeline::run(cfg, Box::new(src), Box::new(sink), &AtomicBool::new(false), &|| {})
+    pipeline::run(cfg, Box::new(src), None, Box::new(sink), &AtomicBool::new(false), &|| {})
 }
 
 fn small_cfg() -> Config {

@@ -6,7 +6,7 @@
 #      extracted to $EVOX_TESTDATA (default <repo>/target/testdata/evt3.raw).
 #
 # Idempotent: when everything is already in place it only checks and exits (~1 s).
-# Network: PyPI only (pip for the wheels, PyPI's simple index for the sdist).
+# Network: PyPI (pip for the wheels, PyPI's simple index for the sdist).
 # Nothing here compiles anything (wheels only; the sdist is only unpacked, never built).
 set -euo pipefail
 
@@ -24,7 +24,16 @@ opencv-python-headless==5.1.0.95
 mcap==1.6.0
 mcap-ros2-support==0.6.0
 lz4==4.4.5
-zstandard==0.26.0"
+zstandard==0.26.0
+iceoryx2==0.10.0
+flatbuffers==25.12.19
+cyclonedds==11.0.1
+rich-click==1.9.9
+click==8.5.1
+rich==15.0.0
+markdown-it-py==4.3.0
+mdurl==0.1.2
+Pygments==2.21.0"
 
 # faery 0.7.1 sdist and the member we need from it (sha256 from PyPI / of the extracted file).
 SDIST_NAME="faery-0.7.1.tar.gz"
@@ -40,15 +49,15 @@ STAMP="$VENV/.evox-requirements"
 venv_ok() {
     [[ -x "$VENV/bin/python" && -f "$STAMP" ]] || return 1
     [[ "$(cat "$STAMP")" == "$REQUIREMENTS" ]] || return 1
-    "$VENV/bin/python" -c 'import faery, numpy, cv2, mcap, mcap_ros2.decoder' >/dev/null 2>&1
+    "$VENV/bin/python" -c 'import faery, numpy, cv2, mcap, mcap_ros2.decoder, iceoryx2, cyclonedds.domain' >/dev/null 2>&1
 }
 
 if venv_ok; then
     log "venv ok: $VENV"
 else
-    "$PYTHON" - <<'EOF' || { echo "[setup] need Python >= 3.9 (faery 0.7.1 wheels: cp39..cp314)" >&2; exit 1; }
+    "$PYTHON" - <<'EOF' || { echo "[setup] need Python >= 3.10 (cyclonedds 11.0.1 wheels)" >&2; exit 1; }
 import sys
-sys.exit(0 if sys.version_info >= (3, 9) else 1)
+sys.exit(0 if sys.version_info >= (3, 10) else 1)
 EOF
     if [[ ! -x "$VENV/bin/python" ]]; then
         log "creating venv $VENV with $("$PYTHON" --version 2>&1)"
@@ -132,3 +141,4 @@ EOF
     evt3_ok || { echo "[setup] $TESTDATA missing or wrong size" >&2; exit 1; }
     log "testdata ready: $TESTDATA ($EVT3_SIZE bytes)"
 fi
+

@@ -50,9 +50,9 @@ fn same_seed_gives_byte_identical_files_and_the_loader_reads_them_back() {
     let mut cfg = Config::default();
     cfg.frame.size = [16, 16];
     for e in &test {
-        let (npz_events, sensor) = ds.events(e).unwrap();
-        let voxels = ds.voxels(e).unwrap();
-        assert_eq!(sensor, (512, 512)); // .npz files do not record the sensor size
+        let npz = ds.recording(e).unwrap();
+        let (npz_events, voxels) = (npz.events, npz.ground_truth.unwrap());
+        assert_eq!(npz.sensor, (512, 512)); // .npz files do not record the sensor size
         let rec = evox::dataset::read_recording(&ds.sample_dir(e).join("scan.mcap")).unwrap();
         assert_eq!(rec.sensor, (32, 32));
         assert_eq!(rec.ground_truth.as_deref(), Some(voxels.as_slice()));

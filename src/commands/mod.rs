@@ -1,16 +1,24 @@
 //! The `evox` subcommands, as library functions over the stages (the binary only parses flags).
 
+mod bench;
 mod convert;
+mod eval;
 mod frames;
 mod info;
 mod run;
+mod render;
 mod simulate;
+mod train;
 
+pub use bench::bench;
 pub use convert::convert;
+pub use eval::{eval, threshold_plot};
 pub use frames::{contact_sheet, frames};
 pub use info::{McapInfo, info};
 pub use run::run;
+pub use render::{comparison, render, voxel_image};
 pub use simulate::simulate;
+pub use train::train;
 
 use crate::cli::Command;
 use std::process::ExitCode;
@@ -48,6 +56,10 @@ pub fn dispatch(cmd: Command) -> ExitCode {
         }),
         Command::Convert(a) => convert(a),
         Command::Simulate(a) => simulate(a),
+        Command::Train(a) => train(a),
+        Command::Eval(a) => eval(a),
+        Command::Render(a) => render(a),
+        Command::Bench(a) => bench(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

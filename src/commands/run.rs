@@ -2,6 +2,8 @@ use super::{CommandError, progress_bar};
 use crate::cli::RunArgs;
 use crate::config::Config;
 use crate::frame::Representation;
+use crate::model::reconstruct::Reconstructor;
+use crate::model::Model;
 use crate::publish::{McapSink, NullSink, Sink};
 use crate::source::McapSource;
 use anyhow::Context;
@@ -38,12 +40,49 @@ pub fn resolve_config(a: &RunArgs) -> Result<Config, CommandError> {
     if let Some(p) = a.overload {
         cfg.pipeline.overload = p;
     }
+    if let Some(m) = &a.model {
+        cfg.model.path = m.clone();
+    }
+    if a.no_model {
+        cfg.model.path = Default::default();
+    }
+    if let Some(b) = a.backend {
+        cfg.model.backend = b;
+    }
     cfg.validate()?;
     Ok(cfg)
 }
 
+/// Loads the configured model (if any) and makes the frame and scan settings the model's own.
+pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, CommandError> {
+    if cfg.model.path.as_os_str().is_empty() {
+        return Ok(None);
+    }
+    let model = Model::load(&cfg.model.path, cfg.model.backend).map_err(|e| CommandError::Usage(format!("{e} (model.path; --no-model runs without reconstruction)")))?;
+    let spec = &model.manifest.model.input;
+    cfg.frame.mode = spec.mode;
+    cfg.frame.representation = spec.representation;
+    cfg.frame.size = [spec.size as u32; 2];
+    cfg.scan.frames = spec.frames;
+    tracing::info!(
+        "model {} (p* = {:.2}): frames {:?} {:?} {}x{}, scans of {} frames",
+        model.label(),
+        model.manifest.threshold.miou,
+        spec.mode,
+        spec.representation,
+        spec.size,
+        spec.size,
+        spec.frames
+    );
+    let truth = cfg.source.inputs.iter().find_map(|p| crate::dataset::read_ground_truth(p).ok().flatten());
+    if truth.is_some() {
+        tracing::info!("the input carries ground truth: per-scan IoU is logged");
+    }
+    Ok(Some(Reconstructor::new(model, truth)))
+}
+
 pub fn run(a: RunArgs) -> Result<(), CommandError> {
-    let cfg = resolve_config(&a)?;
+    let mut cfg = resolve_config(&a)?;
     for p in &cfg.source.inputs {
         if !p.exists() {
             return Err(CommandError::Usage(format!("input {} does not exist", p.display())));
@@ -55,6 +94,7 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
         signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone()).context("installing signal handler")?;
         signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
     }
+    let reconstructor = load_reconstructor(&mut cfg)?;
     let topic = (!cfg.source.topic.is_empty()).then(|| cfg.source.topic.clone());
     let source = McapSource::new(cfg.source.inputs.clone(), topic, cfg.source.rate);
     let sink: Box<dyn Sink> = if cfg.output.path.as_os_str().is_empty() {
@@ -62,12 +102,14 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
     } else {
         Box::new(McapSink::create(&cfg.output.path, cfg.output.frames, &cfg.output.frame_id).context("creating output")?)
     };
-    tracing::info!(
-        "frames: {:?} {:?}, {} us windows, {:?}; scans of {} frames; reconstruction: not built yet, the pipeline ends at scans",
-        cfg.frame.mode, cfg.frame.representation, cfg.frame.window_us, cfg.frame.out_size(), cfg.scan.frames
-    );
+    if reconstructor.is_none() {
+        tracing::info!(
+            "no model: frames {:?} {:?}, {} us windows, {:?}; scans of {} frames",
+            cfg.frame.mode, cfg.frame.representation, cfg.frame.window_us, cfg.frame.out_size(), cfg.scan.frames
+        );
+    }
     let pb = progress_bar(source.expected_messages(), "packets");
-    let report = crate::pipeline::run(&cfg, Box::new(source), sink, &stop, &|| pb.inc(1));
+    let report = crate::pipeline::run(&cfg, Box::new(source), reconstructor, sink, &stop, &|| pb.inc(1));
     pb.finish_and_clear();
     eprint!("{report}");
     if report.clean() {

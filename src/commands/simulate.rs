@@ -3,7 +3,7 @@ use crate::cli::{DataFormat, Noise, Preset, SimulateArgs};
 use crate::codec::Event;
 use crate::config::Config;
 use crate::dataset::{self, Entry, GRID, Split};
-use crate::msgs::{Header, Point, VoxelGrid, ns_to_time};
+use crate::msgs::VoxelGrid;
 use crate::publish::McapWriter;
 use crate::publish::mcap::EventPacketRecorder;
 use crate::sim::mesh::Mesh;
@@ -46,21 +46,7 @@ fn sim_config(a: &SimulateArgs) -> SimConfig {
 }
 
 fn ground_truth(occupancy: &[u8], seq: u64, start_ns: u64, end_ns: u64) -> VoxelGrid {
-    VoxelGrid {
-        header: Header { stamp: ns_to_time(end_ns), frame_id: "object".into() },
-        scan_seq: seq,
-        scan_start: ns_to_time(start_ns),
-        scan_end: ns_to_time(end_ns),
-        size_x: GRID as u32,
-        size_y: GRID as u32,
-        size_z: GRID as u32,
-        voxel_size: 1.0 / GRID as f32,
-        origin: Point { x: -0.5, y: -0.5, z: -0.5 },
-        threshold: 0.5,
-        occupancy: occupancy.to_vec(),
-        probability: Vec::new(),
-        model: "ground-truth".into(),
-    }
+    VoxelGrid::cube("object", seq, (start_ns, end_ns), GRID, 0.5, occupancy.to_vec(), Vec::new(), "ground-truth")
 }
 
 /// Simulates one object; events go to `emit` step by step. Returns mesh, ground truth and pose.
@@ -248,36 +234,7 @@ fn preview(dir: &Path, job: &Job, cfg: &SimConfig) -> Result<(), CommandError> {
         contact_sheet(scan, &dir.join(format!("{stem}_sobel_pos.png")))?;
     }
     let p = dir.join(format!("{stem}_voxels.png"));
-    voxel_image(&occupancy, GRID).save(&p).with_context(|| format!("writing {}", p.display()))?;
+    super::render::voxel_image(GRID, |i| (occupancy[i] != 0).then_some([200, 200, 200])).save(&p).with_context(|| format!("writing {}", p.display()))?;
     eprintln!("preview: {}/{stem}_{{view,sobel_pos,voxels}}.png", dir.display());
     Ok(())
-}
-
-/// An oblique view of a voxel grid: each occupied voxel a small square, nearer ones brighter.
-fn voxel_image(grid: &[u8], n: usize) -> image::RgbImage {
-    let s = 8usize;
-    let size = (n * s + n * s / 2 + 8) as u32;
-    let mut img = image::RgbImage::from_pixel(size, size, image::Rgb([30, 30, 30]));
-    // Painter's order: far (large z) first; x right, y up, z towards the viewer and down-left.
-    for z in (0..n).rev() {
-        for y in 0..n {
-            for x in 0..n {
-                let i = (x * n + y) * n + z;
-                if grid[i] == 0 {
-                    continue;
-                }
-                let shade = 0.45 + 0.55 * (1.0 - z as f64 / n as f64);
-                let c = [200u8; 3].map(|v| (f64::from(v) * shade) as u8);
-                let (px, py) = (4 + x * s + (n - 1 - z) * s / 2, 4 + (n - 1 - y) * s + z * s / 2);
-                for dy in 0..s {
-                    for dx in 0..s {
-                        let edge = dx == 0 || dy == 0;
-                        let v = if edge { c.map(|v| v / 2) } else { c };
-                        img.put_pixel((px + dx) as u32, (py + dy) as u32, image::Rgb(v));
-                    }
-                }
-            }
-        }
-    }
-    img
 }

@@ -209,25 +209,21 @@ impl Dataset {
         self.root.join(&e.synset).join(&e.model_id)
     }
 
-    /// The sample's events (and its sensor size: from the MCAP, else SynthEVox3D's 512x512).
-    pub fn events(&self, e: &Entry) -> Result<(Vec<Event>, (u32, u32))> {
+    /// A sample's events, sensor size (from the MCAP, else SynthEVox3D's 512x512) and ground
+    /// truth, read once: `events.npz` + `model_normalized.npz` where present, else `scan.mcap`.
+    pub fn recording(&self, e: &Entry) -> Result<Recording> {
         let dir = self.sample_dir(e);
         let npz = dir.join("events.npz");
         if npz.exists() {
-            return Ok((read_events(&npz)?, SYNTHEVOX_SENSOR));
-        }
-        let rec = read_recording(&dir.join("scan.mcap"))?;
-        Ok((rec.events, rec.sensor))
-    }
-
-    pub fn voxels(&self, e: &Entry) -> Result<Vec<u8>> {
-        let dir = self.sample_dir(e);
-        let npz = dir.join("model_normalized.npz");
-        if npz.exists() {
-            return read_voxels(&npz);
+            let ground_truth = Some(read_voxels(&dir.join("model_normalized.npz"))?);
+            return Ok(Recording { events: read_events(&npz)?, sensor: SYNTHEVOX_SENSOR, ground_truth });
         }
         let path = dir.join("scan.mcap");
-        read_recording(&path)?.ground_truth.ok_or_else(|| format(&path, "no /evox/ground_truth message"))
+        let rec = read_recording(&path)?;
+        if rec.ground_truth.is_none() {
+            return Err(format(&path, "no /evox/ground_truth message"));
+        }
+        Ok(rec)
     }
 }
 
@@ -280,6 +276,20 @@ pub fn read_recording(path: &Path) -> Result<Recording> {
     }
     rec.events = sink.events;
     Ok(rec)
+}
+
+/// The first ground-truth VoxelGrid of a recording (32^3), if it has one.
+pub fn read_ground_truth(path: &Path) -> Result<Option<Vec<u8>>> {
+    let map = crate::source::mcap::map_file(path).map_err(io(path))?;
+    let stream = mcap::MessageStream::new(&map).map_err(|e| format(path, e.to_string()))?;
+    for m in stream {
+        let m = m.map_err(|e| format(path, e.to_string()))?;
+        if m.channel.schema.as_ref().is_some_and(|s| s.name == <crate::msgs::VoxelGrid as crate::msgs::RosMessage>::NAME) {
+            let g: crate::msgs::VoxelGrid = crate::msgs::from_cdr(&m.data).map_err(|e| format(path, format!("ground truth: {e}")))?;
+            return Ok((g.occupancy.len() == GRID * GRID * GRID).then_some(g.occupancy));
+        }
+    }
+    Ok(None)
 }
 
 /// Writes `data_split/<name>_data_split.csv`.

@@ -118,6 +118,83 @@ pub struct VoxelGrid {
     pub model: String,
 }
 
+impl VoxelGrid {
+    /// A 32^3-style grid over the unit cube centred on the origin (model_normalized's frame:
+    /// largest extent 1), stamped at the scan's end.
+    #[allow(clippy::too_many_arguments)]
+    pub fn cube(frame_id: &str, scan_seq: u64, (start_ns, end_ns): (u64, u64), n: usize, threshold: f32, occupancy: Vec<u8>, probability: Vec<f32>, model: &str) -> Self {
+        Self {
+            header: Header { stamp: ns_to_time(end_ns), frame_id: frame_id.into() },
+            scan_seq,
+            scan_start: ns_to_time(start_ns),
+            scan_end: ns_to_time(end_ns),
+            size_x: n as u32,
+            size_y: n as u32,
+            size_z: n as u32,
+            voxel_size: 1.0 / n as f32,
+            origin: Point { x: -0.5, y: -0.5, z: -0.5 },
+            threshold,
+            occupancy,
+            probability,
+            model: model.into(),
+        }
+    }
+
+    /// The centres of the occupied voxels as sensor_msgs/msg/PointCloud2 (x, y, z float32).
+    pub fn points(&self) -> PointCloud2 {
+        let (ny, nz) = (self.size_y as usize, self.size_z as usize);
+        let s = f64::from(self.voxel_size);
+        let mut data = Vec::new();
+        for (i, _) in self.occupancy.iter().enumerate().filter(|(_, v)| **v != 0) {
+            let (x, y, z) = (i / (ny * nz), (i / nz) % ny, i % nz);
+            for (c, o) in [(x, self.origin.x), (y, self.origin.y), (z, self.origin.z)] {
+                data.extend_from_slice(&((o + (c as f64 + 0.5) * s) as f32).to_le_bytes());
+            }
+        }
+        let n = (data.len() / 12) as u32;
+        let field = |name: &str, offset| PointField { name: name.into(), offset, datatype: PointField::FLOAT32, count: 1 };
+        PointCloud2 {
+            header: self.header.clone(),
+            height: 1,
+            width: n,
+            fields: vec![field("x", 0), field("y", 4), field("z", 8)],
+            is_bigendian: false,
+            point_step: 12,
+            row_step: 12 * n,
+            data,
+            is_dense: true,
+        }
+    }
+}
+
+/// sensor_msgs/msg/PointField
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PointField {
+    pub name: String,
+    pub offset: u32,
+    pub datatype: u8,
+    pub count: u32,
+}
+
+impl PointField {
+    pub const FLOAT32: u8 = 7;
+}
+
+/// sensor_msgs/msg/PointCloud2
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PointCloud2 {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub fields: Vec<PointField>,
+    pub is_bigendian: bool,
+    pub point_step: u32,
+    pub row_step: u32,
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+    pub is_dense: bool,
+}
+
 /// A message type with a known ROS 2 name.
 pub trait RosMessage {
     /// `pkg/msg/Type`
@@ -135,6 +212,9 @@ impl RosMessage for Image {
 }
 impl RosMessage for VoxelGrid {
     const NAME: &'static str = "evox_msgs/msg/VoxelGrid";
+}
+impl RosMessage for PointCloud2 {
+    const NAME: &'static str = "sensor_msgs/msg/PointCloud2";
 }
 
 /// Why bytes did not decode as a message.

@@ -3,8 +3,8 @@
 
 use super::{Sink, SinkError};
 use crate::frame::EventFrame;
-use crate::msgs::{Header, Image, RosMessage, ns_to_time, schema, to_cdr};
-use crate::scan::Scan;
+use crate::model::reconstruct::Reconstruction;
+use crate::msgs::{Header, Image, PointCloud2, RosMessage, VoxelGrid, ns_to_time, schema, to_cdr};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::BufWriter;
@@ -87,6 +87,8 @@ pub const FRAMES_TOPIC: &str = "/evox/frames";
 pub struct McapSink {
     writer: McapWriter,
     frames: Option<u16>,
+    voxels: u16,
+    points: u16,
     frame_id: String,
 }
 
@@ -94,7 +96,9 @@ impl McapSink {
     pub fn create(path: &Path, write_frames: bool, frame_id: &str) -> Result<Self, SinkError> {
         let mut writer = McapWriter::create(path)?;
         let frames = if write_frames { Some(writer.channel::<Image>(FRAMES_TOPIC)?) } else { None };
-        Ok(Self { writer, frames, frame_id: frame_id.into() })
+        let voxels = writer.channel::<VoxelGrid>(super::VOXELS_TOPIC)?;
+        let points = writer.channel::<PointCloud2>(super::POINTS_TOPIC)?;
+        Ok(Self { writer, frames, voxels, points, frame_id: frame_id.into() })
     }
 }
 
@@ -108,8 +112,10 @@ impl Sink for McapSink {
             None => Ok(()),
         }
     }
-    fn scan(&mut self, _scan: &Scan) -> Result<(), SinkError> {
-        Ok(())
+    fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
+        let grid = super::voxel_grid(r, &self.frame_id);
+        self.writer.write(self.voxels, r.end_ns, &grid)?;
+        self.writer.write(self.points, r.end_ns, &grid.points())
     }
     fn finish(&mut self) -> Result<(), SinkError> {
         self.writer.finish()

@@ -15,6 +15,10 @@ where the summary is
   - sensor_msgs/msg/Image: height, width, encoding, step, "data_len", "data_f32_sum" (sum of
     data read as float32 — little/big endian per is_bigendian — accumulated in float64, for
     32FC* encodings; null otherwise) (+ stamp_ns, frame_id);
+  - evox_msgs/msg/VoxelGrid: size_x/y/z, threshold, model, "occupancy_len", "occupied" (sum),
+    "probability_len", "occupied_at_threshold" (probabilities >= threshold, recomputed here);
+  - sensor_msgs/msg/PointCloud2: width, height, point_step, field names/offsets/datatypes,
+    "points" (count from data), "min"/"max" of x, y, z (decoded with numpy);
   - anything else: {"fields": [field names]}.
 Exits non-zero (message on stderr) on any error: unreadable file, bad chunk CRC, missing
 decoder / schema, schema that does not parse, CDR payload that does not decode or does not
@@ -68,6 +72,26 @@ def summarise(schema_name: str, msg) -> dict:
             f32_sum = float(np.frombuffer(data, dtype=dtype).sum(dtype=np.float64))
         out = {"height": msg.height, "width": msg.width, "encoding": msg.encoding,
                "step": msg.step, "data_len": len(data), "data_f32_sum": f32_sum}
+        out.update(header_summary(msg))
+        return out
+    if schema_name == "evox_msgs/msg/VoxelGrid":
+        occ = np.frombuffer(bytes(msg.occupancy), dtype=np.uint8)
+        prob = np.asarray(msg.probability, dtype=np.float32)
+        out = {"size_x": msg.size_x, "size_y": msg.size_y, "size_z": msg.size_z,
+               "threshold": float(msg.threshold), "model": msg.model,
+               "occupancy_len": int(occ.size), "occupied": int(occ.sum()),
+               "probability_len": int(prob.size),
+               "occupied_at_threshold": int((prob >= np.float32(msg.threshold)).sum())}
+        out.update(header_summary(msg))
+        return out
+    if schema_name == "sensor_msgs/msg/PointCloud2":
+        data = bytes(msg.data)
+        pts = np.frombuffer(data, dtype="<f4").reshape(-1, msg.point_step // 4)[:, :3]
+        out = {"width": msg.width, "height": msg.height, "point_step": msg.point_step,
+               "fields": [[f.name, f.offset, f.datatype, f.count] for f in msg.fields],
+               "points": int(pts.shape[0]),
+               "min": pts.min(axis=0).tolist() if len(pts) else None,
+               "max": pts.max(axis=0).tolist() if len(pts) else None}
         out.update(header_summary(msg))
         return out
     return {"fields": fields_of(msg)}

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The paper's ablation on our Tiny split: every row trained with the same data and budget
+# (config/train/ablation-*.toml), p* chosen on val, reported on test. Resumable: a row whose
+# model.toml exists is skipped; an interrupted row continues from its checkpoint.
+#   bash models/ablation/run.sh [DATA]            (DATA defaults to data/tiny)
+# Two rows run at a time, one thread each (faster on 2 cores than one row on two threads).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+DATA=${1:-data/tiny}
+EVOX=${EVOX:-target/release/evox}
+row() {
+    local name=$1 dir=models/ablation/$1
+    if [ ! -f "$dir/model.toml" ]; then
+        RAYON_NUM_THREADS=1 "$EVOX" train --config "config/train/ablation-$name.toml" --data "$DATA" --resume
+    fi
+    if [ ! -f "$dir/eval.json" ]; then
+        RAYON_NUM_THREADS=1 "$EVOX" eval --model "$dir" --data "$DATA" --workers 1 --report "$dir/eval.json" > /dev/null
+    fi
+}
+( row ef-pos-e2v; row ef-pos-eca; row sobel-any-eca ) > models/ablation/stream-a.log 2>&1 &
+a=$!
+( row sobel-pos-e2v; row sobel-pos-eca ) > models/ablation/stream-b.log 2>&1 &
+b=$!
+wait $a $b
+for r in ef-pos-e2v ef-pos-eca sobel-pos-e2v sobel-pos-eca sobel-any-eca; do
+    python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print(f"| {sys.argv[2]} | {r[\"threshold\"]:.2f} | {r[\"miou\"]:.4f} | {r[\"fscore\"]:.4f} |")' "models/ablation/$r/eval.json" "$r"
+done

@@ -1,0 +1,84 @@
+use super::CommandError;
+use crate::cli::RenderArgs;
+use crate::dataset::{Dataset, Split, events_to_packets, read_recording};
+use crate::model::data::{Sample, framing_config, load_split};
+use crate::model::metrics::Confusion;
+use crate::model::{GRID, Model, scan_input};
+use anyhow::Context;
+
+/// An oblique view of a voxel grid: each voxel `colour` gives a small square, nearer ones brighter.
+pub fn voxel_image(n: usize, colour: impl Fn(usize) -> Option<[u8; 3]>) -> image::RgbImage {
+    let s = 8usize;
+    let size = (n * s + n * s / 2 + 8) as u32;
+    let mut img = image::RgbImage::from_pixel(size, size, image::Rgb([30, 30, 30]));
+    // Painter's order: far (large z) first; x right, y up, z towards the viewer and down-left.
+    for z in (0..n).rev() {
+        for y in 0..n {
+            for x in 0..n {
+                let Some(c) = colour((x * n + y) * n + z) else { continue };
+                let shade = 0.45 + 0.55 * (1.0 - z as f64 / n as f64);
+                let c = c.map(|v| (f64::from(v) * shade) as u8);
+                let (px, py) = (4 + x * s + (n - 1 - z) * s / 2, 4 + (n - 1 - y) * s + z * s / 2);
+                for dy in 0..s {
+                    for dx in 0..s {
+                        let v = if dx == 0 || dy == 0 { c.map(|v| v / 2) } else { c };
+                        img.put_pixel((px + dx) as u32, (py + dy) as u32, image::Rgb(v));
+                    }
+                }
+            }
+        }
+    }
+    img
+}
+
+/// Prediction (true positives green, false positives red) beside the ground truth (grey).
+pub fn comparison(pred: &[u8], truth: &[u8]) -> image::RgbImage {
+    let left = voxel_image(GRID, |i| match (pred[i] != 0, truth[i] != 0) {
+        (true, true) => Some([60, 200, 60]),
+        (true, false) => Some([220, 50, 50]),
+        _ => None,
+    });
+    let right = voxel_image(GRID, |i| (truth[i] != 0).then_some([200, 200, 200]));
+    let mut img = image::RgbImage::new(left.width() * 2, left.height());
+    image::imageops::replace(&mut img, &left, 0, 0);
+    image::imageops::replace(&mut img, &right, i64::from(left.width()), 0);
+    img
+}
+
+pub fn render(a: RenderArgs) -> Result<(), CommandError> {
+    let model = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;
+    let spec = model.manifest.model.input.clone();
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let samples: Vec<(String, Vec<f32>, Vec<u8>)> = if a.input.is_dir() {
+        let split = Split::parse(&a.split).ok_or_else(|| CommandError::Usage(format!("--split {}: expected train, val or test", a.split)))?;
+        let ds = Dataset::open(&a.input).map_err(anyhow::Error::from)?;
+        // One sample per category first, then more, up to --count.
+        let mut ds_one = ds.clone();
+        let mut seen = std::collections::BTreeSet::new();
+        let (mut first, mut rest): (Vec<_>, Vec<_>) = ds.split(split).cloned().partition(|e| seen.insert(e.synset.clone()));
+        first.append(&mut rest);
+        first.truncate(a.count);
+        ds_one.entries = first;
+        let (loaded, errors): (Vec<Sample>, _) = load_split(&ds_one, split, &spec, None, 2, &|| {});
+        for e in errors {
+            tracing::warn!("{e}");
+        }
+        loaded.into_iter().map(|s| (format!("{}_{}", s.category(), s.entry.model_id), s.input, s.target)).collect()
+    } else {
+        let rec = read_recording(&a.input).map_err(anyhow::Error::from)?;
+        let truth = rec.ground_truth.clone().ok_or_else(|| CommandError::Usage(format!("{}: no ground truth to compare with", a.input.display())))?;
+        let (scans, _) = crate::pipeline::scans_offline(&framing_config(&spec), events_to_packets(&rec.events, rec.sensor.0, rec.sensor.1));
+        let stem = a.input.file_stem().map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned());
+        scans.iter().take(a.count).map(|s| Ok((format!("{stem}_scan{}", s.seq), scan_input(s, &spec)?, truth.clone()))).collect::<Result<_, crate::model::ModelError>>().map_err(anyhow::Error::from)?
+    };
+    let p = model.manifest.threshold.miou;
+    for (name, input, truth) in &samples {
+        let prob = model.probabilities(input);
+        let pred: Vec<u8> = prob.iter().map(|&v| u8::from(v >= p)).collect();
+        let path = a.out.join(format!("{name}.png"));
+        comparison(&pred, truth).save(&path).with_context(|| format!("writing {}", path.display()))?;
+        let c = Confusion::of(&prob, truth, p);
+        eprintln!("{}: IoU {:.3}, F-Score {:.3} at p*={p:.2}", path.display(), c.iou(), c.fscore());
+    }
+    Ok(())
+}

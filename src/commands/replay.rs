@@ -1,0 +1,61 @@
+use super::{CommandError, progress_bar};
+use crate::cli::{ReplayArgs, ReplayTarget};
+use crate::config::Config;
+use crate::publish::{PacketSink, Ros2PacketSink, ShmPacketSink};
+use crate::source::{EventSource, McapSource};
+use anyhow::Context;
+use std::ops::ControlFlow;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+/// Publishes a recording's event packets live, in recorded time at `--rate`, like `ros2 bag play`.
+pub fn replay(a: ReplayArgs) -> Result<(), CommandError> {
+    let cfg = match &a.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    if !a.input.exists() {
+        return Err(CommandError::Usage(format!("input {} does not exist", a.input.display())));
+    }
+    if !(a.rate == 0.0 || (1e-3..=1e3).contains(&a.rate)) {
+        return Err(CommandError::Usage(format!("--rate {}: must be 0 or in 0.001..=1000", a.rate)));
+    }
+    let mut sink: Box<dyn PacketSink> = match a.to {
+        ReplayTarget::Ros2 => Box::new(Ros2PacketSink::new(&cfg.ros2, &cfg.output.frame_id)?),
+        ReplayTarget::Shm => Box::new(ShmPacketSink::new(&cfg.shm.events_service)?),
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone()).context("installing signal handler")?;
+        signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
+    }
+    // Give discovery time: a volatile topic delivers nothing to readers that are not matched yet.
+    std::thread::sleep(std::time::Duration::from_secs_f64(a.start_delay));
+    let mut source = McapSource::new(vec![a.input.clone()], a.topic.clone(), a.rate);
+    let pb = progress_bar(source.expected_messages(), "packets");
+    let mut error = None;
+    let mut sent = 0u64;
+    let report = source.run(&stop, &mut |p| match sink.packet(&p) {
+        Ok(()) => {
+            sent += 1;
+            pb.inc(1);
+            ControlFlow::Continue(())
+        }
+        Err(e) => {
+            error = Some(e);
+            ControlFlow::Break(())
+        }
+    });
+    pb.finish_and_clear();
+    // Let reliable writers flush before the participant goes away.
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    eprintln!("evox replay: {sent} packets of {} published to {:?} ({} messages read, {} skipped)", a.input.display(), a.to, report.messages, report.skipped_messages);
+    for e in &report.input_errors {
+        eprintln!("  input error {e}");
+    }
+    match error {
+        Some(e) => Err(anyhow::anyhow!("publishing: {e}").into()),
+        None if !report.input_errors.is_empty() => Err(anyhow::anyhow!("the recording could not be read to its end").into()),
+        None => Ok(()),
+    }
+}

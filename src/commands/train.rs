@@ -1,0 +1,75 @@
+use super::{CommandError, progress_bar};
+use crate::cli::TrainArgs;
+use crate::model::train::{TrainConfig, TrainEvent, train as run_training};
+use std::sync::Mutex;
+
+pub fn train(a: TrainArgs) -> Result<(), CommandError> {
+    let mut cfg = TrainConfig::load(&a.config).map_err(|e| CommandError::Usage(e.to_string()))?;
+    if let Some(d) = a.data {
+        cfg.data = d;
+    }
+    if let Some(o) = a.out {
+        cfg.out = o;
+    }
+    if let Some(e) = a.epochs {
+        cfg.epochs = e;
+    }
+    if let Some(b) = a.backend {
+        cfg.backend = b;
+    }
+    let model = cfg.model_config().map_err(|e| CommandError::Usage(e.to_string()))?;
+    eprintln!(
+        "training {} ({}, ResNet-{}, ECA {}, {:?} {:?}) on {} -> {}, {} epochs, batch {}, lr {}",
+        model.name,
+        cfg.preset,
+        model.depth,
+        if model.eca { "on" } else { "off" },
+        model.input.mode,
+        model.input.representation,
+        cfg.data.display(),
+        cfg.out.display(),
+        cfg.epochs,
+        cfg.batch,
+        cfg.lr
+    );
+    let pb = Mutex::new(progress_bar(None, "loading"));
+    let report = |ev: TrainEvent| {
+        let mut pb = pb.lock().expect("progress");
+        match ev {
+            TrainEvent::Loading { split, total } => {
+                pb.finish_and_clear();
+                *pb = progress_bar(Some(total as u64), &format!("loading {}", split.as_str()));
+            }
+            TrainEvent::Loaded => pb.inc(1),
+            TrainEvent::Epoch { epoch, batches } => {
+                pb.finish_and_clear();
+                *pb = progress_bar(Some(batches as u64), &format!("epoch {epoch}/{}", cfg.epochs));
+                pb.set_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches, eta {eta} {msg}").expect("static").progress_chars("=> "));
+            }
+            TrainEvent::Batch { loss, samples_per_s } => {
+                pb.inc(1);
+                pb.set_message(format!("loss {loss:.5}, {samples_per_s:.2} samples/s"));
+            }
+            TrainEvent::EpochDone(m) => {
+                pb.finish_and_clear();
+                eprintln!(
+                    "epoch {}: train loss {:.5}, val loss {:.5}, val mIoU {:.4} / F {:.4} at p*={:.2}, {:.0} s",
+                    m.epoch, m.train_loss, m.val_loss, m.val_miou, m.val_fscore, m.threshold, m.seconds
+                );
+            }
+        }
+    };
+    let summary = run_training(&cfg, a.resume, &report)?;
+    pb.lock().expect("progress").finish_and_clear();
+    let t = &summary.manifest.threshold;
+    eprintln!(
+        "done: {} train / {} val samples, {:.0} s of training; p* = {:.2} (mIoU), {:.2} (F-Score); model in {}",
+        summary.train_samples,
+        summary.val_samples,
+        summary.seconds,
+        t.miou,
+        t.fscore,
+        cfg.out.display()
+    );
+    Ok(())
+}

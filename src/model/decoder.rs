@@ -1,0 +1,110 @@
+//! The E2V-style voxel decoder: transposed 3D convolutions from 4^3 up to 32^3, with a skip from
+//! every encoder stage. Encoder features live on (frames, rows, columns), not on voxels, so each
+//! skip passes an output reshaping module, [`ViewToVoxel`], first: a learned linear map from
+//! (frames x columns) to (x, z) shared by every row and channel, with image rows -> voxel y (the
+//! turntable axis is vertical in the image). Nothing about the camera's path is assumed; the map
+//! starts random and is learned.
+
+use burn::module::Module;
+use burn::nn::conv::{Conv3d, Conv3dConfig, ConvTranspose3d, ConvTranspose3dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig3d};
+use burn::tensor::{Device, Tensor, activation::relu};
+
+/// Encoder stage features [B, C, T, H, W] -> voxel features [B, D, G, G, G] (x, y, z).
+#[derive(Module, Debug)]
+pub struct ViewToVoxel {
+    project: Conv3d,
+    bn: BatchNorm,
+    map: Linear,
+    grid: usize,
+    row_pool: usize,
+}
+
+impl ViewToVoxel {
+    /// For features of `t` frames, `h` rows (a multiple of `grid`), `w` columns.
+    pub fn new(channels: usize, out: usize, [t, h, w]: [usize; 3], grid: usize, device: &Device) -> Self {
+        Self {
+            project: Conv3dConfig::new([channels, out], [1, 1, 1]).with_bias(false).init(device),
+            bn: BatchNormConfig::new(out).init(device),
+            map: LinearConfig::new(t * w, grid * grid).init(device),
+            grid,
+            row_pool: h / grid,
+        }
+    }
+
+    pub fn forward(&self, x: Tensor<5>) -> Tensor<5> {
+        let x = relu(self.bn.forward(self.project.forward(x)));
+        let [b, d, t, _, w] = x.dims();
+        let g = self.grid;
+        // rows -> y: average groups of `row_pool` rows
+        let x = if self.row_pool > 1 { x.reshape([b * d * t, g, self.row_pool, w]).mean_dim(2).reshape([b, d, t, g, w]) } else { x };
+        // [B, D, y, T*W] -> [B, D, y, x*z]
+        let x = x.permute([0, 1, 3, 2, 4]).reshape([b, d, g, t * w]);
+        let x = self.map.forward(x).reshape([b, d, g, g, g]); // [B, D, y, x, z]
+        x.permute([0, 1, 3, 2, 4]) // [B, D, x, y, z]
+    }
+}
+
+/// Upsample x2 (transposed conv), join the stage's skip, fuse with a 3x3x3 conv.
+#[derive(Module, Debug)]
+pub struct UpBlock {
+    up: ConvTranspose3d,
+    up_bn: BatchNorm,
+    fuse: Conv3d,
+    fuse_bn: BatchNorm,
+}
+
+impl UpBlock {
+    fn new(cin: usize, cout: usize, device: &Device) -> Self {
+        Self {
+            up: ConvTranspose3dConfig::new([cin, cout], [2, 2, 2]).with_stride([2, 2, 2]).with_bias(false).init(device),
+            up_bn: BatchNormConfig::new(cout).init(device),
+            fuse: Conv3dConfig::new([2 * cout, cout], [3, 3, 3])
+                .with_padding(PaddingConfig3d::Explicit(1, 1, 1))
+                .with_bias(false)
+                .init(device),
+            fuse_bn: BatchNormConfig::new(cout).init(device),
+        }
+    }
+
+    fn forward(&self, x: Tensor<5>, skip: Tensor<5>) -> Tensor<5> {
+        let x = relu(self.up_bn.forward(self.up.forward(x)));
+        relu(self.fuse_bn.forward(self.fuse.forward(Tensor::cat(vec![x, skip], 1))))
+    }
+}
+
+/// Stage features (deepest last) -> [B, 1, 32, 32, 32] logits.
+#[derive(Module, Debug)]
+pub struct Decoder {
+    skips: Vec<ViewToVoxel>,
+    ups: Vec<UpBlock>,
+    dropout: Dropout,
+    head: Conv3d,
+}
+
+/// Voxel grid edge at each encoder stage's skip: 32, 16, 8, 4.
+pub const STAGE_GRIDS: [usize; 4] = [32, 16, 8, 4];
+
+impl Decoder {
+    /// `stages`: (channels, [t, h, w]) of the four encoder outputs; `widths`: decoder channels at
+    /// 32^3, 16^3, 8^3, 4^3.
+    pub fn new(stages: &[(usize, [usize; 3]); 4], widths: [usize; 4], dropout: f64, device: &Device) -> Self {
+        let skips = (0..4).map(|s| ViewToVoxel::new(stages[s].0, widths[s], stages[s].1, STAGE_GRIDS[s], device)).collect();
+        let ups = (0..3).rev().map(|s| UpBlock::new(widths[s + 1], widths[s], device)).collect();
+        Self {
+            skips,
+            ups,
+            dropout: DropoutConfig::new(dropout).init(),
+            head: Conv3dConfig::new([widths[0], 1], [1, 1, 1]).init(device),
+        }
+    }
+
+    pub fn forward(&self, features: Vec<Tensor<5>>) -> Tensor<5> {
+        let mut skips: Vec<Tensor<5>> = features.into_iter().zip(&self.skips).map(|(f, m)| m.forward(f)).collect();
+        let mut x = self.dropout.forward(skips.pop().expect("four stages"));
+        for up in &self.ups {
+            x = up.forward(x, skips.pop().expect("four stages"));
+        }
+        self.head.forward(self.dropout.forward(x))
+    }
+}

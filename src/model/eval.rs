@@ -1,0 +1,117 @@
+//! Evaluation as in the paper: sigmoid, p* chosen on the validation split by mIoU and separately
+//! by F-Score (or the model's stored p* when the data has no validation split), then mIoU and voxel
+//! F-Score on the test split, overall and per category.
+
+use super::data::{Sample, load_split};
+use super::metrics::{Confusion, SweepPoint, best};
+use super::train::{predict, sweep_samples};
+use super::Model;
+use crate::dataset::{Dataset, Split};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CategoryScore {
+    pub miou: f64,
+    pub fscore: f64,
+    pub samples: usize,
+}
+
+/// `R.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    pub model: String,
+    pub data: String,
+    pub split: String,
+    pub samples: usize,
+    /// Mean over the split's samples of IoU at `threshold`.
+    pub miou: f64,
+    /// Mean over the split's samples of F-Score at `threshold_fscore`.
+    pub fscore: f64,
+    /// p* by mIoU.
+    pub threshold: f32,
+    /// p* by F-Score.
+    pub threshold_fscore: f32,
+    /// Where p* came from: "val" or "model".
+    pub threshold_source: String,
+    pub per_category: BTreeMap<String, CategoryScore>,
+    /// The sweep that chose p* (empty when p* came from the model).
+    pub thresholds: Vec<SweepPoint>,
+    /// The same sweep on the reported split, for the plot only (never used to choose).
+    pub split_thresholds: Vec<SweepPoint>,
+}
+
+/// What `evaluate` is asked to do.
+pub struct EvalRequest<'a> {
+    pub data: &'a Dataset,
+    pub split: Split,
+    pub workers: usize,
+    pub limit: Option<usize>,
+    pub batch: usize,
+    pub tick: &'a (dyn Fn() + Sync),
+}
+
+fn load(model: &Model, req: &EvalRequest, split: Split) -> anyhow::Result<Vec<Sample>> {
+    let (samples, errors) = load_split(req.data, split, &model.manifest.model.input, req.limit, req.workers, req.tick);
+    if !errors.is_empty() {
+        anyhow::bail!("{} {} samples could not be read:\n  {}", errors.len(), split.as_str(), errors.join("\n  "));
+    }
+    Ok(samples)
+}
+
+pub fn evaluate(model: &Model, req: &EvalRequest) -> anyhow::Result<EvalReport> {
+    let cfg = &model.manifest.model;
+    let has_val = req.split != Split::Val && req.data.split(Split::Val).next().is_some();
+    let (thresholds, (t_iou, t_f), source) = if has_val {
+        let val = load(model, req, Split::Val)?;
+        let points = sweep_samples(&val, &predict(&model.net, cfg, &val, req.batch, &model.device));
+        let (a, b) = best(&points);
+        (points, (a.threshold, b.threshold), "val")
+    } else {
+        (Vec::new(), (model.manifest.threshold.miou, model.manifest.threshold.fscore), "model")
+    };
+    let samples = load(model, req, req.split)?;
+    if samples.is_empty() {
+        anyhow::bail!("{}: no {} samples", req.data.root.display(), req.split.as_str());
+    }
+    let probs = predict(&model.net, cfg, &samples, req.batch, &model.device);
+    let mut per: BTreeMap<String, (f64, f64, usize)> = BTreeMap::new();
+    let (mut iou, mut f) = (0.0, 0.0);
+    for (s, p) in samples.iter().zip(&probs) {
+        let (a, b) = (Confusion::of(p, &s.target, t_iou).iou(), Confusion::of(p, &s.target, t_f).fscore());
+        iou += a;
+        f += b;
+        let e = per.entry(s.category()).or_default();
+        *e = (e.0 + a, e.1 + b, e.2 + 1);
+    }
+    let n = samples.len() as f64;
+    Ok(EvalReport {
+        model: model.label(),
+        data: req.data.root.display().to_string(),
+        split: req.split.as_str().into(),
+        samples: samples.len(),
+        miou: iou / n,
+        fscore: f / n,
+        threshold: t_iou,
+        threshold_fscore: t_f,
+        threshold_source: source.into(),
+        per_category: per.into_iter().map(|(k, (a, b, c))| (k, CategoryScore { miou: a / c as f64, fscore: b / c as f64, samples: c })).collect(),
+        thresholds,
+        split_thresholds: sweep_samples(&samples, &probs),
+    })
+}
+
+impl EvalReport {
+    /// The paper's table layout: one row per category, then the mean.
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "| category | samples | mIoU (p*={:.2}) | F-Score (p*={:.2}) |\n|---|---:|---:|---:|\n",
+            self.threshold, self.threshold_fscore
+        );
+        for (name, c) in &self.per_category {
+            s.push_str(&format!("| {name} | {} | {:.4} | {:.4} |\n", c.samples, c.miou, c.fscore));
+        }
+        s.push_str(&format!("| **mean** | {} | **{:.4}** | **{:.4}** |\n", self.samples, self.miou, self.fscore));
+        s
+    }
+}

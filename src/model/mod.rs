@@ -1,0 +1,378 @@
+//! Reconstruction: from a scan of event frames to a 32^3 voxel grid, as in the paper (ECA 3D ResNet
+//! encoder + E2V voxel decoder, focal loss, the Optimal Binarization Threshold Selection Principle).
+//!
+//! `ModelConfig` describes a network; `paper` and `cpu` are the two named configs and share one
+//! code path. A trained model is a directory: `model.toml` ([`Manifest`]: config + p*) and
+//! `model.bpk` (burnpack weights).
+
+pub mod data;
+pub mod decoder;
+pub mod eca;
+pub mod eval;
+pub mod loss;
+pub mod metrics;
+pub mod reconstruct;
+pub mod resnet;
+pub mod train;
+
+use crate::frame::{FrameMode, Representation};
+use crate::scan::Scan;
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use decoder::{Decoder, STAGE_GRIDS};
+use resnet::{Encoder, EncoderSpec};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Edge of the voxel grid the decoder produces.
+pub const GRID: usize = 32;
+pub const VOXELS: usize = GRID * GRID * GRID;
+
+/// What the network reads: which frames, at what size, pooled how.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputSpec {
+    pub mode: FrameMode,
+    pub representation: Representation,
+    /// Frame width and height after the node's area resize.
+    pub size: usize,
+    /// Frames per scan (the paper: 100 x 5 ms).
+    pub frames: usize,
+    /// Consecutive frames averaged into one network frame (1 = none).
+    pub time_pool: usize,
+}
+
+impl InputSpec {
+    pub fn channels(&self) -> usize {
+        self.mode.channels()
+    }
+    /// Network frames (depth of the input tensor).
+    pub fn depth(&self) -> usize {
+        self.frames / self.time_pool
+    }
+    /// Values per sample: C x T' x H x W.
+    pub fn len(&self) -> usize {
+        self.channels() * self.depth() * self.size * self.size
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    pub fn dims(&self, batch: usize) -> [usize; 5] {
+        [batch, self.channels(), self.depth(), self.size, self.size]
+    }
+}
+
+/// A network: encoder depth and widths, ECA on or off (off = the E2V baseline), decoder widths.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    pub name: String,
+    pub input: InputSpec,
+    /// 10, 18, 34 (basic blocks), 50, 101, 152 (bottlenecks).
+    pub depth: usize,
+    pub stem_width: usize,
+    pub stem_kernel: [usize; 3],
+    /// Stage widths (bottleneck stages output 4x this).
+    pub widths: [usize; 4],
+    /// Stride of the first stage: 2 where ResNet has its stem max pool.
+    pub first_stride: usize,
+    /// Efficient Channel Attention in every residual block.
+    pub eca: bool,
+    /// Decoder channels at 32^3, 16^3, 8^3, 4^3.
+    pub decoder: [usize; 4],
+    pub dropout: f64,
+}
+
+/// Why a config, a model directory or an input cannot be used.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ModelError {
+    #[error("model config: {0}")]
+    Config(String),
+    #[error("{path}: {reason}")]
+    File { path: PathBuf, reason: String },
+    #[error("scan {seq}: {reason}")]
+    Input { seq: u64, reason: String },
+}
+
+impl ModelConfig {
+    /// As published: ECA ResNet-152 on 100 frames of 256x256.
+    pub fn paper() -> Self {
+        Self {
+            name: "paper".into(),
+            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 256, frames: 100, time_pool: 1 },
+            depth: 152,
+            stem_width: 64,
+            stem_kernel: [7, 7, 7],
+            widths: [64, 128, 256, 512],
+            first_stride: 2,
+            eca: true,
+            decoder: [32, 64, 128, 256],
+            dropout: 0.25,
+        }
+    }
+
+    /// Sized to train on two CPU cores: ECA ResNet-10, 25 network frames (4 frames averaged, 20 ms
+    /// each, 14.4 degrees of turn) of 64x64.
+    pub fn cpu() -> Self {
+        Self {
+            name: "cpu".into(),
+            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 64, frames: 100, time_pool: 4 },
+            depth: 10,
+            stem_width: 12,
+            stem_kernel: [3, 5, 5],
+            widths: [12, 24, 48, 96],
+            first_stride: 1,
+            eca: true,
+            decoder: [8, 16, 32, 64],
+            dropout: 0.25,
+        }
+    }
+
+    pub fn named(name: &str) -> Option<Self> {
+        match name {
+            "paper" => Some(Self::paper()),
+            "cpu" => Some(Self::cpu()),
+            _ => None,
+        }
+    }
+
+    pub fn encoder_spec(&self) -> EncoderSpec {
+        EncoderSpec {
+            in_channels: self.input.channels(),
+            depth: self.depth,
+            widths: self.widths,
+            stem_width: self.stem_width,
+            stem_kernel: self.stem_kernel,
+            first_stride: self.first_stride,
+            eca: self.eca,
+        }
+    }
+
+    /// (channels, [t, h, w]) of the four encoder stage outputs.
+    pub fn stage_shapes(&self) -> [(usize, [usize; 3]); 4] {
+        let down = |n: usize, s: usize| (n.max(1) - 1) / s + 1;
+        let (mut t, mut h, mut w) = (self.input.depth(), down(self.input.size, 2), down(self.input.size, 2));
+        let e = resnet::expansion(self.depth);
+        std::array::from_fn(|s| {
+            let stride = if s == 0 { self.first_stride } else { 2 };
+            (t, h, w) = (down(t, stride), down(h, stride), down(w, stride));
+            (self.widths[s] * e, [t, h, w])
+        })
+    }
+
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |m: String| Err(ModelError::Config(m));
+        if resnet::stage_blocks(self.depth).is_none() {
+            return bad(format!("depth = {}: expected 10, 18, 34, 50, 101 or 152", self.depth));
+        }
+        let i = &self.input;
+        if i.time_pool == 0 || i.frames == 0 || i.frames % i.time_pool != 0 {
+            return bad(format!("input.frames = {} must be a positive multiple of input.time_pool = {}", i.frames, i.time_pool));
+        }
+        if self.stem_kernel.iter().any(|k| k % 2 == 0) || !(1..=2).contains(&self.first_stride) {
+            return bad("stem_kernel must be odd and first_stride 1 or 2".into());
+        }
+        if self.widths.contains(&0) || self.decoder.contains(&0) || self.stem_width == 0 {
+            return bad("widths, decoder and stem_width must be positive".into());
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad(format!("dropout = {} must be in [0, 1)", self.dropout));
+        }
+        for (s, (_, [_, h, _])) in self.stage_shapes().iter().enumerate() {
+            let g = STAGE_GRIDS[s];
+            if *h < g || h % g != 0 {
+                return bad(format!(
+                    "input.size = {}: stage {} has {h} rows, which must be a multiple of its {g}^3 skip grid",
+                    i.size,
+                    s + 1
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// A freshly initialised network.
+    pub fn init(&self, device: &Device) -> Result<VoxelNet, ModelError> {
+        self.validate()?;
+        Ok(VoxelNet {
+            encoder: Encoder::new(&self.encoder_spec(), device),
+            decoder: Decoder::new(&self.stage_shapes(), self.decoder, self.dropout, device),
+        })
+    }
+}
+
+/// Encoder + decoder: [B, C, T, H, W] -> [B, 1, 32, 32, 32] logits.
+#[derive(Module, Debug)]
+pub struct VoxelNet {
+    pub encoder: Encoder,
+    pub decoder: Decoder,
+}
+
+impl VoxelNet {
+    pub fn forward(&self, x: Tensor<5>) -> Tensor<5> {
+        self.decoder.forward(self.encoder.forward(x))
+    }
+}
+
+/// Which burn backend runs the network (chosen at run time).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum BackendKind {
+    /// burn-flex: burn's fast pure-Rust CPU backend (im2col + gemm, multi-threaded).
+    #[default]
+    Flex,
+    /// burn-ndarray (deprecated in burn 0.22; much slower on 3D convolutions).
+    Ndarray,
+    /// A GPU through wgpu (Vulkan/Metal); needs the `gpu` cargo feature.
+    #[cfg(feature = "gpu")]
+    Wgpu,
+    /// An NVIDIA GPU through CUDA; needs the `cuda` cargo feature.
+    #[cfg(feature = "cuda")]
+    Cuda,
+}
+
+impl BackendKind {
+    pub fn device(self) -> Device {
+        match self {
+            Self::Flex => Device::flex(),
+            #[allow(deprecated)]
+            Self::Ndarray => Device::ndarray(),
+            #[cfg(feature = "gpu")]
+            Self::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
+            #[cfg(feature = "cuda")]
+            Self::Cuda => Device::cuda(0),
+        }
+    }
+}
+
+/// p*, chosen by the threshold sweep, stored with the model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Thresholds {
+    /// p* by mIoU: what the node binarises with.
+    pub miou: f32,
+    /// p* by F-Score.
+    pub fscore: f32,
+    /// Where they were chosen ("val split of DIR").
+    pub chosen_on: String,
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Self { miou: 0.3, fscore: 0.3, chosen_on: "not chosen (untrained default)".into() }
+    }
+}
+
+/// `model.toml`: everything about a trained model except its weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub model: ModelConfig,
+    pub threshold: Thresholds,
+}
+
+pub const MANIFEST: &str = "model.toml";
+pub const WEIGHTS: &str = "model.bpk";
+
+fn file_err(path: &Path, reason: impl ToString) -> ModelError {
+    ModelError::File { path: path.into(), reason: reason.to_string() }
+}
+
+impl Manifest {
+    pub fn load(dir: &Path) -> Result<Self, ModelError> {
+        let path = dir.join(MANIFEST);
+        let text = std::fs::read_to_string(&path).map_err(|e| file_err(&path, e))?;
+        let m: Self = toml::from_str(&text).map_err(|e| file_err(&path, e.message()))?;
+        m.model.validate().map_err(|e| file_err(&path, e))?;
+        Ok(m)
+    }
+    pub fn save(&self, dir: &Path) -> Result<(), ModelError> {
+        let path = dir.join(MANIFEST);
+        std::fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
+        let text = toml::to_string_pretty(self).map_err(|e| file_err(&path, e))?;
+        std::fs::write(&path, text).map_err(|e| file_err(&path, e))
+    }
+}
+
+/// Writes a network's weights (burnpack).
+pub fn save_weights(net: &VoxelNet, path: &Path) -> Result<(), ModelError> {
+    net.clone().into_record().save(path).map_err(|e| file_err(path, e))
+}
+
+/// Loads weights into a network built from the same config.
+pub fn load_weights(net: VoxelNet, path: &Path) -> Result<VoxelNet, ModelError> {
+    let record = burn::store::ModuleRecord::load(path).map_err(|e| file_err(path, e))?;
+    net.try_load_record(record).map_err(|e| file_err(path, e))
+}
+
+/// A trained model directory, loaded for inference.
+pub struct Model {
+    pub manifest: Manifest,
+    pub net: VoxelNet,
+    pub device: Device,
+    pub dir: PathBuf,
+}
+
+impl Model {
+    pub fn load(dir: &Path, backend: BackendKind) -> Result<Self, ModelError> {
+        let manifest = Manifest::load(dir)?;
+        let device = backend.device();
+        let net = load_weights(manifest.model.init(&device)?, &dir.join(WEIGHTS))?.valid();
+        Ok(Self { manifest, net, device, dir: dir.into() })
+    }
+
+    /// Sigmoid probabilities for a batch of inputs (each [`InputSpec::len`] values), 32^3 each.
+    pub fn probabilities(&self, inputs: &[f32]) -> Vec<f32> {
+        probabilities(&self.net, &self.manifest.model.input, inputs, &self.device)
+    }
+
+    /// "name (config, p*)" for messages and VoxelGrid.model.
+    pub fn label(&self) -> String {
+        let name = self.dir.file_name().map_or_else(|| self.manifest.model.name.clone(), |n| n.to_string_lossy().into_owned());
+        format!("evox/{name} ({}, ResNet-{}{})", self.manifest.model.name, self.manifest.model.depth, if self.manifest.model.eca { "+ECA" } else { " E2V" })
+    }
+}
+
+/// Runs `net` on a batch of inputs; returns sigmoid probabilities, 32^3 per sample.
+pub fn probabilities(net: &VoxelNet, spec: &InputSpec, inputs: &[f32], device: &Device) -> Vec<f32> {
+    let batch = inputs.len() / spec.len();
+    let x = Tensor::<5>::from_data(TensorData::new(inputs.to_vec(), spec.dims(batch)), device);
+    burn::tensor::activation::sigmoid(net.forward(x)).into_data().try_to_vec::<f32>().expect("f32 output")
+}
+
+/// A scan as the network's input: [T, C, H, W] frames -> [C, T / pool, H, W], averaging `time_pool`
+/// consecutive frames.
+pub fn scan_input(scan: &Scan, spec: &InputSpec) -> Result<Vec<f32>, ModelError> {
+    let err = |reason: String| Err(ModelError::Input { seq: scan.seq, reason });
+    if scan.channels != spec.channels() || scan.height != spec.size || scan.width != spec.size || scan.frames != spec.frames {
+        return err(format!(
+            "scan is {} frames x {} channels x {}x{}, the model reads {} x {} x {}x{} (frame.mode/size and scan.frames must match the model)",
+            scan.frames,
+            scan.channels,
+            scan.width,
+            scan.height,
+            spec.frames,
+            spec.channels(),
+            spec.size,
+            spec.size
+        ));
+    }
+    let plane = spec.size * spec.size;
+    let (c, t_out, pool) = (spec.channels(), spec.depth(), spec.time_pool);
+    let mut out = vec![0f32; spec.len()];
+    let scale = 1.0 / pool as f32;
+    for t in 0..scan.frames {
+        let frame = scan.frame(t);
+        for ch in 0..c {
+            let dst = &mut out[(ch * t_out + t / pool) * plane..][..plane];
+            for (d, s) in dst.iter_mut().zip(&frame[ch * plane..(ch + 1) * plane]) {
+                *d += s * scale;
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,85 @@
+//! The iceoryx2 sink: every reconstruction written in place into a shared-memory sample of the
+//! `evox/voxels` service ([`VoxelFrame32`]) and sent; subscribers read it without a copy. A full
+//! subscriber buffer drops its oldest sample (safe overflow), so the node never waits.
+
+use super::{Sink, SinkError};
+use crate::model::reconstruct::Reconstruction;
+use crate::shm::{EventPacketHeader, EventService, Svc, VOXELS, VoxelFrame32, VoxelService, event_service, node, qos, voxel_service};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+
+pub struct ShmSink {
+    publisher: Publisher<Svc, VoxelFrame32, ()>,
+    _service: VoxelService,
+    _node: Node<Svc>,
+    pub sent: u64,
+}
+
+impl ShmSink {
+    pub fn new(service: &str) -> anyhow::Result<Self> {
+        let node = node("evox")?;
+        let svc = voxel_service(&node, service)?;
+        let publisher = svc.publisher_builder().max_loaned_samples(2).create().map_err(|e| anyhow::anyhow!("{service}: creating the publisher: {e:?}"))?;
+        Ok(Self { publisher, _service: svc, _node: node, sent: 0 })
+    }
+}
+
+impl Sink for ShmSink {
+    fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
+        if r.occupancy.len() != VOXELS || r.probability.len() != VOXELS {
+            return Err(SinkError::Other(format!("scan {}: not a 32^3 grid", r.scan_seq)));
+        }
+        let mut sample = self.publisher.loan_uninit().map_err(|e| SinkError::Other(format!("iceoryx2 loan: {e:?}")))?;
+        let p: *mut VoxelFrame32 = sample.payload_mut().as_mut_ptr();
+        // SAFETY: every field is plain numbers, so writing each one through raw pointers leaves the
+        // whole struct initialised (no padding: see the layout asserts in `shm`).
+        let sample = unsafe {
+            (&raw mut (*p).seq).write(r.scan_seq);
+            (&raw mut (*p).scan_start_ns).write(r.start_ns);
+            (&raw mut (*p).scan_end_ns).write(r.end_ns);
+            (&raw mut (*p).size).write([32; 3]);
+            (&raw mut (*p).threshold).write(r.threshold);
+            std::ptr::copy_nonoverlapping(r.occupancy.as_ptr(), (&raw mut (*p).occupancy).cast::<u8>(), VOXELS);
+            std::ptr::copy_nonoverlapping(r.probability.as_ptr(), (&raw mut (*p).probability).cast::<f32>(), VOXELS);
+            sample.assume_init()
+        };
+        sample.send().map_err(|e| SinkError::Other(format!("iceoryx2 send: {e:?}")))?;
+        self.sent += 1;
+        Ok(())
+    }
+    fn finish(&mut self) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
+
+/// Publishes event packets on `evox/events` (`evox replay --to shm`; what a driver process does).
+pub struct ShmPacketSink {
+    publisher: Publisher<Svc, [u8], EventPacketHeader>,
+    _service: EventService,
+    _node: Node<Svc>,
+}
+
+impl ShmPacketSink {
+    pub fn new(service: &str) -> anyhow::Result<Self> {
+        let node = node("evox_replay")?;
+        let svc = event_service(&node, service)?;
+        let publisher = svc
+            .publisher_builder()
+            .initial_max_slice_len(qos::EV_INITIAL_MAX_SLICE)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(|e| anyhow::anyhow!("{service}: creating the publisher: {e:?}"))?;
+        Ok(Self { publisher, _service: svc, _node: node })
+    }
+}
+
+impl super::PacketSink for ShmPacketSink {
+    fn packet(&mut self, p: &crate::source::SourcePacket) -> Result<(), SinkError> {
+        let encoding = EventPacketHeader::encoding_code(&p.encoding).ok_or_else(|| SinkError::Other(format!("encoding {:?} has no shared-memory code", p.encoding)))?;
+        let header = EventPacketHeader { encoding, width: p.width, height: p.height, flags: u32::from(p.big_endian), time_base: p.time_base_ns, seq: p.seq };
+        let mut sample = self.publisher.loan_slice_uninit(p.payload.len()).map_err(|e| SinkError::Other(format!("iceoryx2 loan: {e:?}")))?;
+        *sample.user_header_mut() = header;
+        sample.write_from_slice(&p.payload).send().map_err(|e| SinkError::Other(format!("iceoryx2 send: {e:?}")))?;
+        Ok(())
+    }
+}

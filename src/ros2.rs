@@ -1,0 +1,161 @@
+//! ROS 2 on the wire without a ROS installation (ros2-client on RustDDS): the participant, node,
+//! topic and QoS settings evox's ROS 2 source and sink share.
+//!
+//! - Domain: `ros2.domain_id`, else `ROS_DOMAIN_ID`, else 0 (neither crate reads the variable).
+//! - Loopback only when `ros2.localhost_only`, `ROS_LOCALHOST_ONLY=1` or
+//!   `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`: the participant then advertises and multicasts on
+//!   127.0.0.1 only; discovery still works through unicast to the well-known loopback ports.
+//! - QoS: ROS 2's default profile (reliable, volatile, keep last 10) unless configured.
+
+use crate::msgs::EventPacket;
+use anyhow::Context as _;
+use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile};
+use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
+use std::net::Ipv4Addr;
+use std::time::Duration;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reliability {
+    Reliable,
+    BestEffort,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DurabilityKind {
+    Volatile,
+    TransientLocal,
+}
+
+/// `[ros2]` of the node config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Ros2Config {
+    pub node_name: String,
+    pub namespace: String,
+    /// -1: ROS_DOMAIN_ID, else 0.
+    pub domain_id: i32,
+    /// Keep all DDS traffic on 127.0.0.1 (also set by ROS_LOCALHOST_ONLY=1 or
+    /// ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+    pub localhost_only: bool,
+    /// Event packets in (event_camera_msgs/msg/EventPacket or dvs_msgs/msg/EventArray).
+    pub events_topic: String,
+    /// "event_camera_msgs/msg/EventPacket" or "dvs_msgs/msg/EventArray".
+    pub events_type: String,
+    pub voxels_topic: String,
+    pub points_topic: String,
+    pub reliability: Reliability,
+    pub durability: DurabilityKind,
+    pub depth: i32,
+    /// How long a reliable publish may wait for a lagging reader before the sample is dropped
+    /// and counted (the pipeline never stalls longer).
+    pub max_blocking_ms: u64,
+}
+
+impl Default for Ros2Config {
+    fn default() -> Self {
+        Self {
+            node_name: "evox".into(),
+            namespace: "/".into(),
+            domain_id: -1,
+            localhost_only: false,
+            events_topic: "/event_camera/events".into(),
+            events_type: "event_camera_msgs/msg/EventPacket".into(),
+            voxels_topic: "/evox/voxels".into(),
+            points_topic: "/evox/voxels/points".into(),
+            reliability: Reliability::Reliable,
+            durability: DurabilityKind::Volatile,
+            depth: 10,
+            max_blocking_ms: 20,
+        }
+    }
+}
+
+impl Ros2Config {
+    pub fn domain(&self) -> anyhow::Result<u16> {
+        let d = if self.domain_id >= 0 {
+            self.domain_id
+        } else {
+            match std::env::var("ROS_DOMAIN_ID") {
+                Ok(s) if !s.trim().is_empty() => s.trim().parse().with_context(|| format!("ROS_DOMAIN_ID={s:?} is not a number"))?,
+                _ => 0,
+            }
+        };
+        anyhow::ensure!((0..=232).contains(&d), "ROS domain id {d} is out of range (0..=232)");
+        Ok(d as u16)
+    }
+
+    pub fn loopback_only(&self) -> bool {
+        let env = |k: &str| std::env::var(k).unwrap_or_default();
+        self.localhost_only || env("ROS_LOCALHOST_ONLY") == "1" || env("ROS_AUTOMATIC_DISCOVERY_RANGE").eq_ignore_ascii_case("localhost")
+    }
+
+    pub fn qos(&self) -> QosProfile {
+        let q = QosProfile::publisher_default();
+        let q = match self.reliability {
+            Reliability::Reliable => q.reliability_reliable(WhenFull::Wait(Duration::from_millis(self.max_blocking_ms))),
+            Reliability::BestEffort => q.reliability_best_effort(),
+        };
+        let q = q.durability(match self.durability {
+            DurabilityKind::Volatile => Durability::Volatile,
+            DurabilityKind::TransientLocal => Durability::TransientLocal,
+        });
+        q.history(History::KeepLast { depth: self.depth })
+    }
+
+    /// A participant (loopback-only where asked) and a node named `suffix` appended to the
+    /// configured name ("" for the node itself).
+    pub fn node(&self, suffix: &str) -> anyhow::Result<Node> {
+        let domain = self.domain()?;
+        let mut b = DomainParticipantBuilder::new(domain);
+        if self.loopback_only() {
+            b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
+        }
+        let dp = b.build().with_context(|| format!("creating the DDS participant on domain {domain}"))?;
+        let ctx = Context::from_domain_participant(dp).context("creating the ROS 2 context")?;
+        let name = NodeName::new(&self.namespace, &format!("{}{suffix}", self.node_name)).map_err(|e| anyhow::anyhow!("ros2.node_name/namespace: {e}"))?;
+        ctx.new_node(name, NodeOptions::new().enable_rosout(false)).context("creating the ROS 2 node")
+    }
+}
+
+/// `pkg/msg/Type` -> the ROS 2 type name ros2-client wants.
+pub fn type_name(ros_name: &str) -> anyhow::Result<MessageTypeName> {
+    match ros_name.split('/').collect::<Vec<_>>()[..] {
+        [pkg, "msg", ty] => Ok(MessageTypeName::new(pkg, ty)),
+        _ => anyhow::bail!("{ros_name:?} is not a pkg/msg/Type name"),
+    }
+}
+
+pub fn topic(name: &str) -> anyhow::Result<Name> {
+    Name::parse(name).map_err(|e| anyhow::anyhow!("topic name {name:?}: {e}"))
+}
+
+/// An EventPacket that owns its bytes (ros2-client's `take` needs `DeserializeOwned`).
+#[derive(Debug, Clone)]
+pub struct OwnedEventPacket(pub EventPacket<'static>);
+
+impl<'de> Deserialize<'de> for OwnedEventPacket {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let p = EventPacket::deserialize(d)?;
+        Ok(Self(EventPacket {
+            header: p.header,
+            height: p.height,
+            width: p.width,
+            seq: p.seq,
+            time_base: p.time_base,
+            encoding: p.encoding,
+            is_bigendian: p.is_bigendian,
+            events: Cow::Owned(p.events.into_owned()),
+        }))
+    }
+}
+
+impl Serialize for OwnedEventPacket {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.0.serialize(s)
+    }
+}

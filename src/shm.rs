@@ -1,0 +1,140 @@
+//! iceoryx2 shared memory: the payload types consumers in any language map, and the service
+//! settings both sides must agree on.
+//!
+//! Services (publish-subscribe, `ipc` service type, iceoryx2 0.10.0 exactly — the service files
+//! record the version, and a mismatch refuses to open):
+//! - `evox/voxels`: [`VoxelFrame32`], written in place in shared memory (zero copy);
+//! - `evox/events`: a `[u8]` slice of EVT3 or mono bytes with an [`EventPacketHeader`] user header.
+//!
+//! Ports of `ipc::Service` are not `Send`; evox's sources and sinks move between threads, so they
+//! use `ipc_threadsafe::Service`, the same shared-memory layout behind a mutex.
+
+use anyhow::Context as _;
+use iceoryx2::prelude::*;
+
+pub type Svc = ipc_threadsafe::Service;
+
+pub const VOXELS_SERVICE: &str = "evox/voxels";
+pub const EVENTS_SERVICE: &str = "evox/events";
+pub const VOXELS: usize = 32 * 32 * 32;
+
+/// One scan's voxels. Same order as evox_msgs/msg/VoxelGrid: index = (x*32 + y)*32 + z.
+/// 163,880 bytes, alignment 8, no padding.
+#[repr(C)]
+#[derive(Debug, ZeroCopySend)]
+#[type_name("evox::VoxelFrame32")]
+pub struct VoxelFrame32 {
+    pub seq: u64,
+    pub scan_start_ns: u64,
+    pub scan_end_ns: u64,
+    pub size: [u32; 3],
+    pub threshold: f32,
+    pub occupancy: [u8; VOXELS],
+    pub probability: [f32; VOXELS],
+}
+
+const _: () = {
+    assert!(size_of::<VoxelFrame32>() == 163_880);
+    assert!(align_of::<VoxelFrame32>() == 8);
+    assert!(std::mem::offset_of!(VoxelFrame32, occupancy) == 40);
+    assert!(std::mem::offset_of!(VoxelFrame32, probability) == 40 + VOXELS);
+};
+
+/// User header of an `evox/events` sample; the payload is the packet's encoded bytes.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("evox::EventPacketHeader")]
+pub struct EventPacketHeader {
+    /// [`ENCODING_EVT3`] or [`ENCODING_MONO`].
+    pub encoding: u32,
+    pub width: u32,
+    pub height: u32,
+    /// Bit 0: big endian.
+    pub flags: u32,
+    /// Sensor time (ns) of the packet's time base (mono's dt = 0; EVT3 packets carry their own).
+    pub time_base: u64,
+    /// 0, 1, 2 ... per publisher: gaps mean lost packets.
+    pub seq: u64,
+}
+
+const _: () = assert!(size_of::<EventPacketHeader>() == 32 && align_of::<EventPacketHeader>() == 8);
+
+pub const ENCODING_EVT3: u32 = 1;
+pub const ENCODING_MONO: u32 = 2;
+
+impl EventPacketHeader {
+    pub fn encoding_name(&self) -> Option<&'static str> {
+        match self.encoding {
+            ENCODING_EVT3 => Some("evt3"),
+            ENCODING_MONO => Some("mono"),
+            _ => None,
+        }
+    }
+    pub fn encoding_code(name: &str) -> Option<u32> {
+        match name {
+            "evt3" => Some(ENCODING_EVT3),
+            "mono" => Some(ENCODING_MONO),
+            _ => None,
+        }
+    }
+}
+
+/// Service settings. Whoever comes first creates the service with these, and an opener asking
+/// for more is refused, so the Python peers (tests/py/iox_common.py) use the same numbers.
+pub mod qos {
+    pub const VOX_MAX_PUBLISHERS: usize = 2;
+    pub const VOX_MAX_SUBSCRIBERS: usize = 8;
+    pub const VOX_MAX_NODES: usize = 16;
+    pub const VOX_SUB_BUFFER: usize = 4;
+    pub const VOX_HISTORY: usize = 1;
+    pub const EV_MAX_PUBLISHERS: usize = 2;
+    pub const EV_MAX_SUBSCRIBERS: usize = 2;
+    pub const EV_MAX_NODES: usize = 8;
+    pub const EV_SUB_BUFFER: usize = 1024;
+    pub const EV_INITIAL_MAX_SLICE: usize = 64 * 1024;
+    pub const BORROWED: usize = 2;
+}
+
+/// One node per port owner. iceoryx2's own signal handling is off (evox has its own); the
+/// built-in config is used so Rust and Python agree on paths whatever `./config/` holds.
+pub fn node(name: &str) -> anyhow::Result<Node<Svc>> {
+    let node = NodeBuilder::new()
+        .name(&NodeName::new(name).context("iceoryx2 node name")?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .config(&Config::default())
+        .create::<Svc>()
+        .context("creating the iceoryx2 node")?;
+    Ok(node)
+}
+
+pub type VoxelService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, VoxelFrame32, ()>;
+pub type EventService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], EventPacketHeader>;
+
+pub fn voxel_service(node: &Node<Svc>, name: &str) -> anyhow::Result<VoxelService> {
+    node.service_builder(&name.try_into().with_context(|| format!("service name {name:?}"))?)
+        .publish_subscribe::<VoxelFrame32>()
+        .max_publishers(qos::VOX_MAX_PUBLISHERS)
+        .max_subscribers(qos::VOX_MAX_SUBSCRIBERS)
+        .max_nodes(qos::VOX_MAX_NODES)
+        .subscriber_max_buffer_size(qos::VOX_SUB_BUFFER)
+        .subscriber_max_borrowed_samples(qos::BORROWED)
+        .history_size(qos::VOX_HISTORY)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .with_context(|| format!("opening or creating the iceoryx2 service {name}"))
+}
+
+pub fn event_service(node: &Node<Svc>, name: &str) -> anyhow::Result<EventService> {
+    node.service_builder(&name.try_into().with_context(|| format!("service name {name:?}"))?)
+        .publish_subscribe::<[u8]>()
+        .user_header::<EventPacketHeader>()
+        .max_publishers(qos::EV_MAX_PUBLISHERS)
+        .max_subscribers(qos::EV_MAX_SUBSCRIBERS)
+        .max_nodes(qos::EV_MAX_NODES)
+        .subscriber_max_buffer_size(qos::EV_SUB_BUFFER)
+        .subscriber_max_borrowed_samples(qos::BORROWED)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .with_context(|| format!("opening or creating the iceoryx2 service {name}"))
+}

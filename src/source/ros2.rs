@@ -1,0 +1,129 @@
+//! The ROS 2 source: subscribes to event_camera_msgs/msg/EventPacket (evt3, mono) or
+//! dvs_msgs/msg/EventArray on `ros2.events_topic`, as metavision_driver and libcaer_driver
+//! publish. Sensor time comes from the packets; lost packets show as `seq` gaps in the framer.
+
+use super::{EventSource, SourcePacket, SourceReport};
+use crate::msgs::{DvsEventArray, EventPacket, RosMessage};
+use crate::ros2::{OwnedEventPacket, Ros2Config, topic, type_name};
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::{Node, Subscription};
+use std::ops::ControlFlow;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+enum Sub {
+    Packets(Subscription<OwnedEventPacket>),
+    Dvs(Subscription<DvsEventArray>),
+}
+
+pub struct Ros2Source {
+    sub: Sub,
+    topic: String,
+    idle_timeout: Option<Duration>,
+    _node: Node,
+}
+
+impl Ros2Source {
+    /// `idle_timeout`: end the stream after this long without a message, once one has come.
+    pub fn new(cfg: &Ros2Config, idle_timeout: Option<Duration>) -> anyhow::Result<Self> {
+        let mut node = cfg.node("_events")?;
+        let qos = cfg.qos();
+        let name = topic(&cfg.events_topic)?;
+        let create = |e| anyhow::anyhow!("ROS 2 subscription to {}: {e:?}", cfg.events_topic);
+        let sub = match cfg.events_type.as_str() {
+            t if t == EventPacket::NAME => {
+                let tp = node.create_topic(&name, type_name(t)?, &qos).map_err(create)?;
+                Sub::Packets(node.create_subscription(&tp, Some(qos)).map_err(create)?)
+            }
+            t if t == DvsEventArray::NAME => {
+                let tp = node.create_topic(&name, type_name(t)?, &qos).map_err(create)?;
+                Sub::Dvs(node.create_subscription(&tp, Some(qos)).map_err(create)?)
+            }
+            other => anyhow::bail!("ros2.events_type = {other:?}: expected {} or {}", EventPacket::NAME, DvsEventArray::NAME),
+        };
+        Ok(Self { sub, topic: cfg.events_topic.clone(), idle_timeout, _node: node })
+    }
+
+    /// Takes every queued message; false when `out` wants no more.
+    fn drain(&self, report: &mut SourceReport, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> (bool, bool) {
+        let now_ns = || std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+        let mut got = false;
+        loop {
+            let packets = match &self.sub {
+                Sub::Packets(s) => match s.take() {
+                    Ok(Some((OwnedEventPacket(p), _))) => vec![SourcePacket::from_event_packet(&self.topic, p, now_ns())],
+                    Ok(None) => break,
+                    Err(e) => {
+                        report.bad_messages += 1;
+                        tracing::warn!("{}: undecodable message: {e:?}", self.topic);
+                        continue;
+                    }
+                },
+                Sub::Dvs(s) => match s.take() {
+                    Ok(Some((a, _))) => SourcePacket::from_dvs(&self.topic, &a, now_ns()),
+                    Ok(None) => break,
+                    Err(e) => {
+                        report.bad_messages += 1;
+                        tracing::warn!("{}: undecodable message: {e:?}", self.topic);
+                        continue;
+                    }
+                },
+            };
+            got = true;
+            report.messages += 1;
+            for p in packets {
+                report.packets += 1;
+                report.bytes += p.payload.len() as u64;
+                if out(p).is_break() {
+                    return (got, false);
+                }
+            }
+        }
+        (got, true)
+    }
+}
+
+impl EventSource for Ros2Source {
+    fn run(&mut self, stop: &AtomicBool, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> SourceReport {
+        let mut report = SourceReport::default();
+        let mut poll = match Poll::new() {
+            Ok(p) => p,
+            Err(e) => {
+                report.input_errors.push(format!("{}: {e}", self.topic));
+                return report;
+            }
+        };
+        let registered = match &mut self.sub {
+            Sub::Packets(s) => poll.registry().register(s, Token(0), Interest::READABLE),
+            Sub::Dvs(s) => poll.registry().register(s, Token(0), Interest::READABLE),
+        };
+        if let Err(e) = registered {
+            report.input_errors.push(format!("{}: {e}", self.topic));
+            return report;
+        }
+        let mut events = Events::with_capacity(8);
+        let mut last = None::<Instant>;
+        while !stop.load(Ordering::Relaxed) {
+            if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50))) {
+                if e.kind() != std::io::ErrorKind::Interrupted {
+                    report.input_errors.push(format!("{}: {e}", self.topic));
+                    break;
+                }
+            }
+            // Registrations are edge-triggered: take until empty every time.
+            let (got, open) = self.drain(&mut report, out);
+            if !open {
+                break;
+            }
+            if got {
+                last = Some(Instant::now());
+            } else if let (Some(t), Some(idle)) = (last, self.idle_timeout) {
+                if t.elapsed() >= idle {
+                    tracing::info!("{}: no message for {:.1} s; end of stream", self.topic, idle.as_secs_f64());
+                    break;
+                }
+            }
+        }
+        report
+    }
+}

@@ -1,0 +1,85 @@
+//! The iceoryx2 source: event packets from a driver process on `evox/events` (a slice of EVT3 or
+//! mono bytes with an [`EventPacketHeader`]). Publishers may come and go; each sample is copied
+//! out and released at once.
+
+use super::{EventSource, SourcePacket, SourceReport};
+use crate::shm::{EventPacketHeader, EventService, Svc, event_service, node, qos};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::ops::ControlFlow;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+pub struct ShmSource {
+    subscriber: Subscriber<Svc, [u8], EventPacketHeader>,
+    service_name: String,
+    idle_timeout: Option<Duration>,
+    _service: EventService,
+    _node: Node<Svc>,
+}
+
+impl ShmSource {
+    pub fn new(service: &str, idle_timeout: Option<Duration>) -> anyhow::Result<Self> {
+        let node = node("evox_events")?;
+        let svc = event_service(&node, service)?;
+        let subscriber = svc.subscriber_builder().buffer_size(qos::EV_SUB_BUFFER).create().map_err(|e| anyhow::anyhow!("{service}: creating the subscriber: {e:?}"))?;
+        Ok(Self { subscriber, service_name: service.into(), idle_timeout, _service: svc, _node: node })
+    }
+}
+
+impl EventSource for ShmSource {
+    fn run(&mut self, stop: &AtomicBool, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> SourceReport {
+        let mut report = SourceReport::default();
+        let mut last = None::<Instant>;
+        while !stop.load(Ordering::Relaxed) {
+            let mut got = false;
+            loop {
+                let sample = match self.subscriber.receive() {
+                    Ok(Some(s)) => s,
+                    Ok(None) => break,
+                    Err(e) => {
+                        report.input_errors.push(format!("{}: {e:?}", self.service_name));
+                        return report;
+                    }
+                };
+                got = true;
+                report.messages += 1;
+                let h = *sample.user_header();
+                let Some(encoding) = h.encoding_name() else {
+                    report.bad_messages += 1;
+                    tracing::warn!("{}: packet seq {} has unknown encoding code {}", self.service_name, h.seq, h.encoding);
+                    continue;
+                };
+                let p = SourcePacket {
+                    stream: self.service_name.clone(),
+                    encoding: encoding.into(),
+                    width: h.width,
+                    height: h.height,
+                    seq: h.seq,
+                    time_base_ns: h.time_base,
+                    log_time_ns: 0,
+                    big_endian: h.flags & 1 != 0,
+                    payload: sample.payload().to_vec(),
+                };
+                drop(sample);
+                report.packets += 1;
+                report.bytes += p.payload.len() as u64;
+                if out(p).is_break() {
+                    return report;
+                }
+            }
+            if got {
+                last = Some(Instant::now());
+            } else {
+                if let (Some(t), Some(idle)) = (last, self.idle_timeout) {
+                    if t.elapsed() >= idle {
+                        tracing::info!("{}: no packet for {:.1} s; end of stream", self.service_name, idle.as_secs_f64());
+                        break;
+                    }
+                }
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        }
+        report
+    }
+}

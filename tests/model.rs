@@ -1,0 +1,119 @@
+//! Training, resuming, evaluation, serving and rendering through the `evox` binary on a small
+//! simulated dataset; the served voxels are read back by the Python mcap-ros2 reader.
+
+use crate::common::*;
+use std::path::Path;
+
+/// 13 simulated objects at 64x64 (the CPU model's input size), relabelled 8 train / 3 val / 2 test.
+fn small_dataset(root: &Path) {
+    let o = evox(&[&"simulate", &"--preset", &"tiny", &"--per-category", &"10", &"--split", &"test", &"--size", &"64", &"--seed", &"3", &"--out", &root]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = root.join("data_split/tiny_data_split.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut out = String::from("synset,model_id,split\n");
+    let test_rows = text.lines().skip(1).filter(|l| l.ends_with(",test"));
+    for (i, line) in test_rows.enumerate() {
+        let split = match i { 0..8 => "train", 8..11 => "val", _ => "test" };
+        out.push_str(&format!("{},{split}\n", line.rsplit_once(',').unwrap().0));
+    }
+    std::fs::write(&csv, out).unwrap();
+}
+
+fn metrics_rows(dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("metrics.csv")).unwrap().lines().skip(1).map(String::from).collect()
+}
+
+#[test]
+fn train_resume_eval_serve_and_render() {
+    let dir = tmp();
+    let (data, model) = (dir.path().join("data"), dir.path().join("model"));
+    small_dataset(&data);
+    let cfg = dir.path().join("train.toml");
+    std::fs::write(&cfg, format!("preset = \"cpu\"\ndata = {:?}\nout = {:?}\nepochs = 1\nbatch = 4\n", data, model)).unwrap();
+
+    let o = evox(&[&"train", &"--config", &cfg]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(model.join("model.toml").exists() && model.join("model.bpk").exists());
+    let first = metrics_rows(&model);
+    assert_eq!(first.len(), 1);
+    // --resume continues from the checkpoint: epoch 1 is kept, epoch 2 is added.
+    let o = evox(&[&"train", &"--config", &cfg, &"--epochs", &"2", &"--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows = metrics_rows(&model);
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    assert_eq!(rows[0], first[0]);
+    assert!(rows[1].starts_with("2,"));
+    let manifest = std::fs::read_to_string(model.join("model.toml")).unwrap();
+    assert!(manifest.contains("chosen_on = \"val split of"), "{manifest}");
+
+    // Evaluation: p* on val, report on test, JSON + Markdown + PNG.
+    let report = dir.path().join("r.json");
+    let o = evox(&[&"eval", &"--model", &model, &"--data", &data, &"--report", &report]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    for key in ["miou", "fscore", "threshold", "threshold_fscore"] {
+        let v = r[key].as_f64().unwrap_or_else(|| panic!("{key} missing: {r}"));
+        assert!((0.0..=1.0).contains(&v), "{key} = {v}");
+    }
+    assert_eq!(r["threshold_source"], "val");
+    assert_eq!(r["thresholds"].as_array().unwrap().len(), 36);
+    assert_eq!(r["samples"], 2);
+    let cats = r["per_category"].as_object().unwrap();
+    assert!(!cats.is_empty() && cats.values().all(|c| c["miou"].is_number() && c["fscore"].is_number()), "{r}");
+    // p* is the sweep's argmax.
+    let best = r["thresholds"].as_array().unwrap().iter().max_by(|a, b| a["miou"].as_f64().unwrap().total_cmp(&b["miou"].as_f64().unwrap())).unwrap();
+    assert_eq!(best["threshold"], r["threshold"]);
+    assert!(report.with_extension("md").exists() && report.with_extension("png").exists());
+
+    // Serving: voxels of a recording with ground truth, read back by the independent Python reader.
+    let sample = std::fs::read_dir(data.join("02691156")).unwrap().next().unwrap().unwrap().path().join("scan.mcap");
+    let out = dir.path().join("out.mcap");
+    let o = evox(&[&"run", &"--input", &sample, &"--model", &model, &"--output", &out]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = stderr(&o);
+    assert!(log.contains("IoU") && log.contains("voxel grids       1"), "{log}");
+    let j: serde_json::Value = serde_json::from_str(py("read_mcap.py", &[&out]).trim()).unwrap();
+    assert_eq!(j["topics"]["/evox/voxels"]["schema"], "evox_msgs/msg/VoxelGrid");
+    assert_eq!(j["topics"]["/evox/voxels"]["count"], 1);
+    assert_eq!(j["topics"]["/evox/voxels/points"]["schema"], "sensor_msgs/msg/PointCloud2");
+    let (g, p) = (&j["first"]["/evox/voxels"], &j["first"]["/evox/voxels/points"]);
+    assert_eq!((g["occupancy_len"].as_u64(), g["probability_len"].as_u64()), (Some(32768), Some(32768)));
+    assert_eq!(g["occupied"], g["occupied_at_threshold"], "occupancy is the probabilities at p*");
+    assert_eq!(p["points"], g["occupied"]);
+    assert_eq!(p["fields"], serde_json::json!([["x", 0, 7, 1], ["y", 4, 7, 1], ["z", 8, 7, 1]]));
+    if let (Some(min), Some(max)) = (p["min"].as_array(), p["max"].as_array()) {
+        assert!(min.iter().chain(max).all(|v| v.as_f64().unwrap().abs() < 0.5), "voxel centres inside the unit cube");
+    }
+
+    // Render: prediction vs ground truth PNGs.
+    let png = dir.path().join("png");
+    let o = evox(&[&"render", &"--model", &model, &"--input", &data, &"--count", &"2", &"--out", &png]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let n = std::fs::read_dir(&png).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count();
+    assert_eq!(n, 2);
+}
+
+#[test]
+fn bad_model_and_train_config_are_named_errors() {
+    let dir = tmp();
+    let o = evox(&[&"run", &"--model", &dir.path().join("nope")]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("nope"), "{}", stderr(&o));
+    let cfg = dir.path().join("t.toml");
+    std::fs::write(&cfg, "preset = \"cpu\"\nepochs = 0\n").unwrap();
+    let o = evox(&[&"train", &"--config", &cfg]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("t.toml"), "{}", stderr(&o));
+    std::fs::write(&cfg, "preset = \"huge\"\n").unwrap();
+    let o = evox(&[&"train", &"--config", &cfg]);
+    assert!(stderr(&o).contains("huge"), "{}", stderr(&o));
+    // A corrupt weights file names the file.
+    let m = dir.path().join("m");
+    std::fs::create_dir_all(&m).unwrap();
+    evox::model::Manifest { model: evox::model::ModelConfig::cpu(), threshold: Default::default() }.save(&m).unwrap();
+    std::fs::write(m.join("model.bpk"), b"not a burnpack").unwrap();
+    let o = evox(&[&"run", &"--model", &m]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("model.bpk"), "{}", stderr(&o));
+}
+

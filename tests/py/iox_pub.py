@@ -1,0 +1,68 @@
+#!/usr/bin/env python3
+"""Publish the event packets of an MCAP recording (read with the Python mcap + mcap-ros2 readers)
+on the iceoryx2 service evox/events, as a camera driver process would: a slice of the packet's
+bytes with an evox::EventPacketHeader user header. An independent peer of evox's Rust subscriber.
+
+Usage: iox_pub.py FILE.mcap [--wait-subscriber S] [--rate R]
+Prints {"sent": n} on success.
+"""
+import argparse
+import ctypes
+import json
+import sys
+import time
+
+import iceoryx2 as iox2
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from iox_common import ENCODING_EVT3, ENCODING_MONO, events_service, node
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("mcap")
+    ap.add_argument("--wait-subscriber", type=float, default=20.0)
+    ap.add_argument("--rate", type=float, default=0.0, help="x recorded time; 0 = as fast as the buffer allows")
+    args = ap.parse_args()
+    n = node("evox_test_pub")
+    svc = events_service(n)
+    pub = (svc.publisher_builder().initial_max_slice_len(64 * 1024)
+           .allocation_strategy(iox2.AllocationStrategy.PowerOfTwo).create())
+    deadline = time.monotonic() + args.wait_subscriber
+    while svc.dynamic_config.number_of_subscribers == 0:
+        if time.monotonic() > deadline:
+            print("no subscriber", file=sys.stderr)
+            return 2
+        time.sleep(0.02)
+    pub.update_connections()
+    sent, t0, first = 0, time.monotonic(), None
+    with open(args.mcap, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, p in reader.iter_decoded_messages():
+            if schema.name != "event_camera_msgs/msg/EventPacket":
+                continue
+            data = bytes(p.events)
+            if args.rate > 0:
+                first = first if first is not None else message.log_time
+                delay = t0 + (message.log_time - first) / 1e9 / args.rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            s = pub.loan_slice_uninit(len(data))
+            h = s.user_header().contents
+            h.encoding = {"evt3": ENCODING_EVT3, "mono": ENCODING_MONO}[p.encoding]
+            h.width, h.height, h.flags = p.width, p.height, int(p.is_bigendian)
+            h.time_base, h.seq = p.time_base, p.seq
+            ctypes.memmove(s.payload().as_ptr(), data, len(data))
+            s.assume_init().send()
+            sent += 1
+            if args.rate == 0 and sent % 256 == 0:
+                time.sleep(0.002)  # let the subscriber drain its 1024-sample buffer
+    time.sleep(0.2)
+    pub.delete()
+    print(json.dumps({"sent": sent}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
