@@ -28,6 +28,8 @@ pub enum Command {
     Convert(ConvertArgs),
     /// Simulate a turntable event-camera scan of a procedural object into an MCAP recording.
     Simulate(SimulateArgs),
+    /// Publish a recording's event packets live over ROS 2 or shared memory, like `ros2 bag play`.
+    Replay(ReplayArgs),
     /// Train a model (focal loss, Adam; a checkpoint every epoch) from a TOML config.
     Train(TrainArgs),
     /// Evaluate a model: p* on the validation split, mIoU and F-Score on the test split.
@@ -226,6 +228,44 @@ pub struct RunArgs {
     /// burn backend for the model.
     #[arg(long, value_enum)]
     pub backend: Option<BackendKind>,
+    /// Where event packets come from (default: source.transport, mcap).
+    #[arg(long, value_enum)]
+    pub source: Option<crate::config::Transport>,
+    /// Where voxels go, comma-separated: mcap,ros2,shm (default: output.sinks, mcap).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub sink: Vec<crate::config::SinkKind>,
+    /// Live sources: end after this many seconds without a packet (0 = run until Ctrl-C).
+    #[arg(long)]
+    pub idle_timeout: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ReplayTarget {
+    /// event_camera_msgs/msg/EventPacket on ros2.events_topic.
+    Ros2,
+    /// The iceoryx2 service shm.events_service.
+    Shm,
+}
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// Recording to publish.
+    #[arg(default_value = crate::config::DEFAULT_RECORDING)]
+    pub input: PathBuf,
+    #[arg(long, value_enum)]
+    pub to: ReplayTarget,
+    /// Multiple of recorded time (0 = as fast as possible).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Event topic to read from the recording (default: the first event channel).
+    #[arg(long)]
+    pub topic: Option<String>,
+    /// Node config for the [ros2] / [shm] settings.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Seconds to wait before the first packet, so subscribers are discovered.
+    #[arg(long, default_value_t = 1.0)]
+    pub start_delay: f64,
 }
 
 #[derive(Debug, Args)]

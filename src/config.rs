@@ -33,6 +33,11 @@ pub enum OverloadPolicy {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SourceConfig {
+    /// mcap, ros2 or shm.
+    pub transport: Transport,
+    /// Live sources (ros2, shm): end the stream after this many seconds without a packet, once
+    /// one has come; 0 = run until stopped.
+    pub idle_timeout_s: f64,
     /// MCAP recordings to replay, in order.
     pub inputs: Vec<PathBuf>,
     /// Only this topic; empty = the first channel with an event schema.
@@ -43,7 +48,7 @@ pub struct SourceConfig {
 
 impl Default for SourceConfig {
     fn default() -> Self {
-        Self { inputs: vec![PathBuf::from(DEFAULT_RECORDING)], topic: String::new(), rate: 0.0 }
+        Self { transport: Transport::Mcap, idle_timeout_s: 0.0, inputs: vec![PathBuf::from(DEFAULT_RECORDING)], topic: String::new(), rate: 0.0 }
     }
 }
 
@@ -122,6 +127,8 @@ impl Default for PipelineConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OutputConfig {
+    /// Sinks: any of "mcap" (needs `path`), "ros2", "shm".
+    pub sinks: Vec<SinkKind>,
     /// Output MCAP; empty = none.
     pub path: PathBuf,
     /// Also write every frame as sensor_msgs/msg/Image 32FC1 (32FC2 for sep) on /evox/frames.
@@ -132,7 +139,7 @@ pub struct OutputConfig {
 
 impl Default for OutputConfig {
     fn default() -> Self {
-        Self { path: PathBuf::new(), frames: false, frame_id: "evox".into() }
+        Self { sinks: vec![SinkKind::Mcap], path: PathBuf::new(), frames: false, frame_id: "evox".into() }
     }
 }
 
@@ -146,6 +153,47 @@ pub struct Config {
     pub pipeline: PipelineConfig,
     pub model: ModelSection,
     pub output: OutputConfig,
+    pub ros2: crate::ros2::Ros2Config,
+    pub shm: ShmConfig,
+}
+
+/// Where results go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum SinkKind {
+    /// The output MCAP (`output.path`; nothing is written when it is empty).
+    Mcap,
+    /// ROS 2 topics `ros2.voxels_topic` and `ros2.points_topic`.
+    Ros2,
+    /// The iceoryx2 service `shm.voxels_service`.
+    Shm,
+}
+
+/// Where event packets come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Transport {
+    /// MCAP recordings (`source.inputs`).
+    #[default]
+    Mcap,
+    /// A ROS 2 topic (`ros2.events_topic`).
+    Ros2,
+    /// The iceoryx2 service `shm.events_service`.
+    Shm,
+}
+
+/// `[shm]`: iceoryx2 service names.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShmConfig {
+    pub events_service: String,
+    pub voxels_service: String,
+}
+
+impl Default for ShmConfig {
+    fn default() -> Self {
+        Self { events_service: crate::shm::EVENTS_SERVICE.into(), voxels_service: crate::shm::VOXELS_SERVICE.into() }
+    }
 }
 
 impl Config {
@@ -182,6 +230,16 @@ impl Config {
         }
         if self.scan.frames == 0 || self.scan.frames > 10_000 {
             return bad("scan.frames", "must be in 1..=10000", self.scan.frames.to_string());
+        }
+        let t = self.source.idle_timeout_s;
+        if !(0.0..=86_400.0).contains(&t) {
+            return bad("source.idle_timeout_s", "must be in 0..=86400", t.to_string());
+        }
+        if self.ros2.depth < 1 {
+            return bad("ros2.depth", "must be >= 1", self.ros2.depth.to_string());
+        }
+        if self.ros2.domain_id > 232 {
+            return bad("ros2.domain_id", "must be -1 (ROS_DOMAIN_ID) or in 0..=232", self.ros2.domain_id.to_string());
         }
         if self.pipeline.capacity == 0 {
             return bad("pipeline.capacity", "must be > 0", "0".into());

@@ -50,7 +50,7 @@ pub struct Ros2Config {
     pub points_topic: String,
     pub reliability: Reliability,
     pub durability: DurabilityKind,
-    pub depth: i32,
+    pub depth: usize,
     /// How long a reliable publish may wait for a lagging reader before the sample is dropped
     /// and counted (the pipeline never stalls longer).
     pub max_blocking_ms: u64,

@@ -6,3 +6,4 @@ mod common;
 mod pipeline;
 mod real_evk4;
 mod sim;
+mod transport;

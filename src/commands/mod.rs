@@ -7,6 +7,7 @@ mod frames;
 mod info;
 mod run;
 mod render;
+mod replay;
 mod simulate;
 mod train;
 
@@ -17,6 +18,7 @@ pub use frames::{contact_sheet, frames};
 pub use info::{McapInfo, info};
 pub use run::run;
 pub use render::{comparison, render, voxel_image};
+pub use replay::replay;
 pub use simulate::simulate;
 pub use train::train;
 
@@ -56,6 +58,7 @@ pub fn dispatch(cmd: Command) -> ExitCode {
         }),
         Command::Convert(a) => convert(a),
         Command::Simulate(a) => simulate(a),
+        Command::Replay(a) => replay(a),
         Command::Train(a) => train(a),
         Command::Eval(a) => eval(a),
         Command::Render(a) => render(a),

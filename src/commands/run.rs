@@ -4,8 +4,9 @@ use crate::config::Config;
 use crate::frame::Representation;
 use crate::model::reconstruct::Reconstructor;
 use crate::model::Model;
-use crate::publish::{McapSink, NullSink, Sink};
-use crate::source::McapSource;
+use crate::config::{SinkKind, Transport};
+use crate::publish::{Fanout, McapSink, NullSink, Ros2Sink, ShmSink, Sink};
+use crate::source::{EventSource, McapSource, Ros2Source, ShmSource};
 use anyhow::Context;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -49,6 +50,15 @@ pub fn resolve_config(a: &RunArgs) -> Result<Config, CommandError> {
     if let Some(b) = a.backend {
         cfg.model.backend = b;
     }
+    if let Some(s) = a.source {
+        cfg.source.transport = s;
+    }
+    if !a.sink.is_empty() {
+        cfg.output.sinks = a.sink.clone();
+    }
+    if let Some(t) = a.idle_timeout {
+        cfg.source.idle_timeout_s = t;
+    }
     cfg.validate()?;
     Ok(cfg)
 }
@@ -74,7 +84,8 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
         spec.size,
         spec.frames
     );
-    let truth = cfg.source.inputs.iter().find_map(|p| crate::dataset::read_ground_truth(p).ok().flatten());
+    let recorded = cfg.source.transport == crate::config::Transport::Mcap;
+    let truth = if recorded { cfg.source.inputs.iter().find_map(|p| crate::dataset::read_ground_truth(p).ok().flatten()) } else { None };
     if truth.is_some() {
         tracing::info!("the input carries ground truth: per-scan IoU is logged");
     }
@@ -83,9 +94,11 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
 
 pub fn run(a: RunArgs) -> Result<(), CommandError> {
     let mut cfg = resolve_config(&a)?;
-    for p in &cfg.source.inputs {
-        if !p.exists() {
-            return Err(CommandError::Usage(format!("input {} does not exist", p.display())));
+    if cfg.source.transport == Transport::Mcap {
+        for p in &cfg.source.inputs {
+            if !p.exists() {
+                return Err(CommandError::Usage(format!("input {} does not exist", p.display())));
+            }
         }
     }
     let stop = Arc::new(AtomicBool::new(false));
@@ -95,12 +108,30 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
         signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
     }
     let reconstructor = load_reconstructor(&mut cfg)?;
-    let topic = (!cfg.source.topic.is_empty()).then(|| cfg.source.topic.clone());
-    let source = McapSource::new(cfg.source.inputs.clone(), topic, cfg.source.rate);
-    let sink: Box<dyn Sink> = if cfg.output.path.as_os_str().is_empty() {
-        Box::new(NullSink)
-    } else {
-        Box::new(McapSink::create(&cfg.output.path, cfg.output.frames, &cfg.output.frame_id).context("creating output")?)
+    let idle = (cfg.source.idle_timeout_s > 0.0).then(|| std::time::Duration::from_secs_f64(cfg.source.idle_timeout_s));
+    let (source, expected): (Box<dyn EventSource>, Option<u64>) = match cfg.source.transport {
+        Transport::Mcap => {
+            let topic = (!cfg.source.topic.is_empty()).then(|| cfg.source.topic.clone());
+            let s = McapSource::new(cfg.source.inputs.clone(), topic, cfg.source.rate);
+            let n = s.expected_messages();
+            (Box::new(s), n)
+        }
+        Transport::Ros2 => (Box::new(Ros2Source::new(&cfg.ros2, idle)?), None),
+        Transport::Shm => (Box::new(ShmSource::new(&cfg.shm.events_service, idle)?), None),
+    };
+    let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
+    for kind in &cfg.output.sinks {
+        match kind {
+            SinkKind::Mcap if cfg.output.path.as_os_str().is_empty() => {}
+            SinkKind::Mcap => sinks.push(Box::new(McapSink::create(&cfg.output.path, cfg.output.frames, &cfg.output.frame_id).context("creating output")?)),
+            SinkKind::Ros2 => sinks.push(Box::new(Ros2Sink::new(&cfg.ros2, &cfg.output.frame_id)?)),
+            SinkKind::Shm => sinks.push(Box::new(ShmSink::new(&cfg.shm.voxels_service)?)),
+        }
+    }
+    let sink: Box<dyn Sink> = match sinks.len() {
+        0 => Box::new(NullSink),
+        1 => sinks.pop().expect("one"),
+        _ => Box::new(Fanout(sinks)),
     };
     if reconstructor.is_none() {
         tracing::info!(
@@ -108,8 +139,8 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
             cfg.frame.mode, cfg.frame.representation, cfg.frame.window_us, cfg.frame.out_size(), cfg.scan.frames
         );
     }
-    let pb = progress_bar(source.expected_messages(), "packets");
-    let report = crate::pipeline::run(&cfg, Box::new(source), reconstructor, sink, &stop, &|| pb.inc(1));
+    let pb = progress_bar(expected, "packets");
+    let report = crate::pipeline::run(&cfg, source, reconstructor, sink, &stop, &|| pb.inc(1));
     pb.finish_and_clear();
     eprint!("{report}");
     if report.clean() {

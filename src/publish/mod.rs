@@ -3,8 +3,12 @@
 //! centres as sensor_msgs/msg/PointCloud2 on [`POINTS_TOPIC`].
 
 pub mod mcap;
+pub mod ros2;
+pub mod shm;
 
 pub use self::mcap::{McapSink, McapWriter};
+pub use self::ros2::{Ros2PacketSink, Ros2Sink};
+pub use self::shm::{ShmPacketSink, ShmSink};
 
 use crate::frame::EventFrame;
 use crate::model::reconstruct::Reconstruction;
@@ -49,6 +53,41 @@ pub trait Sink: Send {
     }
     /// End of stream: flush and close. Errors surface here, never in Drop.
     fn finish(&mut self) -> Result<(), SinkError>;
+}
+
+/// Something that takes event packets: what `evox replay` publishes into (ROS 2, iceoryx2).
+pub trait PacketSink: Send {
+    fn packet(&mut self, p: &crate::source::SourcePacket) -> Result<(), SinkError>;
+}
+
+/// Several sinks at once (`--sink mcap,ros2,shm`), each given every item in turn.
+pub struct Fanout(pub Vec<Box<dyn Sink>>);
+
+impl Sink for Fanout {
+    fn frame(&mut self, frame: &EventFrame) -> Result<(), SinkError> {
+        self.0.iter_mut().filter(|s| s.wants_frames()).try_for_each(|s| s.frame(frame))
+    }
+    fn wants_frames(&self) -> bool {
+        self.0.iter().any(|s| s.wants_frames())
+    }
+    fn scan(&mut self, scan: &Scan) -> Result<(), SinkError> {
+        self.0.iter_mut().try_for_each(|s| s.scan(scan))
+    }
+    fn voxels(&mut self, voxels: &Reconstruction) -> Result<(), SinkError> {
+        self.0.iter_mut().try_for_each(|s| s.voxels(voxels))
+    }
+    fn finish(&mut self) -> Result<(), SinkError> {
+        // Every sink is finished, even after one fails; the first error is returned.
+        let mut first = Ok(());
+        for s in &mut self.0 {
+            if let Err(e) = s.finish() {
+                if first.is_ok() {
+                    first = Err(e);
+                }
+            }
+        }
+        first
+    }
 }
 
 /// A sink that only counts; what `evox run` uses when no output is configured.

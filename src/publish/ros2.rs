@@ -18,7 +18,7 @@ pub struct Ros2Sink {
     _node: Node,
 }
 
-fn err(what: &str) -> impl Fn(ros2_client::dds::CreateError) -> SinkError + '_ {
+fn err(what: &str) -> impl Fn(ros2_client::CreateError) -> SinkError + '_ {
     move |e| SinkError::Other(format!("ROS 2 {what}: {e:?}"))
 }
 
@@ -37,7 +37,7 @@ impl Ros2Sink {
 fn publish<M: serde::Serialize + std::fmt::Debug>(p: &Publisher<M>, m: M, dropped: &mut u64) -> Result<(), SinkError> {
     match p.publish(m) {
         Ok(()) => Ok(()),
-        Err(ros2_client::dds::WriteError::WouldBlock { .. }) => {
+        Err(ros2_client::WriteError::WouldBlock { .. }) => {
             *dropped += 1;
             Ok(())
         }

@@ -3,7 +3,7 @@
 //! As fast as possible by default, or at `rate` times recorded time.
 
 use super::{EventSource, SourcePacket, SourceReport};
-use crate::msgs::{DvsEventArray, EventPacket, RosMessage, from_cdr, time_to_ns};
+use crate::msgs::{DvsEventArray, EventPacket, RosMessage, from_cdr};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -37,39 +37,8 @@ pub fn map_file(path: &Path) -> std::io::Result<memmap2::Mmap> {
 /// Decodes one event message into packets (one for EventPacket, one or more for EventArray).
 pub fn message_to_packets(schema: EventSchema, topic: &str, data: &[u8], log_time_ns: u64) -> Result<Vec<SourcePacket>, crate::msgs::CdrError> {
     Ok(match schema {
-        EventSchema::Packet => {
-            let p: EventPacket = from_cdr(data)?;
-            vec![SourcePacket {
-                stream: topic.to_string(),
-                encoding: p.encoding,
-                width: p.width,
-                height: p.height,
-                seq: p.seq,
-                time_base_ns: p.time_base,
-                log_time_ns,
-                big_endian: p.is_bigendian,
-                payload: p.events.into_owned(),
-            }]
-        }
-        EventSchema::DvsArray => {
-            let a: DvsEventArray = from_cdr(data)?;
-            let stamp = time_to_ns(&a.header.stamp);
-            crate::codec::dvs::to_mono(&a)
-                .into_iter()
-                .map(|(base, payload)| SourcePacket {
-                    stream: topic.to_string(),
-                    encoding: "mono".into(),
-                    width: a.width,
-                    height: a.height,
-                    // EventArray has no sequence number; the stamp orders them.
-                    seq: 0,
-                    time_base_ns: base,
-                    log_time_ns: if stamp > 0 { stamp } else { log_time_ns },
-                    big_endian: false,
-                    payload,
-                })
-                .collect()
-        }
+        EventSchema::Packet => vec![SourcePacket::from_event_packet(topic, from_cdr(data)?, log_time_ns)],
+        EventSchema::DvsArray => SourcePacket::from_dvs(topic, &from_cdr(data)?, log_time_ns),
     })
 }
 

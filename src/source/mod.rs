@@ -2,8 +2,12 @@
 //! trait). A source pushes [`SourcePacket`]s until its input ends or it is told to stop.
 
 pub mod mcap;
+pub mod ros2;
+pub mod shm;
 
 pub use self::mcap::McapSource;
+pub use self::ros2::Ros2Source;
+pub use self::shm::ShmSource;
 
 use std::ops::ControlFlow;
 use std::sync::atomic::AtomicBool;
@@ -25,6 +29,42 @@ pub struct SourcePacket {
     pub log_time_ns: u64,
     pub big_endian: bool,
     pub payload: Vec<u8>,
+}
+
+impl SourcePacket {
+    /// An event_camera_msgs/msg/EventPacket as a packet.
+    pub fn from_event_packet(stream: &str, p: crate::msgs::EventPacket, log_time_ns: u64) -> Self {
+        Self {
+            stream: stream.to_string(),
+            encoding: p.encoding,
+            width: p.width,
+            height: p.height,
+            seq: p.seq,
+            time_base_ns: p.time_base,
+            log_time_ns,
+            big_endian: p.is_bigendian,
+            payload: p.events.into_owned(),
+        }
+    }
+
+    /// A dvs_msgs/msg/EventArray as `mono` packets (it has no sequence number; stamps order it).
+    pub fn from_dvs(stream: &str, a: &crate::msgs::DvsEventArray, log_time_ns: u64) -> Vec<Self> {
+        let stamp = crate::msgs::time_to_ns(&a.header.stamp);
+        crate::codec::dvs::to_mono(a)
+            .into_iter()
+            .map(|(base, payload)| Self {
+                stream: stream.to_string(),
+                encoding: "mono".into(),
+                width: a.width,
+                height: a.height,
+                seq: 0,
+                time_base_ns: base,
+                log_time_ns: if stamp > 0 { stamp } else { log_time_ns },
+                big_endian: false,
+                payload,
+            })
+            .collect()
+    }
 }
 
 /// What a source saw; every message it could not turn into a packet is counted here.

@@ -3,7 +3,7 @@
 on the iceoryx2 service evox/events, as a camera driver process would: a slice of the packet's
 bytes with an evox::EventPacketHeader user header. An independent peer of evox's Rust subscriber.
 
-Usage: iox_pub.py FILE.mcap [--wait-subscriber S] [--rate R]
+Usage: iox_pub.py FILE.mcap [--wait-subscriber S] [--rate R] [--service evox/events]
 Prints {"sent": n} on success.
 """
 import argparse
@@ -23,10 +23,11 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("mcap")
     ap.add_argument("--wait-subscriber", type=float, default=20.0)
+    ap.add_argument("--service", default="evox/events")
     ap.add_argument("--rate", type=float, default=0.0, help="x recorded time; 0 = as fast as the buffer allows")
     args = ap.parse_args()
     n = node("evox_test_pub")
-    svc = events_service(n)
+    svc = events_service(n, args.service)
     pub = (svc.publisher_builder().initial_max_slice_len(64 * 1024)
            .allocation_strategy(iox2.AllocationStrategy.PowerOfTwo).create())
     deadline = time.monotonic() + args.wait_subscriber

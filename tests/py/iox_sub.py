@@ -2,7 +2,7 @@
 """Receive evox voxel frames from the iceoryx2 service evox/voxels with the iceoryx2 Python
 bindings (an independent peer of evox's Rust publisher).
 
-Usage: iox_sub.py --count N [--timeout S] [--ready FILE]
+Usage: iox_sub.py --count N [--timeout S] [--ready FILE] [--service evox/voxels]
 Prints one JSON line per frame: seq, scan_start_ns, scan_end_ns, size, threshold, occupied,
 occupancy_sha256, probability_sum, occupied_at_threshold, recv_mono_ns (CLOCK_MONOTONIC).
 Touches FILE once subscribed. Exits 2 on timeout.
@@ -23,9 +23,10 @@ def main() -> int:
     ap.add_argument("--count", type=int, required=True)
     ap.add_argument("--timeout", type=float, default=30.0)
     ap.add_argument("--ready")
+    ap.add_argument("--service", default="evox/voxels")
     args = ap.parse_args()
     n = node("evox_test_sub")
-    svc = voxels_service(n)
+    svc = voxels_service(n, args.service)
     sub = svc.subscriber_builder().create()
     if args.ready:
         open(args.ready, "w").close()

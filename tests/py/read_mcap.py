@@ -8,7 +8,8 @@ Prints one JSON object:
   {"profile": .., "library": ..,
    "topics":   {topic: {"schema": name, "count": n}},
    "messages": total, "roundtrip_checked": n,
-   "first":    {topic: summary of the first decoded message}}
+   "first":    {topic: summary of the first decoded message},
+   "grids":    {topic: [[scan_seq, sha256 of occupancy], ...]} for every VoxelGrid}
 where the summary is
   - event_camera_msgs/msg/EventPacket (fields height, width, seq, time_base, encoding, events):
     those fields + "events_len" (+ "stamp_ns", "frame_id" when there is a std_msgs/Header);
@@ -26,6 +27,7 @@ re-encode to the same bytes (catches truncated / trailing data, see RoundTrip), 
 count that disagrees with the summary's Statistics record.
 """
 
+import hashlib
 import json
 import sys
 
@@ -131,6 +133,7 @@ class RoundTrip:
 def read(path: str) -> dict:
     topics: dict[str, dict] = {}
     first: dict[str, dict] = {}
+    grids: dict[str, list] = {}
     total = 0
     roundtrip = RoundTrip()
     with open(path, "rb") as f:
@@ -145,6 +148,9 @@ def read(path: str) -> dict:
             entry["count"] += 1
             roundtrip.check(schema, channel, message, decoded)
             total += 1
+            if schema_name == "evox_msgs/msg/VoxelGrid":
+                occ = bytes(decoded.occupancy)
+                grids.setdefault(channel.topic, []).append([decoded.scan_seq, hashlib.sha256(occ).hexdigest()])
             if channel.topic not in first:
                 first[channel.topic] = summarise(schema_name or "", decoded)
         summary = reader.get_summary()
@@ -154,7 +160,7 @@ def read(path: str) -> dict:
                              f"{summary.statistics.message_count}")
     return {"profile": header.profile, "library": header.library,
             "topics": topics, "messages": total, "roundtrip_checked": roundtrip.checked,
-            "first": first}
+            "first": first, "grids": grids}
 
 
 def main() -> int:

@@ -1,0 +1,192 @@
+//! Live transports against independent peers, loopback only and bounded in time: Eclipse Cyclone
+//! DDS (Python `cyclonedds`) for ROS 2, the `iceoryx2` Python bindings for shared memory.
+
+use crate::common::*;
+use serde_json::Value;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A node config on its own DDS domain and iceoryx2 service names, so tests can run in parallel.
+fn config(dir: &Path, domain: u32, tag: &str) -> std::path::PathBuf {
+    let p = dir.join("node.toml");
+    std::fs::write(
+        &p,
+        format!("[ros2]\ndomain_id = {domain}\nlocalhost_only = true\n\n[shm]\nevents_service = \"evox-test/{tag}/events\"\nvoxels_service = \"evox-test/{tag}/voxels\"\n"),
+    )
+    .unwrap();
+    p
+}
+
+fn spawn_evox(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Child {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_evox"));
+    c.current_dir(repo()).stdout(Stdio::piped()).stderr(Stdio::piped());
+    for a in args {
+        c.arg(a);
+    }
+    c.spawn().expect("spawning evox")
+}
+
+fn spawn_py(script: &str, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Child {
+    let mut c = Command::new(python());
+    c.current_dir(repo().join("tests/py")).arg(script).stdout(Stdio::piped()).stderr(Stdio::piped());
+    for a in args {
+        c.arg(a);
+    }
+    c.spawn().expect("spawning python")
+}
+
+/// Waits at most `limit` for `child`; kills it after that. Returns (success, stdout, stderr).
+fn finish(mut child: Child, limit: Duration) -> (bool, String, String) {
+    let t = Instant::now();
+    let ok = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status.success();
+        }
+        if t.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            break false;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let out = child.wait_with_output().unwrap();
+    (ok, String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+fn wait_for(path: &Path) {
+    let t = Instant::now();
+    while !path.exists() {
+        assert!(t.elapsed() < Duration::from_secs(30), "{} never appeared", path.display());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn json_lines(s: &str) -> Vec<Value> {
+    s.lines().filter(|l| l.starts_with('{')).map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+/// (scan_seq, occupancy sha256) of every grid `evox run` writes offline for the shipped recording.
+fn offline_grids(dir: &Path) -> Vec<(u64, String)> {
+    let out = dir.join("offline.mcap");
+    let o = evox(&[&"run", &"--output", &out]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: Value = serde_json::from_str(py("read_mcap.py", &[&out]).trim()).unwrap();
+    j["grids"]["/evox/voxels"].as_array().unwrap().iter().map(|g| (g[0].as_u64().unwrap(), g[1].as_str().unwrap().to_string())).collect()
+}
+
+fn grids_of(lines: &[Value], seq_key: &str) -> Vec<(u64, String)> {
+    lines.iter().filter(|v| v["occupancy_sha256"].is_string()).map(|v| (v[seq_key].as_u64().unwrap(), v["occupancy_sha256"].as_str().unwrap().to_string())).collect()
+}
+
+#[test]
+fn shm_sink_serves_python_iceoryx2_and_shm_source_takes_its_packets() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 0, "a");
+    let want = offline_grids(dir.path());
+    assert_eq!(want.len(), 2);
+    // Python publishes the recording's packets into evox/events; evox reconstructs from shared
+    // memory and publishes VoxelFrame32 on evox/voxels to a Python subscriber.
+    let ready = dir.path().join("ready");
+    let sub = spawn_py("iox_sub.py", &[&"--count", &"2", &"--timeout", &"90", &"--ready", &ready, &"--service", &"evox-test/a/voxels"]);
+    wait_for(&ready);
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"shm", &"--idle-timeout", &"3"]);
+    let publisher = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"1", &"--service", &"evox-test/a/events"]);
+    let (ok, out, err) = finish(publisher, Duration::from_secs(60));
+    assert!(ok, "iox_pub: {out}\n{err}");
+    assert!(out.contains("\"sent\": 1001"), "{out}");
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    assert!(log.contains("1001 (10229094 bytes), 0 lost"), "{log}");
+    let (ok, out, err) = finish(sub, Duration::from_secs(30));
+    assert!(ok, "iox_sub: {out}\n{err}");
+    let lines = json_lines(&out);
+    assert_eq!(grids_of(&lines, "seq"), want, "shared-memory voxels equal the offline run's");
+    for v in &lines {
+        assert_eq!(v["size"], serde_json::json!([32, 32, 32]));
+        assert_eq!(v["occupied"], v["occupied_at_threshold"], "occupancy is probability >= threshold");
+    }
+}
+
+#[test]
+fn ros2_replay_into_the_node_reaches_cyclone_and_iceoryx2_byte_identical() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 61, "b");
+    let want = offline_grids(dir.path());
+    let (cy_ready, iox_ready) = (dir.path().join("cy"), dir.path().join("iox"));
+    let cyclone = spawn_py("cyclone_sub.py", &[&"--domain", &"61", &"--grids", &"2", &"--timeout", &"120", &"--ready", &cy_ready]);
+    let iox = spawn_py("iox_sub.py", &[&"--count", &"2", &"--timeout", &"120", &"--ready", &iox_ready, &"--service", &"evox-test/b/voxels"]);
+    wait_for(&cy_ready);
+    wait_for(&iox_ready);
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--sink", &"ros2,shm", &"--idle-timeout", &"4"]);
+    std::thread::sleep(Duration::from_secs(1));
+    let replay = evox(&[&"replay", &"--to", &"ros2", &"--config", &cfg, &"--rate", &"1.0", &"--start-delay", &"2"]);
+    assert!(replay.status.success(), "{}", stderr(&replay));
+    assert!(stderr(&replay).contains("1001 packets"), "{}", stderr(&replay));
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    assert!(log.contains("0 lost (seq gaps)") && log.contains("scans             2"), "{log}");
+    let (ok, out, err) = finish(cyclone, Duration::from_secs(30));
+    assert!(ok, "cyclone_sub: {out}\n{err}");
+    let lines = json_lines(&out);
+    assert_eq!(grids_of(&lines, "scan_seq"), want, "Cyclone DDS got the offline run's grids");
+    let clouds: Vec<&Value> = lines.iter().filter(|v| v["type"] == "PointCloud2").collect();
+    assert_eq!(clouds.len(), 2);
+    for (c, g) in clouds.iter().zip(lines.iter().filter(|v| v["type"] == "VoxelGrid")) {
+        assert_eq!(c["points"], g["occupied"]);
+        assert_eq!(c["fields"], serde_json::json!([["x", 0, 7, 1], ["y", 4, 7, 1], ["z", 8, 7, 1]]));
+        assert!(c["max_abs"].as_f64().unwrap() < 0.5);
+    }
+    let (ok, out, err) = finish(iox, Duration::from_secs(30));
+    assert!(ok, "iox_sub: {out}\n{err}");
+    assert_eq!(grids_of(&json_lines(&out), "seq"), want, "iceoryx2 got the offline run's grids");
+}
+
+#[test]
+fn cyclone_event_publisher_feeds_the_ros2_source() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 62, "c");
+    let out = dir.path().join("live.mcap");
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--idle-timeout", &"3", &"--output", &out]);
+    let publisher = spawn_py("cyclone_pub.py", &[&"../../recordings/default.mcap", &"--domain", &"62", &"--rate", &"2", &"--start-delay", &"3"]);
+    let (ok, pout, perr) = finish(publisher, Duration::from_secs(60));
+    assert!(ok, "cyclone_pub: {pout}\n{perr}");
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    assert!(log.contains("packets           1001 (10229094 bytes), 0 lost"), "{log}");
+    assert!(log.contains("events            2138950"), "{log}");
+    let j: Value = serde_json::from_str(py("read_mcap.py", &[&out]).trim()).unwrap();
+    let got: Vec<(u64, String)> = j["grids"]["/evox/voxels"].as_array().unwrap().iter().map(|g| (g[0].as_u64().unwrap(), g[1].as_str().unwrap().to_string())).collect();
+    assert_eq!(got, offline_grids(dir.path()));
+}
+
+#[test]
+fn ctrl_c_stops_a_live_node_cleanly_with_final_counters() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 63, "d");
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--sink", &"ros2,shm"]);
+    std::thread::sleep(Duration::from_secs(3));
+    let pid = node.id().to_string();
+    assert!(Command::new("kill").args(["-INT", &pid]).status().unwrap().success());
+    let (ok, _, log) = finish(node, Duration::from_secs(20));
+    assert!(ok, "{log}");
+    assert!(log.contains("evox run:") && log.contains("packets           0"), "{log}");
+}
+
+#[test]
+fn a_flooding_shm_source_under_drop_oldest_never_blocks_and_counts() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 0, "e");
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--overload", &"drop-oldest", &"--idle-timeout", &"3"]);
+    std::thread::sleep(Duration::from_millis(1500));
+    let replay = evox(&[&"replay", &"--to", &"shm", &"--config", &cfg, &"--rate", &"10", &"--start-delay", &"0.5"]);
+    assert!(replay.status.success(), "{}", stderr(&replay));
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    // Every packet the publisher sent was either processed or counted as dropped.
+    let line = log.lines().find(|l| l.trim_start().starts_with("packets   ")).unwrap_or_else(|| panic!("{log}"));
+    let nums: Vec<u64> = line.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).map(|s| s.parse().unwrap()).collect();
+    let drops = log.lines().find(|l| l.contains("overload drops")).unwrap();
+    let dropped: u64 = drops.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).next().unwrap().parse().unwrap();
+    assert_eq!(nums[0] + dropped, 1001, "packets processed + dropped by the policy = sent: {line} / {drops}");
+}
