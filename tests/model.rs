@@ -61,8 +61,10 @@ fn train_resume_eval_serve_and_render() {
     let cats = r["per_category"].as_object().unwrap();
     assert!(!cats.is_empty() && cats.values().all(|c| c["miou"].is_number() && c["fscore"].is_number()), "{r}");
     // p* is the sweep's argmax.
-    let best = r["thresholds"].as_array().unwrap().iter().max_by(|a, b| a["miou"].as_f64().unwrap().total_cmp(&b["miou"].as_f64().unwrap())).unwrap();
-    assert_eq!(best["threshold"], r["threshold"]);
+    let sweep = r["thresholds"].as_array().unwrap();
+    let top = sweep.iter().map(|p| p["miou"].as_f64().unwrap()).fold(f64::MIN, f64::max);
+    let first_best = sweep.iter().find(|p| p["miou"].as_f64().unwrap() == top).unwrap();
+    assert_eq!(first_best["threshold"], r["threshold"], "p* is the first argmax of the val sweep");
     assert!(report.with_extension("md").exists() && report.with_extension("png").exists());
 
     // Serving: voxels of a recording with ground truth, read back by the independent Python reader.

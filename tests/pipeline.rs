@@ -174,7 +174,7 @@ fn run_writes_frames_that_python_mcap_ros2_decodes() {
     let input = dir.path().join("in.mcap");
     let output = dir.path().join("out.mcap");
     write_evt3(&input, &sweeping_bar(320, 240, 600, 0), 320, 240);
-    let o = evox(&[&"run", &"--input", &input, &"--output", &output, &"--frames", &"--mode", &"sep"]);
+    let o = evox(&[&"run", &"--input", &input, &"--output", &output, &"--frames", &"--mode", &"sep", &"--no-model"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(err.contains("scans             1"), "{err}");

@@ -18,40 +18,53 @@ fn config(dir: &Path, domain: u32, tag: &str) -> std::path::PathBuf {
     p
 }
 
-fn spawn_evox(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Child {
+/// A child process whose output goes to files (a pipe nobody reads would block a chatty child).
+struct Proc {
+    child: Child,
+    out: tempfile::NamedTempFile,
+    err: tempfile::NamedTempFile,
+}
+
+fn spawn(mut c: Command) -> Proc {
+    let (out, err) = (tempfile::NamedTempFile::new().unwrap(), tempfile::NamedTempFile::new().unwrap());
+    c.stdout(Stdio::from(out.reopen().unwrap())).stderr(Stdio::from(err.reopen().unwrap()));
+    Proc { child: c.spawn().expect("spawning a peer"), out, err }
+}
+
+fn spawn_evox(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
     let mut c = Command::new(env!("CARGO_BIN_EXE_evox"));
-    c.current_dir(repo()).stdout(Stdio::piped()).stderr(Stdio::piped());
+    c.current_dir(repo());
     for a in args {
         c.arg(a);
     }
-    c.spawn().expect("spawning evox")
+    spawn(c)
 }
 
-fn spawn_py(script: &str, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Child {
+fn spawn_py(script: &str, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
     let mut c = Command::new(python());
-    c.current_dir(repo().join("tests/py")).arg(script).stdout(Stdio::piped()).stderr(Stdio::piped());
+    c.current_dir(repo().join("tests/py")).arg(script);
     for a in args {
         c.arg(a);
     }
-    c.spawn().expect("spawning python")
+    spawn(c)
 }
 
-/// Waits at most `limit` for `child`; kills it after that. Returns (success, stdout, stderr).
-fn finish(mut child: Child, limit: Duration) -> (bool, String, String) {
+/// Waits at most `limit` for the process; kills it after that. Returns (success, stdout, stderr).
+fn finish(mut p: Proc, limit: Duration) -> (bool, String, String) {
     let t = Instant::now();
     let ok = loop {
-        if let Some(status) = child.try_wait().unwrap() {
+        if let Some(status) = p.child.try_wait().unwrap() {
             break status.success();
         }
         if t.elapsed() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
+            let _ = p.child.kill();
+            let _ = p.child.wait();
             break false;
         }
         std::thread::sleep(Duration::from_millis(50));
     };
-    let out = child.wait_with_output().unwrap();
-    (ok, String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    let read = |f: &tempfile::NamedTempFile| std::fs::read_to_string(f.path()).unwrap_or_default();
+    (ok, read(&p.out), read(&p.err))
 }
 
 fn wait_for(path: &Path) {
@@ -166,7 +179,7 @@ fn ctrl_c_stops_a_live_node_cleanly_with_final_counters() {
     let cfg = config(dir.path(), 63, "d");
     let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--sink", &"ros2,shm"]);
     std::thread::sleep(Duration::from_secs(3));
-    let pid = node.id().to_string();
+    let pid = node.child.id().to_string();
     assert!(Command::new("kill").args(["-INT", &pid]).status().unwrap().success());
     let (ok, _, log) = finish(node, Duration::from_secs(20));
     assert!(ok, "{log}");

@@ -37,7 +37,8 @@ pub enum CommandError {
 }
 
 pub fn init_logging(filter: &str) {
-    let filter = std::env::var("RUST_LOG").unwrap_or_else(|_| filter.to_string());
+    // RustDDS logs every discovery step at info, and warns that loopback has no multicast.
+    let filter = std::env::var("RUST_LOG").unwrap_or_else(|_| format!("{filter},rustdds=error,ros2_client=warn"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_new(&filter).unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)

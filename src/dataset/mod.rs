@@ -252,11 +252,7 @@ pub fn read_recording(path: &Path) -> Result<Recording> {
         let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
         if schema == <crate::msgs::VoxelGrid as crate::msgs::RosMessage>::NAME {
             if rec.ground_truth.is_none() {
-                let g: crate::msgs::VoxelGrid = crate::msgs::from_cdr(&m.data).map_err(|e| format(path, format!("ground truth: {e}")))?;
-                if (g.size_x, g.size_y, g.size_z) != (GRID as u32, GRID as u32, GRID as u32) || g.occupancy.len() != GRID * GRID * GRID {
-                    return Err(format(path, format!("ground truth is {}x{}x{}, expected {GRID}^3", g.size_x, g.size_y, g.size_z)));
-                }
-                rec.ground_truth = Some(g.occupancy);
+                rec.ground_truth = Some(ground_truth_grid(path, &m.data)?);
             }
             continue;
         }
@@ -278,15 +274,23 @@ pub fn read_recording(path: &Path) -> Result<Recording> {
     Ok(rec)
 }
 
-/// The first ground-truth VoxelGrid of a recording (32^3), if it has one.
+/// A ground-truth VoxelGrid message's 32^3 occupancy.
+fn ground_truth_grid(path: &Path, cdr: &[u8]) -> Result<Vec<u8>> {
+    let g: crate::msgs::VoxelGrid = crate::msgs::from_cdr(cdr).map_err(|e| format(path, format!("ground truth: {e}")))?;
+    if (g.size_x, g.size_y, g.size_z) != (GRID as u32, GRID as u32, GRID as u32) || g.occupancy.len() != GRID * GRID * GRID {
+        return Err(format(path, format!("ground truth is {}x{}x{}, expected {GRID}^3", g.size_x, g.size_y, g.size_z)));
+    }
+    Ok(g.occupancy)
+}
+
+/// The first ground-truth VoxelGrid of a recording, if it has one.
 pub fn read_ground_truth(path: &Path) -> Result<Option<Vec<u8>>> {
     let map = crate::source::mcap::map_file(path).map_err(io(path))?;
     let stream = mcap::MessageStream::new(&map).map_err(|e| format(path, e.to_string()))?;
     for m in stream {
         let m = m.map_err(|e| format(path, e.to_string()))?;
         if m.channel.schema.as_ref().is_some_and(|s| s.name == <crate::msgs::VoxelGrid as crate::msgs::RosMessage>::NAME) {
-            let g: crate::msgs::VoxelGrid = crate::msgs::from_cdr(&m.data).map_err(|e| format(path, format!("ground truth: {e}")))?;
-            return Ok((g.occupancy.len() == GRID * GRID * GRID).then_some(g.occupancy));
+            return ground_truth_grid(path, &m.data).map(Some);
         }
     }
     Ok(None)
