@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The paper's ablation on our Tiny split: every row trained with the same data and budget
 # (config/train/ablation-*.toml), p* chosen on val, reported on test. Resumable: a row whose
-# model.toml exists is skipped; an interrupted row continues from its checkpoint.
+# model.bpk exists is not retrained; an interrupted row continues from its checkpoint.
 #   bash models/ablation/run.sh [DATA]            (DATA defaults to data/tiny)
 # Two rows run at a time, one thread each (faster on 2 cores than one row on two threads).
 set -euo pipefail
@@ -10,8 +10,9 @@ DATA=${1:-data/tiny}
 EVOX=${EVOX:-target/release/evox}
 row() {
     local name=$1 dir=models/ablation/$1
-    if [ ! -f "$dir/model.toml" ]; then
+    if [ ! -f "$dir/model.bpk" ]; then   # weights are not committed: a clean clone retrains every row
         RAYON_NUM_THREADS=1 "$EVOX" train --config "config/train/ablation-$name.toml" --data "$DATA" --resume
+        rm -f "$dir/eval.json"
     fi
     if [ ! -f "$dir/eval.json" ]; then
         RAYON_NUM_THREADS=1 "$EVOX" eval --model "$dir" --data "$DATA" --workers 1 --report "$dir/eval.json" > /dev/null
