@@ -36,7 +36,10 @@ pub enum Command {
     Eval(EvalArgs),
     /// Render predicted vs ground-truth voxels of dataset samples or a recording as PNG.
     Render(RenderArgs),
-    /// Measure reconstruction latency (p50/p99), scan-complete -> VoxelGrid written, and peak RSS.
+    /// Subscribe to the node's voxels (ROS 2 or shared memory) and print one JSON line per grid.
+    Listen(ListenArgs),
+    /// Measure reconstruction latency (p50/p99), scan-complete -> VoxelGrid written, the transport
+    /// hop to another process, and peak RSS.
     Bench(BenchArgs),
 }
 
@@ -117,6 +120,10 @@ pub struct BenchArgs {
     pub scans: usize,
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendKind,
+    /// Grids timed per live transport (iceoryx2, ROS 2) into `evox listen` in another process;
+    /// 0 skips the transport figures.
+    #[arg(long, default_value_t = 200)]
+    pub transport_grids: usize,
 }
 
 /// Dataset sizes `evox simulate --preset` knows.
@@ -240,10 +247,11 @@ pub struct RunArgs {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ReplayTarget {
-    /// event_camera_msgs/msg/EventPacket on ros2.events_topic.
+/// A live transport: the topics of `[ros2]` or the services of `[shm]`.
+pub enum LiveTransport {
+    /// ROS 2 over DDS (ros2.events_topic, ros2.voxels_topic).
     Ros2,
-    /// The iceoryx2 service shm.events_service.
+    /// iceoryx2 shared memory (shm.events_service, shm.voxels_service).
     Shm,
 }
 
@@ -253,7 +261,7 @@ pub struct ReplayArgs {
     #[arg(default_value = crate::config::DEFAULT_RECORDING)]
     pub input: PathBuf,
     #[arg(long, value_enum)]
-    pub to: ReplayTarget,
+    pub to: LiveTransport,
     /// Multiple of recorded time (0 = as fast as possible).
     #[arg(long, default_value_t = 1.0)]
     pub rate: f64,
@@ -266,6 +274,24 @@ pub struct ReplayArgs {
     /// Seconds to wait before the first packet, so subscribers are discovered.
     #[arg(long, default_value_t = 1.0)]
     pub start_delay: f64,
+}
+
+#[derive(Debug, Args)]
+pub struct ListenArgs {
+    #[arg(long, value_enum)]
+    pub from: LiveTransport,
+    /// Node config for the [ros2] / [shm] settings.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Stop after this many grids (0 = until stopped or idle).
+    #[arg(long, default_value_t = 0)]
+    pub count: u64,
+    /// Stop after this many seconds without a grid (0 = never).
+    #[arg(long, default_value_t = 0.0)]
+    pub timeout: f64,
+    /// Shared memory: poll without sleeping (lowest latency; one core spins).
+    #[arg(long)]
+    pub busy_poll: bool,
 }
 
 #[derive(Debug, Args)]

@@ -128,6 +128,9 @@ impl fmt::Display for RunReport {
             "  events dropped    {} out of range, {} before time sync, {} late (time went back; {} backward steps)",
             d.out_of_range, d.before_time_sync, r.late_events, d.time_backwards
         )?;
+        if r.stream_restarts > 0 {
+            writeln!(f, "  stream restarts   {} (seq went back: the publisher restarted; a new scan began)", r.stream_restarts)?;
+        }
         if r.time_jumps > 0 {
             writeln!(f, "  time jumps        {} (forward gaps over 60 s: window grid restarted)", r.time_jumps)?;
         }
@@ -170,7 +173,7 @@ impl fmt::Display for RunReport {
 /// The node's framing stages (framer -> renderer -> scans) in the calling thread, over `packets`:
 /// the same code the threaded pipeline runs, for datasets and training.
 pub fn scans_offline(cfg: &Config, packets: impl IntoIterator<Item = crate::source::SourcePacket>) -> (Vec<crate::scan::Scan>, FramerReport) {
-    let mut framer = Framer::new(cfg.window_ns());
+    let mut framer = Framer::new(cfg.window_ns(), cfg.scan.frames as u64);
     let mut renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size());
     let mut scans = ScanStage::new(ScanAssembler::new(cfg.scan.frames, cfg.window_ns(), cfg.scan.partial), false);
     let (mut windows, mut frames, mut outputs) = (Vec::new(), Vec::new(), Vec::new());
@@ -205,7 +208,7 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
     let (f_tx, f_rx, f_drop) = edge(cap, policy);
     let (o_tx, o_rx, o_drop) = edge(cap, OverloadPolicy::Block);
     let (v_tx, v_rx, _) = edge::<NodeOutput>(cap, OverloadPolicy::Block);
-    let framer = Framer::new(cfg.window_ns());
+    let framer = Framer::new(cfg.window_ns(), cfg.scan.frames as u64);
     let renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size());
     let scans = ScanStage::new(ScanAssembler::new(cfg.scan.frames, cfg.window_ns(), cfg.scan.partial), sink.wants_frames());
     let started = Instant::now();

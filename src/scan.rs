@@ -147,6 +147,9 @@ impl crate::stage::Stage for ScanStage {
     type Out = ScanOutput;
     fn process(&mut self, f: EventFrame, out: &mut Vec<ScanOutput>) {
         self.frames += 1;
+        if f.restart {
+            self.end_stream(out);
+        }
         let mut done = Vec::new();
         self.assembler.push(&f, &mut done);
         if self.forward_frames {
@@ -156,8 +159,17 @@ impl crate::stage::Stage for ScanStage {
         out.extend(done.into_iter().map(ScanOutput::Scan));
     }
     fn finish(&mut self, out: &mut Vec<ScanOutput>) {
+        self.end_stream(out);
+    }
+}
+
+impl ScanStage {
+    /// The open scan at the end of a stream (or before a restart), by `scan.partial`; what was
+    /// left over adds up in `leftover`.
+    fn end_stream(&mut self, out: &mut Vec<ScanOutput>) {
         let (scan, left) = self.assembler.finish();
-        self.leftover = left;
+        self.leftover.frames += left.frames;
+        self.leftover.padded |= left.padded;
         if left.frames > 0 {
             if left.padded {
                 tracing::info!("end of stream: last scan has {} of its frames; padded with zero frames", left.frames);
@@ -177,7 +189,7 @@ mod tests {
     use super::*;
 
     fn frame(index: u64) -> EventFrame {
-        EventFrame { index, start_ns: index * 10, end_ns: index * 10 + 10, events: 1, channels: 1, height: 1, width: 2, data: vec![index as f32; 2] }
+        EventFrame { index, start_ns: index * 10, end_ns: index * 10 + 10, events: 1, channels: 1, height: 1, width: 2, data: vec![index as f32; 2], restart: false }
     }
 
     #[test]

@@ -102,6 +102,33 @@ fn complete_scans_flow_and_the_partial_one_is_dropped_or_padded() {
 }
 
 #[test]
+fn a_restarted_publisher_begins_a_new_scan_and_reproduces_the_first_stream() {
+    let dir = tmp();
+    let f = dir.path().join("bar.mcap");
+    write_evt3(&f, &sweeping_bar(320, 240, 1240, 3_000_000_000), 320, 240);
+    // The same stream twice: seq and sensor time start over, as when a driver restarts.
+    for (partial, n) in [(PartialScan::Drop, 4), (PartialScan::Pad, 6)] {
+        let mut cfg = small_cfg();
+        cfg.scan.partial = partial;
+        let sink = Collect::default();
+        let src = McapSource::new(vec![f.clone(), f.clone()], None, 0.0);
+        let rep = pipeline::run(&cfg, Box::new(src), None, Box::new(sink.clone()), &AtomicBool::new(false), &|| {});
+        assert!(rep.clean(), "{rep}");
+        assert_eq!((rep.framer.stream_restarts, rep.framer.late_events, rep.framer.lost_packets), (1, 0, 0), "{rep}");
+        assert_eq!(rep.leftover.frames, 96, "each stream leaves 48 frames");
+        let scans = sink.scans.lock().unwrap();
+        assert_eq!(scans.len(), n);
+        let h = n / 2;
+        for i in 0..h {
+            let (a, b) = (&scans[i], &scans[h + i]);
+            assert_eq!(b.seq, a.seq + 3, "the new stream starts at the scan after the partial one");
+            assert_eq!((b.start_ns, b.padded, b.events), (a.start_ns, a.padded, a.events));
+            assert!(a.data == b.data, "scan {i} of the restarted stream differs");
+        }
+    }
+}
+
+#[test]
 fn mono_and_dvs_streams_give_the_same_scans_as_evt3() {
     let dir = tmp();
     let events = sweeping_bar(200, 100, 520, 1_000_000_000);

@@ -203,3 +203,37 @@ fn a_flooding_shm_source_under_drop_oldest_never_blocks_and_counts() {
     let dropped: u64 = drops.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).next().unwrap().parse().unwrap();
     assert_eq!(nums[0] + dropped, 1001, "packets processed + dropped by the policy = sent: {line} / {drops}");
 }
+
+#[test]
+fn a_driver_that_stalls_and_restarts_and_subscribers_that_come_and_go() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 64, "f");
+    let want = offline_grids(dir.path());
+    let shas = |g: &[(u64, String)]| g.iter().map(|(_, s)| s.clone()).collect::<Vec<_>>();
+    // An iceoryx2 subscriber that leaves after the first grid.
+    let first_ready = dir.path().join("first");
+    let first = spawn_py("iox_sub.py", &[&"--count", &"1", &"--timeout", &"60", &"--ready", &first_ready, &"--service", &"evox-test/f/voxels"]);
+    wait_for(&first_ready);
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"ros2,shm", &"--idle-timeout", &"10"]);
+    let replay = evox(&[&"replay", &"--to", &"shm", &"--config", &cfg, &"--start-delay", &"1"]);
+    assert!(replay.status.success(), "{}", stderr(&replay));
+    let (ok, out, err) = finish(first, Duration::from_secs(30));
+    assert!(ok, "iox_sub: {out}\n{err}");
+    assert_eq!(grids_of(&json_lines(&out), "seq"), want[..1]);
+    // The driver has gone and the node waits; a ROS 2 subscriber (Cyclone DDS) joins; then the
+    // driver comes back with its seq and clock starting over.
+    let cy_ready = dir.path().join("cy");
+    let cyclone = spawn_py("cyclone_sub.py", &[&"--domain", &"64", &"--grids", &"2", &"--timeout", &"90", &"--ready", &cy_ready]);
+    wait_for(&cy_ready);
+    let replay = evox(&[&"replay", &"--to", &"shm", &"--config", &cfg, &"--start-delay", &"2"]);
+    assert!(replay.status.success(), "{}", stderr(&replay));
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    assert!(log.contains("packets           2002 (20458188 bytes), 0 lost"), "{log}");
+    assert!(log.contains("stream restarts   1") && log.contains("scans             4, 2 trailing frames dropped"), "{log}");
+    let (ok, out, err) = finish(cyclone, Duration::from_secs(30));
+    assert!(ok, "cyclone_sub: {out}\n{err}");
+    let got = grids_of(&json_lines(&out), "scan_seq");
+    assert_eq!(got.iter().map(|g| g.0).collect::<Vec<_>>(), [3, 4], "the restarted stream begins at the scan after the partial one");
+    assert_eq!(shas(&got), shas(&want), "the restarted driver's scans reconstruct as the offline run's");
+}

@@ -1,15 +1,19 @@
-//! `evox bench`: the model's speed and memory on this machine, as a table.
+//! `evox bench`: the model's speed and memory on this machine, and the hop from the node's sinks
+//! to a subscriber in another process (`evox listen`), as tables.
 
 use super::CommandError;
-use crate::cli::BenchArgs;
+use crate::cli::{BenchArgs, LiveTransport};
 use crate::config::Config;
 use crate::dataset::{events_to_packets, read_recording};
 use crate::model::data::framing_config;
 use crate::model::reconstruct::{Reconstruction, Reconstructor};
 use crate::model::{Model, scan_input};
-use crate::publish::{McapSink, Sink, SinkError};
+use crate::publish::listen::monotonic_ns;
+use crate::publish::{McapSink, Ros2Sink, ShmSink, Sink, SinkError};
 use crate::source::McapSource;
 use anyhow::Context;
+use std::io::BufRead;
+use std::process::{Command, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -60,6 +64,103 @@ fn run_peak_rss(a: &BenchArgs, out: &std::path::Path) -> anyhow::Result<f64> {
     Ok(usage.ru_maxrss as f64 / 1024.0)
 }
 
+/// The bench's own DDS domain (loopback only), away from a ROS graph on the default domain 0.
+const BENCH_DOMAIN: u32 = 231;
+/// Grids sent while discovery matches the listener; not timed.
+const PROBE_SEQ: u64 = u64::MAX;
+/// Between timed grids: the node publishes one grid per 0.5 s scan, so the hop is never queued.
+const GRID_GAP: Duration = Duration::from_millis(10);
+
+/// What one transport's hop measured.
+struct Hop {
+    micros: Vec<f64>,
+    lost: usize,
+    /// Share of CPU time the hypervisor took while it ran (a VM's tail latency is mostly this).
+    steal: Option<f64>,
+}
+
+/// (steal, total) jiffies of all CPUs from /proc/stat; `None` where there is none.
+fn cpu_steal() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let v: Vec<u64> = stat.lines().next()?.split_whitespace().skip(1).map_while(|x| x.parse().ok()).collect();
+    Some((*v.get(7)?, v.iter().take(8).sum()))
+}
+
+/// `r` handed to the transport's sink -> received by `evox listen` in a child process, for `n`
+/// grids. Both ends read CLOCK_MONOTONIC, so the difference is the hop (serialisation included).
+fn transport_hop(kind: LiveTransport, r: &Reconstruction, n: usize) -> anyhow::Result<Hop> {
+    let dir = tempfile::tempdir().context("temp dir")?;
+    let cfg_path = dir.path().join("bench.toml");
+    let service = format!("evox-bench/{}/voxels", std::process::id());
+    std::fs::write(&cfg_path, format!("[ros2]\ndomain_id = {BENCH_DOMAIN}\nlocalhost_only = true\n\n[shm]\nvoxels_service = \"{service}\"\n"))?;
+    let cfg = Config::load(&cfg_path)?;
+    let from = match kind {
+        LiveTransport::Ros2 => "ros2",
+        LiveTransport::Shm => "shm",
+    };
+    let mut child = Command::new(std::env::current_exe()?)
+        .args(["listen", "--log", "warn", "--busy-poll", "--timeout", "60", "--from", from, "--config"])
+        .arg(&cfg_path)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .context("spawning evox listen")?;
+    let stdout = child.stdout.take().context("listener stdout")?;
+    let (tx, rx) = crossbeam_channel::unbounded::<serde_json::Value>();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+            if tx.send(serde_json::from_str(&line).unwrap_or_default()).is_err() {
+                break;
+            }
+        }
+    });
+    let result = (|| {
+        let hello = rx.recv_timeout(Duration::from_secs(30)).context("evox listen did not start")?;
+        anyhow::ensure!(hello["listening"].is_string(), "evox listen said {hello}");
+        let mut sink: Box<dyn Sink> = match kind {
+            LiveTransport::Ros2 => Box::new(Ros2Sink::new(&cfg.ros2, &cfg.output.frame_id)?),
+            LiveTransport::Shm => Box::new(ShmSink::new(&cfg.shm.voxels_service)?),
+        };
+        let mut r = r.clone();
+        // A volatile ROS 2 topic delivers nothing to a reader it has not matched yet: probe first.
+        let t = Instant::now();
+        r.scan_seq = PROBE_SEQ;
+        loop {
+            sink.voxels(&r)?;
+            if rx.recv_timeout(Duration::from_millis(100)).is_ok() {
+                break;
+            }
+            anyhow::ensure!(t.elapsed() < Duration::from_secs(30), "{from}: the listener heard nothing in 30 s");
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        while rx.try_recv().is_ok() {}
+        let steal0 = cpu_steal();
+        let mut sent = vec![0u64; n];
+        for (i, t0) in sent.iter_mut().enumerate() {
+            r.scan_seq = i as u64;
+            *t0 = monotonic_ns();
+            sink.voxels(&r)?;
+            std::thread::sleep(GRID_GAP);
+        }
+        let mut micros = Vec::with_capacity(n);
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while micros.len() < n && Instant::now() < deadline {
+            let Ok(v) = rx.recv_timeout(Duration::from_millis(100)) else { continue };
+            if let (Some(seq), Some(t1)) = (v["seq"].as_u64(), v["recv_mono_ns"].as_u64())
+                && let Some(&t0) = sent.get(seq as usize)
+            {
+                micros.push(t1.saturating_sub(t0) as f64 / 1e3);
+            }
+        }
+        let steal = steal0.zip(cpu_steal()).map(|((s0, t0), (s1, t1))| (s1 - s0) as f64 / (t1 - t0).max(1) as f64);
+        sink.finish()?;
+        Ok(Hop { lost: n - micros.len(), micros, steal })
+    })();
+    let _ = child.kill();
+    let _ = child.wait();
+    result
+}
+
 pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     let load_started = Instant::now();
     let model = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;
@@ -102,6 +203,17 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     }
     let e2e: Vec<f64> = latencies.lock().expect("latencies").iter().map(|d| d.as_secs_f64() * 1e3).collect();
     let rss = run_peak_rss(&a, &out)?;
+    let mut hops = Vec::new();
+    if a.transport_grids > 0 {
+        let m = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;
+        let r = Reconstructor::new(m, None).reconstruct(&scans[0]).map_err(anyhow::Error::from)?;
+        for (kind, name) in [
+            (LiveTransport::Shm, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,880 B; busy-polling subscriber)"),
+            (LiveTransport::Ros2, "ROS 2 loopback `/evox/voxels` (VoxelGrid, reliable; then PointCloud2)"),
+        ] {
+            hops.push((name, transport_hop(kind, &r, a.transport_grids)?));
+        }
+    }
 
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!("evox bench: {} on {:?}, {threads} threads, input {}x{}x{}x{}", model.label(), a.backend, spec.channels(), spec.depth(), spec.size, spec.size);
@@ -110,6 +222,19 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     println!("|---|---:|---:|---:|---:|");
     println!("{}", row("reconstruction (model only, per scan)", infer));
     println!("{}", row("scan complete -> VoxelGrid + PointCloud2 written (whole node)", e2e));
+    if !hops.is_empty() {
+        println!();
+        println!("| voxels handed to the sink -> received by `evox listen` in another process (µs) | n | lost | p50 | p99 | max | CPU steal |");
+        println!("|---|---:|---:|---:|---:|---:|---:|");
+        for (name, mut h) in hops {
+            h.micros.sort_by(f64::total_cmp);
+            let steal = h.steal.map_or("-".into(), |s| format!("{:.1}%", s * 100.0));
+            match h.micros.last() {
+                Some(&max) => println!("| {name} | {} | {} | {:.1} | {:.1} | {max:.1} | {steal} |", h.micros.len(), h.lost, percentile(&h.micros, 0.5), percentile(&h.micros, 0.99)),
+                None => println!("| {name} | 0 | {} | - | - | - | {steal} |", h.lost),
+            }
+        }
+    }
     println!();
     println!("| figure | value |");
     println!("|---|---:|");

@@ -5,6 +5,7 @@ mod convert;
 mod eval;
 mod frames;
 mod info;
+mod listen;
 mod run;
 mod render;
 mod replay;
@@ -16,6 +17,7 @@ pub use convert::convert;
 pub use eval::{eval, threshold_plot};
 pub use frames::{contact_sheet, frames};
 pub use info::{McapInfo, info};
+pub use listen::listen;
 pub use run::run;
 pub use render::{comparison, render, voxel_image};
 pub use replay::replay;
@@ -63,6 +65,7 @@ pub fn dispatch(cmd: Command) -> ExitCode {
         Command::Train(a) => train(a),
         Command::Eval(a) => eval(a),
         Command::Render(a) => render(a),
+        Command::Listen(a) => listen(a),
         Command::Bench(a) => bench(a),
     };
     match r {

@@ -1,5 +1,5 @@
 use super::{CommandError, progress_bar};
-use crate::cli::{ReplayArgs, ReplayTarget};
+use crate::cli::{ReplayArgs, LiveTransport};
 use crate::config::Config;
 use crate::publish::{PacketSink, Ros2PacketSink, ShmPacketSink};
 use crate::source::{EventSource, McapSource};
@@ -21,8 +21,8 @@ pub fn replay(a: ReplayArgs) -> Result<(), CommandError> {
         return Err(CommandError::Usage(format!("--rate {}: must be 0 or in 0.001..=1000", a.rate)));
     }
     let mut sink: Box<dyn PacketSink> = match a.to {
-        ReplayTarget::Ros2 => Box::new(Ros2PacketSink::new(&cfg.ros2, &cfg.output.frame_id)?),
-        ReplayTarget::Shm => Box::new(ShmPacketSink::new(&cfg.shm.events_service)?),
+        LiveTransport::Ros2 => Box::new(Ros2PacketSink::new(&cfg.ros2, &cfg.output.frame_id)?),
+        LiveTransport::Shm => Box::new(ShmPacketSink::new(&cfg.shm.events_service)?),
     };
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

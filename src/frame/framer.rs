@@ -23,20 +23,24 @@ pub struct FramerReport {
     pub big_endian: u64,
     /// Packets missing according to `seq` gaps.
     pub lost_packets: u64,
+    /// Times `seq` went back: the publisher restarted, and a new stream began at the next scan.
+    pub stream_restarts: u64,
     pub windows: u64,
 }
 
 /// Decoder + window accumulator for one event stream.
 pub struct Framer {
     window_ns: u64,
+    /// Windows per scan: a restarted stream begins on a scan boundary.
+    scan_windows: u64,
     decoder: Option<(StreamDecoder, WindowAccumulator)>,
     last_seq: Option<u64>,
     report: FramerReport,
 }
 
 impl Framer {
-    pub fn new(window_ns: u64) -> Self {
-        Self { window_ns, decoder: None, last_seq: None, report: FramerReport::default() }
+    pub fn new(window_ns: u64, scan_windows: u64) -> Self {
+        Self { window_ns, scan_windows, decoder: None, last_seq: None, report: FramerReport::default() }
     }
 
     pub fn report(&self) -> FramerReport {
@@ -66,11 +70,20 @@ impl Stage for Framer {
     fn process(&mut self, p: SourcePacket, out: &mut Vec<EventWindow>) {
         self.report.packets += 1;
         self.report.bytes += p.payload.len() as u64;
-        if p.seq != 0 {
-            if let Some(last) = self.last_seq
-                && p.seq > last + 1
-            {
-                self.report.lost_packets += p.seq - last - 1;
+        // seq 0 on every packet means "not numbered"; numbering that goes back means a restart.
+        if p.seq != 0 || self.last_seq.is_some() {
+            match self.last_seq {
+                Some(last) if p.seq < last => {
+                    self.report.stream_restarts += 1;
+                    tracing::info!("{}: seq went back from {last} to {}; a new stream starts at the next scan", p.stream, p.seq);
+                    if let Some((_, acc)) = &mut self.decoder {
+                        acc.restart(self.scan_windows);
+                        self.report.windows += acc.out.len() as u64;
+                        out.append(&mut acc.out);
+                    }
+                }
+                Some(last) if p.seq > last + 1 => self.report.lost_packets += p.seq - last - 1,
+                _ => {}
             }
             self.last_seq = Some(p.seq);
         }

@@ -69,6 +69,9 @@ pub struct EventWindow {
     /// Events accumulated into it.
     pub events: u64,
     pub state: WindowState,
+    /// The first window of a restarted stream (its publisher came back): the scan before it ends
+    /// as at the end of a stream.
+    pub restart: bool,
 }
 
 /// The per-pixel state bits of a window.
@@ -139,6 +142,8 @@ pub struct WindowAccumulator {
     pub late_events: u64,
     /// Forward jumps of more than [`MAX_GAP_WINDOWS`] windows, after which the grid restarted.
     pub time_jumps: u64,
+    /// The next window closed begins a restarted stream.
+    restarted: bool,
 }
 
 impl WindowAccumulator {
@@ -161,6 +166,7 @@ impl WindowAccumulator {
             out: Vec::new(),
             late_events: 0,
             time_jumps: 0,
+            restarted: false,
         }
     }
 
@@ -191,6 +197,7 @@ impl WindowAccumulator {
             height: self.height,
             events: self.events,
             state,
+            restart: std::mem::take(&mut self.restarted),
         });
         self.index += 1;
         self.start += self.window_ns;
@@ -203,6 +210,15 @@ impl WindowAccumulator {
             self.close();
             self.gate = Gate::BeforeFirst;
         }
+    }
+
+    /// A new stream from the same sensor (its publisher restarted): the open window closes, the
+    /// next event fixes t0 again, and window numbering goes on from the next multiple of `align`,
+    /// so frames of the old and the new stream never share a scan.
+    pub fn restart(&mut self, align: u64) {
+        self.finish();
+        self.index = self.index.div_ceil(align.max(1)) * align.max(1);
+        self.restarted = true;
     }
 
     /// Window boundaries, time going back, and the time before the first event.
@@ -430,6 +446,24 @@ mod tests {
         assert_eq!(w.time_jumps, 1);
         assert_eq!(w.out.iter().map(|o| (o.index, o.events)).collect::<Vec<_>>(), vec![(0, 1), (1, 1), (2, 0), (3, 0)]);
         assert_eq!(w.out[1].start_ns, u64::MAX / 2);
+    }
+
+    #[test]
+    fn a_restart_closes_the_window_and_numbers_on_from_the_next_scan() {
+        let mut w = WindowAccumulator::new(4, 4, 1000);
+        w.time(10_000);
+        w.event(1, 1, true);
+        w.time(12_500); // windows 0, 1 closed; window 2 open
+        w.event(2, 2, true);
+        w.restart(4);
+        assert_eq!(w.out.iter().map(|x| x.index).collect::<Vec<_>>(), [0, 1, 2]);
+        w.out.clear();
+        w.time(3_000); // the new stream's clock starts low: not late
+        w.event(0, 0, false);
+        w.time(4_100);
+        w.finish();
+        assert_eq!(w.late_events, 0);
+        assert_eq!(w.out.iter().map(|x| (x.index, x.start_ns, x.events, x.restart)).collect::<Vec<_>>(), [(4, 3_000, 1, true), (5, 4_000, 0, false)]);
     }
 
     #[test]

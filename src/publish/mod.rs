@@ -2,6 +2,7 @@
 //! Voxels are published as evox_msgs/msg/VoxelGrid on [`VOXELS_TOPIC`] and the occupied voxel
 //! centres as sensor_msgs/msg/PointCloud2 on [`POINTS_TOPIC`].
 
+pub mod listen;
 pub mod mcap;
 pub mod ros2;
 pub mod shm;
