@@ -163,8 +163,8 @@ fn mono_and_dvs_streams_give_the_same_scans_as_evt3() {
         let sink = Collect::default();
         let rep = run_file(&cfg, f, sink.clone());
         assert_eq!(rep.framer.decode.events, events.len() as u64, "{}", f.display());
-        let s = sink.scans.lock().unwrap().clone();
-        s
+        
+        sink.scans.lock().unwrap().clone()
     };
     let a = get(&evt3);
     assert_eq!(a.len(), 1);

@@ -96,8 +96,8 @@ fn cube_files(dir: &Path) -> Vec<std::path::PathBuf> {
     // Outward quads.
     let q: [[usize; 4]; 6] = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [2, 3, 7, 6], [1, 2, 6, 5], [0, 4, 7, 3]];
     let mut obj = String::new();
-    let mut off = format!("OFF\n8 6 0\n");
-    let mut ply = format!("ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\nelement face 6\nproperty list uchar int vertex_indices\nend_header\n");
+    let mut off = "OFF\n8 6 0\n".to_string();
+    let mut ply = "ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\nelement face 6\nproperty list uchar int vertex_indices\nend_header\n".to_string();
     for p in &v {
         obj += &format!("v {} {} {}\n", p[0], p[1], p[2]);
         off += &format!("{} {} {}\n", p[0], p[1], p[2]);

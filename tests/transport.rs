@@ -200,7 +200,7 @@ fn a_flooding_shm_source_under_drop_oldest_never_blocks_and_counts() {
     let line = log.lines().find(|l| l.trim_start().starts_with("packets   ")).unwrap_or_else(|| panic!("{log}"));
     let nums: Vec<u64> = line.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).map(|s| s.parse().unwrap()).collect();
     let drops = log.lines().find(|l| l.contains("overload drops")).unwrap();
-    let dropped: u64 = drops.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).next().unwrap().parse().unwrap();
+    let dropped: u64 = drops.split(|c: char| !c.is_ascii_digit()).find(|s| !s.is_empty()).unwrap().parse().unwrap();
     assert_eq!(nums[0] + dropped, 1001, "packets processed + dropped by the policy = sent: {line} / {drops}");
 }
 

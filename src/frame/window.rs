@@ -42,7 +42,7 @@ static EXPAND8: [u64; 256] = {
 #[inline(always)]
 fn merge8(b: &mut [u8; 8], m: u64, f: u64) -> u64 {
     let v = u64::from_le_bytes(*b);
-    *b = ((v & (u64::from(KEEP) * BYTES | !m)) | (f & m)).to_le_bytes();
+    *b = ((v & ((u64::from(KEEP) * BYTES) | !m)) | (f & m)).to_le_bytes();
     // State bits live in bits 0..3 of each byte: fold them onto bit 0 of the same byte.
     let nonzero = (v | v >> 1 | v >> 2 | v >> 3) & BYTES;
     m & BYTES & !nonzero
@@ -52,7 +52,7 @@ fn merge8(b: &mut [u8; 8], m: u64, f: u64) -> u64 {
 #[inline(always)]
 fn merge4(b: &mut [u8; 4], m: u32, f: u32) -> u32 {
     let v = u32::from_le_bytes(*b);
-    *b = ((v & (u32::from(KEEP) * 0x0101_0101 | !m)) | (f & m)).to_le_bytes();
+    *b = ((v & ((u32::from(KEEP) * 0x0101_0101) | !m)) | (f & m)).to_le_bytes();
     let nonzero = (v | v >> 1 | v >> 2 | v >> 3) & 0x0101_0101;
     m & 0x0101_0101 & !nonzero
 }

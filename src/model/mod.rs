@@ -167,7 +167,7 @@ impl ModelConfig {
             return bad(format!("depth = {}: expected 10, 18, 34, 50, 101 or 152", self.depth));
         }
         let i = &self.input;
-        if i.time_pool == 0 || i.frames == 0 || i.frames % i.time_pool != 0 {
+        if i.time_pool == 0 || i.frames == 0 || !i.frames.is_multiple_of(i.time_pool) {
             return bad(format!("input.frames = {} must be a positive multiple of input.time_pool = {}", i.frames, i.time_pool));
         }
         if self.stem_kernel.iter().any(|k| k % 2 == 0) || !(1..=2).contains(&self.first_stride) {

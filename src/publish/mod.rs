@@ -81,11 +81,10 @@ impl Sink for Fanout {
         // Every sink is finished, even after one fails; the first error is returned.
         let mut first = Ok(());
         for s in &mut self.0 {
-            if let Err(e) = s.finish() {
-                if first.is_ok() {
+            if let Err(e) = s.finish()
+                && first.is_ok() {
                     first = Err(e);
                 }
-            }
         }
         first
     }

@@ -342,7 +342,7 @@ pub fn parse_off(text: &str) -> Result<Vec<[V3; 3]>, String> {
     let mut tris = Vec::new();
     for _ in 0..nf {
         let k = int(next()?)?;
-        let idx = (0..k).map(|_| next().and_then(|s| int(s))).collect::<Result<Vec<_>, _>>()?;
+        let idx = (0..k).map(|_| next().and_then(&int)).collect::<Result<Vec<_>, _>>()?;
         fan(&idx, &verts, &mut tris)?;
     }
     Ok(tris)

@@ -104,12 +104,11 @@ impl EventSource for Ros2Source {
         let mut events = Events::with_capacity(8);
         let mut last = None::<Instant>;
         while !stop.load(Ordering::Relaxed) {
-            if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50))) {
-                if e.kind() != std::io::ErrorKind::Interrupted {
+            if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50)))
+                && e.kind() != std::io::ErrorKind::Interrupted {
                     report.input_errors.push(format!("{}: {e}", self.topic));
                     break;
                 }
-            }
             // Registrations are edge-triggered: take until empty every time.
             let (got, open) = self.drain(&mut report, out);
             if !open {
@@ -117,12 +116,11 @@ impl EventSource for Ros2Source {
             }
             if got {
                 last = Some(Instant::now());
-            } else if let (Some(t), Some(idle)) = (last, self.idle_timeout) {
-                if t.elapsed() >= idle {
+            } else if let (Some(t), Some(idle)) = (last, self.idle_timeout)
+                && t.elapsed() >= idle {
                     tracing::info!("{}: no message for {:.1} s; end of stream", self.topic, idle.as_secs_f64());
                     break;
                 }
-            }
         }
         report
     }
