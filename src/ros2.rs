@@ -50,7 +50,11 @@ pub struct Ros2Config {
     pub points_topic: String,
     pub reliability: Reliability,
     pub durability: DurabilityKind,
+    /// Keep last N on the voxel topics.
     pub depth: usize,
+    /// Keep last N on the event topic: packets come at 1 kHz, and a reader that keeps 10 loses
+    /// some whenever the node is busy for 10 ms (metavision_driver's send queue is 1000 too).
+    pub events_depth: usize,
     /// How long a reliable publish may wait for a lagging reader before the sample is dropped
     /// and counted (the pipeline never stalls longer).
     pub max_blocking_ms: u64,
@@ -70,6 +74,7 @@ impl Default for Ros2Config {
             reliability: Reliability::Reliable,
             durability: DurabilityKind::Volatile,
             depth: 10,
+            events_depth: 1000,
             max_blocking_ms: 20,
         }
     }
@@ -94,7 +99,17 @@ impl Ros2Config {
         self.localhost_only || env("ROS_LOCALHOST_ONLY") == "1" || env("ROS_AUTOMATIC_DISCOVERY_RANGE").eq_ignore_ascii_case("localhost")
     }
 
+    /// The voxel topics' QoS.
     pub fn qos(&self) -> QosProfile {
+        self.profile(self.depth)
+    }
+
+    /// The event topic's QoS: the same, keeping `events_depth`.
+    pub fn events_qos(&self) -> QosProfile {
+        self.profile(self.events_depth)
+    }
+
+    fn profile(&self, depth: usize) -> QosProfile {
         let q = QosProfile::publisher_default();
         let q = match self.reliability {
             Reliability::Reliable => q.reliability_reliable(WhenFull::Wait(Duration::from_millis(self.max_blocking_ms))),
@@ -104,7 +119,7 @@ impl Ros2Config {
             DurabilityKind::Volatile => Durability::Volatile,
             DurabilityKind::TransientLocal => Durability::TransientLocal,
         });
-        q.history(History::KeepLast { depth: self.depth })
+        q.history(History::KeepLast { depth })
     }
 
     /// A participant (loopback-only where asked) and a node named `suffix` appended to the

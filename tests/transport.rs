@@ -237,3 +237,44 @@ fn a_driver_that_stalls_and_restarts_and_subscribers_that_come_and_go() {
     assert_eq!(got.iter().map(|g| g.0).collect::<Vec<_>>(), [3, 4], "the restarted stream begins at the scan after the partial one");
     assert_eq!(shas(&got), shas(&want), "the restarted driver's scans reconstruct as the offline run's");
 }
+
+/// Waits until the process has printed a line containing `needle` on stdout.
+fn wait_for_output(p: &Proc, needle: &str) {
+    let t = Instant::now();
+    while !std::fs::read_to_string(p.out.path()).unwrap_or_default().contains(needle) {
+        assert!(t.elapsed() < Duration::from_secs(30), "no {needle:?} on stdout");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn evox_listen_hears_the_node_on_both_transports() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 65, "g");
+    // (seq, occupied voxels) of the offline run, from its log.
+    let o = evox(&[&"run", &"--output", &dir.path().join("offline.mcap")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let want: Vec<(u64, u64)> = stderr(&o)
+        .lines()
+        .filter_map(|l| {
+            let (seq, rest) = l.split_once("scan ")?.1.split_once(": ")?;
+            Some((seq.parse().ok()?, rest.split_once(" occupied voxels")?.0.parse().ok()?))
+        })
+        .collect();
+    assert_eq!(want.len(), 2, "{}", stderr(&o));
+    let listeners: Vec<Proc> = ["shm", "ros2"].iter().map(|t| spawn_evox(&[&"listen", &"--from", t, &"--config", &cfg, &"--count", &"2", &"--timeout", &"60"])).collect();
+    for l in &listeners {
+        wait_for_output(l, "listening");
+    }
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"ros2,shm", &"--idle-timeout", &"3"]);
+    let replay = evox(&[&"replay", &"--to", &"shm", &"--config", &cfg, &"--start-delay", &"3"]);
+    assert!(replay.status.success(), "{}", stderr(&replay));
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    for l in listeners {
+        let (ok, out, err) = finish(l, Duration::from_secs(30));
+        assert!(ok, "evox listen: {out}\n{err}");
+        let got: Vec<(u64, u64)> = json_lines(&out).iter().filter(|v| v["seq"].is_u64()).map(|v| (v["seq"].as_u64().unwrap(), v["occupied"].as_u64().unwrap())).collect();
+        assert_eq!(got, want, "{out}");
+    }
+}

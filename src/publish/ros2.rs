@@ -73,7 +73,7 @@ pub struct Ros2PacketSink {
 impl Ros2PacketSink {
     pub fn new(cfg: &Ros2Config, frame_id: &str) -> anyhow::Result<Self> {
         let mut node = cfg.node("_replay")?;
-        let qos = cfg.qos();
+        let qos = cfg.events_qos();
         let t = node.create_topic(&topic(&cfg.events_topic)?, type_name(crate::msgs::EventPacket::NAME)?, &qos).map_err(err(&cfg.events_topic))?;
         let publisher = node.create_publisher(&t, Some(qos)).map_err(err(&cfg.events_topic))?;
         Ok(Self { publisher, frame_id: frame_id.into(), dropped: 0, _node: node })

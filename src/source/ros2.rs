@@ -27,7 +27,7 @@ impl Ros2Source {
     /// `idle_timeout`: end the stream after this long without a message, once one has come.
     pub fn new(cfg: &Ros2Config, idle_timeout: Option<Duration>) -> anyhow::Result<Self> {
         let mut node = cfg.node("_events")?;
-        let qos = cfg.qos();
+        let qos = cfg.events_qos();
         let name = topic(&cfg.events_topic)?;
         let create = |e| anyhow::anyhow!("ROS 2 subscription to {}: {e:?}", cfg.events_topic);
         let sub = match cfg.events_type.as_str() {

@@ -26,7 +26,7 @@ def main() -> int:
     ap.add_argument("--start-delay", type=float, default=2.0)
     args = ap.parse_args()
     _d, dp = participant(args.domain)
-    qos = ros_qos(100)
+    qos = ros_qos(1000)  # metavision_driver's send_queue_size
     w = DataWriter(dp, Topic(dp, ros_topic("/event_camera/events"), EventPacket, qos=qos), qos=qos)
     time.sleep(args.start_delay)  # discovery
     sent, t0, first = 0, time.monotonic(), None
