@@ -49,25 +49,18 @@ impl Ros2Source {
         let now_ns = || std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
         let mut got = false;
         loop {
-            let packets = match &self.sub {
-                Sub::Packets(s) => match s.take() {
-                    Ok(Some((OwnedEventPacket(p), _))) => vec![SourcePacket::from_event_packet(&self.topic, p, now_ns())],
-                    Ok(None) => break,
-                    Err(e) => {
-                        report.bad_messages += 1;
-                        tracing::warn!("{}: undecodable message: {e:?}", self.topic);
-                        continue;
-                    }
-                },
-                Sub::Dvs(s) => match s.take() {
-                    Ok(Some((a, _))) => SourcePacket::from_dvs(&self.topic, &a, now_ns()),
-                    Ok(None) => break,
-                    Err(e) => {
-                        report.bad_messages += 1;
-                        tracing::warn!("{}: undecodable message: {e:?}", self.topic);
-                        continue;
-                    }
-                },
+            let taken = match &self.sub {
+                Sub::Packets(s) => s.take().map(|m| m.map(|(OwnedEventPacket(p), _)| vec![SourcePacket::from_event_packet(&self.topic, p, now_ns())])),
+                Sub::Dvs(s) => s.take().map(|m| m.map(|(a, _)| SourcePacket::from_dvs(&self.topic, &a, now_ns()))),
+            };
+            let packets = match taken {
+                Ok(Some(packets)) => packets,
+                Ok(None) => break,
+                Err(e) => {
+                    report.bad_messages += 1;
+                    tracing::warn!("{}: undecodable message: {e:?}", self.topic);
+                    continue;
+                }
             };
             got = true;
             report.messages += 1;
