@@ -238,6 +238,9 @@ impl Config {
         if self.ros2.depth < 1 {
             return bad("ros2.depth", "must be >= 1", self.ros2.depth.to_string());
         }
+        if self.ros2.events_depth < 1 {
+            return bad("ros2.events_depth", "must be >= 1", self.ros2.events_depth.to_string());
+        }
         if self.ros2.domain_id > 232 {
             return bad("ros2.domain_id", "must be -1 (ROS_DOMAIN_ID) or in 0..=232", self.ros2.domain_id.to_string());
         }
@@ -277,5 +280,9 @@ mod tests {
         assert!(Config::from_toml("[source]\nrate = 1e-300\n").is_err());
         let e = Config::from_toml("[frame]\nwindow_us = 2305843009213693952\n").unwrap_err().to_string();
         assert!(e.contains("frame.window_us"), "{e}");
+        for (toml, key) in [("[ros2]\ndepth = 0\n", "ros2.depth"), ("[ros2]\nevents_depth = 0\n", "ros2.events_depth"), ("[ros2]\ndomain_id = 233\n", "ros2.domain_id"), ("[source]\nidle_timeout_s = -1.0\n", "source.idle_timeout_s")] {
+            let e = Config::from_toml(toml).unwrap_err().to_string();
+            assert!(e.contains(key), "{toml}: {e}");
+        }
     }
 }

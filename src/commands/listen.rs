@@ -1,23 +1,18 @@
 //! `evox listen`: the node's voxels as JSON lines, from another process.
 
-use super::CommandError;
+use super::{CommandError, config_or_default, stop_on_signals};
 use crate::cli::{ListenArgs, LiveTransport};
-use crate::config::Config;
 use crate::publish::listen::{Ros2Listener, ShmListener, VoxelListener};
 use anyhow::Context;
 use std::io::Write;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 /// Prints `{"listening": name}` once subscribed, then one [`ReceivedGrid`] per line.
 ///
 /// [`ReceivedGrid`]: crate::publish::listen::ReceivedGrid
 pub fn listen(a: ListenArgs) -> Result<(), CommandError> {
-    let cfg = match &a.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default(),
-    };
+    let cfg = config_or_default(a.config.as_deref())?;
     if !(a.timeout >= 0.0 && a.timeout.is_finite()) {
         return Err(CommandError::Usage(format!("--timeout {}: must be >= 0 seconds", a.timeout)));
     }
@@ -25,11 +20,7 @@ pub fn listen(a: ListenArgs) -> Result<(), CommandError> {
         LiveTransport::Ros2 => Box::new(Ros2Listener::new(&cfg.ros2)?),
         LiveTransport::Shm => Box::new(ShmListener::new(&cfg.shm.voxels_service, a.busy_poll)?),
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone()).context("installing signal handler")?;
-        signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
-    }
+    let stop = stop_on_signals()?;
     let mut out = std::io::stdout().lock();
     let line = |out: &mut std::io::StdoutLock, v: serde_json::Value| writeln!(out, "{v}").and_then(|()| out.flush()).context("writing to stdout");
     line(&mut out, serde_json::json!({ "listening": listener.name() }))?;

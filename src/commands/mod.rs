@@ -38,6 +38,26 @@ pub enum CommandError {
     Runtime(#[from] anyhow::Error),
 }
 
+/// The config file given, else the built-in defaults.
+fn config_or_default(path: Option<&std::path::Path>) -> Result<crate::config::Config, CommandError> {
+    Ok(match path {
+        Some(p) => crate::config::Config::load(p)?,
+        None => crate::config::Config::default(),
+    })
+}
+
+/// A flag that SIGINT and SIGTERM set, so a command can stop cleanly; a second signal while it
+/// stops ends the process at once (exit 130).
+fn stop_on_signals() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    use anyhow::Context;
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone()).context("installing signal handler")?;
+        signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
+    }
+    Ok(stop)
+}
+
 pub fn init_logging(filter: &str) {
     // RustDDS logs every discovery step at info, and warns that loopback has no multicast.
     let filter = std::env::var("RUST_LOG").unwrap_or_else(|_| format!("{filter},rustdds=error,ros2_client=warn"));

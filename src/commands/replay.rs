@@ -1,19 +1,12 @@
-use super::{CommandError, progress_bar};
+use super::{CommandError, config_or_default, progress_bar, stop_on_signals};
 use crate::cli::{ReplayArgs, LiveTransport};
-use crate::config::Config;
 use crate::publish::{PacketSink, Ros2PacketSink, ShmPacketSink};
 use crate::source::{EventSource, McapSource};
-use anyhow::Context;
 use std::ops::ControlFlow;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 /// Publishes a recording's event packets live, in recorded time at `--rate`, like `ros2 bag play`.
 pub fn replay(a: ReplayArgs) -> Result<(), CommandError> {
-    let cfg = match &a.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default(),
-    };
+    let cfg = config_or_default(a.config.as_deref())?;
     if !a.input.exists() {
         return Err(CommandError::Usage(format!("input {} does not exist", a.input.display())));
     }
@@ -24,11 +17,7 @@ pub fn replay(a: ReplayArgs) -> Result<(), CommandError> {
         LiveTransport::Ros2 => Box::new(Ros2PacketSink::new(&cfg.ros2, &cfg.output.frame_id)?),
         LiveTransport::Shm => Box::new(ShmPacketSink::new(&cfg.shm.events_service)?),
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone()).context("installing signal handler")?;
-        signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
-    }
+    let stop = stop_on_signals()?;
     // Give discovery time: a volatile topic delivers nothing to readers that are not matched yet.
     std::thread::sleep(std::time::Duration::from_secs_f64(a.start_delay));
     let mut source = McapSource::new(vec![a.input.clone()], a.topic.clone(), a.rate);

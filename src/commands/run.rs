@@ -1,4 +1,4 @@
-use super::{CommandError, progress_bar};
+use super::{CommandError, config_or_default, progress_bar, stop_on_signals};
 use crate::cli::RunArgs;
 use crate::config::Config;
 use crate::frame::Representation;
@@ -8,15 +8,10 @@ use crate::config::{SinkKind, Transport};
 use crate::publish::{Fanout, McapSink, NullSink, Ros2Sink, ShmSink, Sink};
 use crate::source::{EventSource, McapSource, Ros2Source, ShmSource};
 use anyhow::Context;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 /// Resolves the run's configuration: file (or defaults), then flags.
 pub fn resolve_config(a: &RunArgs) -> Result<Config, CommandError> {
-    let mut cfg = match &a.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default(),
-    };
+    let mut cfg = config_or_default(a.config.as_deref())?;
     if !a.inputs.is_empty() {
         cfg.source.inputs = a.inputs.clone();
     }
@@ -101,12 +96,7 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
             }
         }
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        // A second signal while stopping ends the process at once.
-        signal_hook::flag::register_conditional_shutdown(sig, 130, stop.clone()).context("installing signal handler")?;
-        signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
-    }
+    let stop = stop_on_signals()?;
     let reconstructor = load_reconstructor(&mut cfg)?;
     let idle = (cfg.source.idle_timeout_s > 0.0).then(|| std::time::Duration::from_secs_f64(cfg.source.idle_timeout_s));
     let (source, expected): (Box<dyn EventSource>, Option<u64>) = match cfg.source.transport {

@@ -82,9 +82,10 @@ impl Sink for Fanout {
         let mut first = Ok(());
         for s in &mut self.0 {
             if let Err(e) = s.finish()
-                && first.is_ok() {
-                    first = Err(e);
-                }
+                && first.is_ok()
+            {
+                first = Err(e);
+            }
         }
         first
     }

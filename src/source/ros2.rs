@@ -98,10 +98,11 @@ impl EventSource for Ros2Source {
         let mut last = None::<Instant>;
         while !stop.load(Ordering::Relaxed) {
             if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50)))
-                && e.kind() != std::io::ErrorKind::Interrupted {
-                    report.input_errors.push(format!("{}: {e}", self.topic));
-                    break;
-                }
+                && e.kind() != std::io::ErrorKind::Interrupted
+            {
+                report.input_errors.push(format!("{}: {e}", self.topic));
+                break;
+            }
             // Registrations are edge-triggered: take until empty every time.
             let (got, open) = self.drain(&mut report, out);
             if !open {
@@ -110,10 +111,11 @@ impl EventSource for Ros2Source {
             if got {
                 last = Some(Instant::now());
             } else if let (Some(t), Some(idle)) = (last, self.idle_timeout)
-                && t.elapsed() >= idle {
-                    tracing::info!("{}: no message for {:.1} s; end of stream", self.topic, idle.as_secs_f64());
-                    break;
-                }
+                && t.elapsed() >= idle
+            {
+                tracing::info!("{}: no message for {:.1} s; end of stream", self.topic, idle.as_secs_f64());
+                break;
+            }
         }
         report
     }

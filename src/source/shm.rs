@@ -72,10 +72,11 @@ impl EventSource for ShmSource {
                 last = Some(Instant::now());
             } else {
                 if let (Some(t), Some(idle)) = (last, self.idle_timeout)
-                    && t.elapsed() >= idle {
-                        tracing::info!("{}: no packet for {:.1} s; end of stream", self.service_name, idle.as_secs_f64());
-                        break;
-                    }
+                    && t.elapsed() >= idle
+                {
+                    tracing::info!("{}: no packet for {:.1} s; end of stream", self.service_name, idle.as_secs_f64());
+                    break;
+                }
                 std::thread::sleep(Duration::from_micros(200));
             }
         }
