@@ -182,12 +182,17 @@ pub struct SimulateArgs {
     pub revolutions: u32,
     #[arg(long, value_enum, default_value = "noisy")]
     pub noise: Noise,
-    /// Surface checker texture contrast (0 = plain surfaces).
+    /// Surface checker texture contrast (0 = plain surfaces); with `--appearance fixed`.
     #[arg(long, default_value_t = 0.0)]
     pub texture: f64,
-    /// A textured, event-firing background instead of a constant one.
+    /// A textured, event-firing background instead of a constant one; with `--appearance fixed`.
     #[arg(long)]
     pub textured_background: bool,
+    /// Per-sample appearance and sensor: `random` (the training ranges, README "Simulator"),
+    /// `fixed` (--size, --noise, --texture as given, default lights), or a TOML file of ranges
+    /// (e.g. a held-out test condition). Default: random for --preset, fixed for one recording.
+    #[arg(long)]
+    pub appearance: Option<String>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub jobs: Option<usize>,

@@ -81,11 +81,13 @@ pub struct FrameConfig {
     pub representation: Representation,
     /// Model input [width, height]; [0, 0] keeps the sensor size.
     pub size: [u32; 2],
+    /// A sensor of another aspect ratio: "stretch" it, or "crop" its centre (what a model uses).
+    pub fit: crate::frame::Fit,
 }
 
 impl Default for FrameConfig {
     fn default() -> Self {
-        Self { window_us: 5000, mode: FrameMode::Pos, representation: Representation::Sobel, size: [256, 256] }
+        Self { window_us: 5000, mode: FrameMode::Pos, representation: Representation::Sobel, size: [256, 256], fit: crate::frame::Fit::Stretch }
     }
 }
 

@@ -174,7 +174,7 @@ impl fmt::Display for RunReport {
 /// the same code the threaded pipeline runs, for datasets and training.
 pub fn scans_offline(cfg: &Config, packets: impl IntoIterator<Item = crate::source::SourcePacket>) -> (Vec<crate::scan::Scan>, FramerReport) {
     let mut framer = Framer::new(cfg.window_ns(), cfg.scan.frames as u64);
-    let mut renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size());
+    let mut renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size()).with_fit(cfg.frame.fit);
     let mut scans = ScanStage::new(ScanAssembler::new(cfg.scan.frames, cfg.window_ns(), cfg.scan.partial), false);
     let (mut windows, mut frames, mut outputs) = (Vec::new(), Vec::new(), Vec::new());
     let mut drain = |windows: &mut Vec<_>, outputs: &mut Vec<ScanOutput>, scans: &mut ScanStage| {
@@ -209,7 +209,7 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
     let (o_tx, o_rx, o_drop) = edge(cap, OverloadPolicy::Block);
     let (v_tx, v_rx, _) = edge::<NodeOutput>(cap, OverloadPolicy::Block);
     let framer = Framer::new(cfg.window_ns(), cfg.scan.frames as u64);
-    let renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size());
+    let renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size()).with_fit(cfg.frame.fit);
     let scans = ScanStage::new(ScanAssembler::new(cfg.scan.frames, cfg.window_ns(), cfg.scan.partial), sink.wants_frames());
     let started = Instant::now();
     let mut report = std::thread::scope(|s| {

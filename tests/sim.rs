@@ -142,38 +142,3 @@ fn real_mesh_files_load_normalise_and_voxelise_like_primitives() {
     assert!(mesh::load(&bad).unwrap_err().to_string().contains("bad.off"));
     assert!(mesh::load(&dir.path().join("x.fbx")).is_err());
 }
-
-#[test]
-fn torus_voxelises_watertight_with_its_hole_empty() {
-    // A torus (genus 1) as an OFF file: R = 0.3, r = 0.12, in the xz plane.
-    let (big, small, nu, nv) = (0.3f64, 0.12f64, 96usize, 48usize);
-    let mut text = format!("OFF\n{} {} 0\n", nu * nv, nu * nv);
-    for i in 0..nu {
-        for j in 0..nv {
-            let (u, v) = (std::f64::consts::TAU * i as f64 / nu as f64, std::f64::consts::TAU * j as f64 / nv as f64);
-            let rr = big + small * v.cos();
-            text += &format!("{} {} {}\n", rr * u.cos(), small * v.sin(), rr * u.sin());
-        }
-    }
-    for i in 0..nu {
-        for j in 0..nv {
-            let (a, b) = (i * nv + j, ((i + 1) % nu) * nv + j);
-            let (c, d) = (((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv);
-            text += &format!("4 {a} {d} {c} {b}\n");
-        }
-    }
-    let dir = tmp();
-    let p = dir.path().join("torus.off");
-    std::fs::write(&p, text).unwrap();
-    let m = mesh::load(&p).unwrap();
-    let g = m.voxelize(32);
-    // Normalised to extent 1: R = 0.3 / 0.84, r = 0.12 / 0.84.
-    let s = 2.0 * (big + small);
-    let want = 2.0 * std::f64::consts::PI.powi(2) * (big / s) * (small / s).powi(2);
-    let got = g.iter().filter(|&&v| v == 1).count() as f64 / 32f64.powi(3);
-    assert!((got - want).abs() / want < 0.05, "{got} vs {want}");
-    // The hole: the column through the centre is empty.
-    for y in 0..32 {
-        assert_eq!(g[(16 * 32 + y) * 32 + 16], 0);
-    }
-}

@@ -68,6 +68,7 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
     cfg.frame.mode = spec.mode;
     cfg.frame.representation = spec.representation;
     cfg.frame.size = [spec.size as u32; 2];
+    cfg.frame.fit = crate::frame::Fit::Crop;
     cfg.scan.frames = spec.frames;
     tracing::info!(
         "model {} (p* = {:.2}): frames {:?} {:?} {}x{}, scans of {} frames",

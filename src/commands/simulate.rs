@@ -8,7 +8,8 @@ use crate::publish::McapWriter;
 use crate::publish::mcap::EventPacketRecorder;
 use crate::sim::mesh::Mesh;
 use crate::sim::render::{Camera, Renderer};
-use crate::sim::{Category, EventConfig, Orbit, Rng, SimConfig, simulate as run_sim};
+use crate::sim::render::Shading;
+use crate::sim::{Appearance, Category, EventConfig, Orbit, Rng, SimConfig, simulate as run_sim};
 use anyhow::Context;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -39,9 +40,19 @@ fn sim_config(a: &SimulateArgs) -> SimConfig {
             Noise::Clean => EventConfig::CLEAN,
             Noise::Noisy => EventConfig::NOISY,
         },
-        texture: a.texture,
-        textured_background: a.textured_background,
+        shading: Shading { texture: a.texture, textured_background: a.textured_background, ..Shading::default() },
         ..Default::default()
+    }
+}
+
+/// `--appearance`: None = fixed settings.
+fn appearance(a: &SimulateArgs) -> Result<Option<Appearance>, CommandError> {
+    let random = a.preset.is_some() || a.per_category.is_some();
+    match a.appearance.as_deref() {
+        None if random => Ok(Some(Appearance::default())),
+        None | Some("fixed") => Ok(None),
+        Some("random") => Ok(Some(Appearance::default())),
+        Some(path) => Appearance::load(Path::new(path)).map(Some).map_err(CommandError::Usage),
     }
 }
 
@@ -49,24 +60,44 @@ fn ground_truth(occupancy: &[u8], seq: u64, start_ns: u64, end_ns: u64) -> Voxel
     VoxelGrid::cube("object", seq, (start_ns, end_ns), GRID, 0.5, occupancy.to_vec(), Vec::new(), "ground-truth")
 }
 
-/// Simulates one object; events go to `emit` step by step. Returns mesh, ground truth and pose.
-fn run_job(job: &Job, cfg: &SimConfig, emit: impl FnMut(&[Event])) -> (Mesh, Vec<u8>, Orbit) {
+/// One simulated object: its mesh, ground truth, the settings drawn for it and the pose used.
+struct Simulated {
+    mesh: Mesh,
+    occupancy: Vec<u8>,
+    cfg: SimConfig,
+    orbit: Orbit,
+}
+
+/// A job's object and settings before its scan. With `appearance`, the sample's look and sensor
+/// are drawn from their own sub-stream of the job's seed.
+fn prepare(job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> (Mesh, SimConfig, Rng) {
     let mut rng = Rng::new(job.seed);
-    let mesh = job.category.generate(&mut rng);
+    let mut mesh = job.category.generate(&mut rng);
+    let cfg = match appearance {
+        Some(a) => a.draw(base, &mut mesh, &mut Rng::derive(job.seed, 0xA99E)),
+        None => base.clone(),
+    };
+    (mesh, cfg, rng)
+}
+
+/// Simulates a prepared job; events go to `emit` step by step.
+fn run_job((mesh, cfg, mut rng): (Mesh, SimConfig, Rng), emit: impl FnMut(&[Event])) -> Simulated {
     let occupancy = mesh.voxelize(GRID);
-    let orbit = run_sim(&mesh, cfg, &mut rng, emit);
-    (mesh, occupancy, orbit)
+    let orbit = run_sim(&mesh, &cfg, &mut rng, emit);
+    Simulated { mesh, occupancy, cfg, orbit }
 }
 
 /// Writes one recording: EVT3 EventPackets (1 ms) on /event_camera/events, the ground truth on
 /// /evox/ground_truth at the end of every revolution, object and camera as metadata.
-fn write_mcap(path: &Path, job: &Job, cfg: &SimConfig) -> anyhow::Result<(Vec<u8>, u64)> {
+fn write_mcap(path: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> anyhow::Result<(Vec<u8>, u64)> {
     let mut w = McapWriter::create(path)?;
+    let prepared = prepare(job, base, appearance);
+    let cfg = &prepared.1.clone();
     let mut rec = EventPacketRecorder::new(&mut w, "/event_camera/events", cfg.width, cfg.height, 1_000_000, "event_camera")?;
     let gt = w.channel::<VoxelGrid>("/evox/ground_truth")?;
     let mut n = 0u64;
     let mut result = Ok(());
-    let (_, occupancy, orbit) = run_job(job, cfg, |events| {
+    let Simulated { occupancy, orbit, mesh, .. } = run_job(prepared, |events| {
         n += events.len() as u64;
         if result.is_ok() {
             result = rec.push(&mut w, events);
@@ -96,6 +127,17 @@ fn write_mcap(path: &Path, job: &Job, cfg: &SimConfig) -> anyhow::Result<(Vec<u8
         ("threshold_sigma", cfg.events.threshold_sigma.to_string()),
         ("shot_noise_hz", cfg.events.shot_hz.to_string()),
         ("leak_hz", cfg.events.leak_hz.to_string()),
+        ("refractory_us", (cfg.events.refractory_ns as f64 / 1e3).to_string()),
+        ("appearance", if appearance.is_some() { "random" } else { "fixed" }.to_string()),
+        ("light_camera_frame", format!("{:.4},{:.4},{:.4}", cfg.shading.light[0], cfg.shading.light[1], cfg.shading.light[2])),
+        ("light_intensity", format!("{:.4}", cfg.shading.intensity)),
+        ("ambient", format!("{:.4}", cfg.shading.ambient)),
+        ("shading", if cfg.shading.smooth { "smooth" } else { "flat" }.to_string()),
+        ("texture", format!("{:.4}", cfg.shading.texture)),
+        ("background", format!("{:.4}", cfg.shading.background)),
+        ("textured_background", cfg.shading.textured_background.to_string()),
+        ("albedo", mesh.parts.iter().map(|p| format!("{:.3}", p.albedo)).collect::<Vec<_>>().join(",")),
+        ("ground_truth_rule", "surface + filled interior (binvox-like)".to_string()),
     ] {
         meta.insert(k.to_string(), v);
     }
@@ -104,11 +146,11 @@ fn write_mcap(path: &Path, job: &Job, cfg: &SimConfig) -> anyhow::Result<(Vec<u8
     Ok((occupancy, n))
 }
 
-fn write_synthevox(dir: &Path, job: &Job, cfg: &SimConfig) -> anyhow::Result<u64> {
+fn write_synthevox(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> anyhow::Result<u64> {
     let mut events = Vec::new();
-    let (_, occupancy, _) = run_job(job, cfg, |e| events.extend_from_slice(e));
+    let sim = run_job(prepare(job, base, appearance), |e| events.extend_from_slice(e));
     dataset::write_events(&dir.join("events.npz"), &events)?;
-    dataset::write_voxels(&dir.join("model_normalized.npz"), &occupancy, GRID)?;
+    dataset::write_voxels(&dir.join("model_normalized.npz"), &sim.occupancy, GRID)?;
     Ok(events.len() as u64)
 }
 
@@ -117,25 +159,40 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CommandError> {
         return Err(CommandError::Usage("--size must be in 1..=2048 and --revolutions > 0".into()));
     }
     let cfg = sim_config(&a);
+    let appearance = appearance(&a)?;
     match a.preset {
-        None if a.per_category.is_none() => single(&a, &cfg),
-        _ => generate(&a, &cfg, a.preset.unwrap_or(Preset::Tiny)),
+        None if a.per_category.is_none() => single(&a, &cfg, appearance.as_ref()),
+        _ => generate(&a, &cfg, appearance.as_ref(), a.preset.unwrap_or(Preset::Tiny)),
     }
 }
 
-fn single(a: &SimulateArgs, cfg: &SimConfig) -> Result<(), CommandError> {
+fn single(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>) -> Result<(), CommandError> {
     let job = Job { category: a.category, model_id: format!("evox{}_0000", a.seed), split: Split::Test, seed: a.seed };
     let pb = progress_bar(None, "simulating");
-    let (occupancy, n) = write_mcap(&a.out, &job, cfg).with_context(|| format!("writing {}", a.out.display()))?;
+    let (occupancy, n) = write_mcap(&a.out, &job, cfg, appearance).with_context(|| format!("writing {}", a.out.display()))?;
     pb.finish_and_clear();
-    eprintln!("{}: {} {}, {n} events, {}x{}, {} revolution(s), {} occupied voxels", a.out.display(), job.category.name(), job.model_id, cfg.width, cfg.height, cfg.revolutions, occupancy.iter().filter(|&&v| v == 1).count());
+    eprintln!("{}: {} {}, {n} events, {} revolution(s), {} occupied voxels", a.out.display(), job.category.name(), job.model_id, cfg.revolutions, occupancy.iter().filter(|&&v| v == 1).count());
     if let Some(dir) = &a.preview {
-        preview(dir, &job, cfg)?;
+        preview(dir, &job, cfg, appearance)?;
     }
     Ok(())
 }
 
-fn generate(a: &SimulateArgs, cfg: &SimConfig, preset: Preset) -> Result<(), CommandError> {
+/// `evox_dataset.toml` beside the split file: how the set was made, ranges included.
+#[derive(serde::Serialize)]
+struct DatasetInfo<'a> {
+    generator: String,
+    seed: u64,
+    per_category: usize,
+    ground_truth: &'static str,
+    revolution_s: f64,
+    start_azimuth_deg: f64,
+    jitter_deg: f64,
+    fov_deg: f64,
+    appearance: Option<&'a Appearance>,
+}
+
+fn generate(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>, preset: Preset) -> Result<(), CommandError> {
     let per_category = a.per_category.unwrap_or(match preset {
         Preset::Tiny => 80,
     });
@@ -144,9 +201,32 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, preset: Preset) -> Result<(), Com
     }
     let all: Vec<Job> = Category::ALL.iter().flat_map(|&c| (0..per_category).map(move |i| Job::new(c, i, per_category, a.seed))).collect();
     let jobs: Vec<&Job> = all.iter().filter(|j| a.split.is_none_or(|s| s == j.split)).collect();
+    if jobs.is_empty() {
+        return Err(CommandError::Usage(format!(
+            "--per-category {per_category} has no {} objects (the split is 80/10/10 per category; ask for at least 10 per category)",
+            a.split.map_or("", Split::as_str)
+        )));
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let entries: Vec<Entry> = all.iter().map(|j| Entry { synset: j.category.synset().into(), model_id: j.model_id.clone(), split: j.split }).collect();
+    // Only the rows of objects written now, kept beside rows of other objects already there (a
+    // test split generated after the train split adds to the file).
+    let mut entries: Vec<Entry> = dataset::Dataset::open(&a.out).map(|d| d.entries).unwrap_or_default();
+    entries.retain(|e| !jobs.iter().any(|j| j.model_id == e.model_id && j.category.synset() == e.synset));
+    entries.extend(jobs.iter().map(|j| Entry { synset: j.category.synset().into(), model_id: j.model_id.clone(), split: j.split }));
     dataset::write_split(&a.out, "tiny", &entries).context("writing the split file")?;
+    let info = DatasetInfo {
+        generator: format!("evox {} simulate", env!("CARGO_PKG_VERSION")),
+        seed: a.seed,
+        per_category,
+        ground_truth: "32^3, surface voxels + filled interior (binvox-like)",
+        revolution_s: cfg.revolution_s,
+        start_azimuth_deg: cfg.azimuth_deg,
+        jitter_deg: cfg.jitter_deg,
+        fov_deg: cfg.fov_deg,
+        appearance,
+    };
+    let info_path = a.out.join("evox_dataset.toml");
+    std::fs::write(&info_path, toml::to_string_pretty(&info).context("dataset info")?).with_context(|| format!("writing {}", info_path.display()))?;
     let threads = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let pb = progress_bar(Some(jobs.len() as u64), "objects");
     let next = AtomicUsize::new(0);
@@ -164,10 +244,10 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, preset: Preset) -> Result<(), Com
                         let r = std::fs::create_dir_all(&dir).map_err(anyhow::Error::from).and_then(|()| {
                             let mut n = 0;
                             if matches!(a.format, DataFormat::Synthevox | DataFormat::Both) {
-                                n = write_synthevox(&dir, job, cfg)?;
+                                n = write_synthevox(&dir, job, cfg, appearance)?;
                             }
                             if matches!(a.format, DataFormat::Mcap | DataFormat::Both) {
-                                n = write_mcap(&dir.join("scan.mcap"), job, cfg)?.1;
+                                n = write_mcap(&dir.join("scan.mcap"), job, cfg, appearance)?.1;
                             }
                             Ok(n)
                         });
@@ -188,20 +268,19 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, preset: Preset) -> Result<(), Com
     pb.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
     eprintln!(
-        "{}: {} objects ({} categories x {per_category}{}) in {:.1} s on {threads} threads, {} events, {}x{}",
+        "{}: {} objects ({} categories x {per_category}{}) in {:.1} s on {threads} threads, {} events, {}",
         a.out.display(),
         jobs.len() - failures.len(),
         Category::ALL.len(),
         a.split.map_or(String::new(), |s| format!(", split {}", s.as_str())),
         secs,
         events.load(Ordering::Relaxed),
-        cfg.width,
-        cfg.height
+        if appearance.is_some() { "appearance and sensor drawn per sample".to_string() } else { format!("{}x{}", cfg.width, cfg.height) }
     );
     if let Some(dir) = &a.preview
         && let Some(job) = jobs.first()
     {
-        preview(dir, job, cfg)?;
+        preview(dir, job, cfg, appearance)?;
     }
     if failures.is_empty() {
         Ok(())
@@ -215,14 +294,14 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, preset: Preset) -> Result<(), Com
 
 /// PNGs of a sample: the rendered first view, the Sobel Pos frames of its scan (through the node's
 /// own frame code), and the ground-truth voxels.
-fn preview(dir: &Path, job: &Job, cfg: &SimConfig) -> Result<(), CommandError> {
+fn preview(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<(), CommandError> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let stem = format!("{}_{}", job.category.name(), job.model_id);
     let mut events = Vec::new();
-    let (mesh, occupancy, orbit) = run_job(job, cfg, |e| events.extend_from_slice(e));
+    let Simulated { mesh, occupancy, orbit, cfg } = run_job(prepare(job, base, appearance), |e| events.extend_from_slice(e));
+    let cfg = &cfg;
     let mut r = Renderer::new(cfg.width, cfg.height, cfg.fov_deg);
-    r.texture = cfg.texture;
-    r.textured_background = cfg.textured_background;
+    r.shading = cfg.shading;
     let img = r.render(&mesh, &Camera::orbit(orbit.azimuth_deg.to_radians(), orbit.elevation_deg.to_radians(), cfg.distance));
     let gray = image::GrayImage::from_fn(cfg.width, cfg.height, |x, y| image::Luma([(img[(y * cfg.width + x) as usize] * 255.0) as u8]));
     let p = dir.join(format!("{stem}_view.png"));

@@ -17,6 +17,7 @@ pub fn train(a: TrainArgs) -> Result<(), CommandError> {
     if let Some(b) = a.backend {
         cfg.backend = b;
     }
+    cfg.validate().map_err(|e| CommandError::Usage(format!("{}: {e}", a.config.display())))?;
     let model = cfg.model_config().map_err(|e| CommandError::Usage(e.to_string()))?;
     eprintln!(
         "training {} ({}, ResNet-{}, ECA {}, {:?} {:?}) on {} -> {}, {} epochs, batch {}, lr {}",
@@ -44,17 +45,17 @@ pub fn train(a: TrainArgs) -> Result<(), CommandError> {
             TrainEvent::Epoch { epoch, batches } => {
                 pb.finish_and_clear();
                 *pb = progress_bar(Some(batches as u64), &format!("epoch {epoch}/{}", cfg.epochs));
-                pb.set_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches, eta {eta} {msg}").expect("static").progress_chars("=> "));
+                pb.set_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches, epoch eta {eta} {msg}").expect("static").progress_chars("=> "));
             }
-            TrainEvent::Batch { loss, samples_per_s } => {
+            TrainEvent::Batch { loss, samples_per_s, eta_s } => {
                 pb.inc(1);
-                pb.set_message(format!("loss {loss:.5}, {samples_per_s:.2} samples/s"));
+                pb.set_message(format!("loss {loss:.5}, {samples_per_s:.2} samples/s, run eta {}", indicatif::HumanDuration(std::time::Duration::from_secs_f64(eta_s))));
             }
             TrainEvent::EpochDone(m) => {
                 pb.finish_and_clear();
                 eprintln!(
-                    "epoch {}: train loss {:.5}, val loss {:.5}, val mIoU {:.4} / F {:.4} at p*={:.2}, {:.0} s",
-                    m.epoch, m.train_loss, m.val_loss, m.val_miou, m.val_fscore, m.threshold, m.seconds
+                    "epoch {}: lr {:.2e}, train loss {:.5}, val loss {:.5}, val mIoU {:.4} / F {:.4} at p*={:.2}, {:.0} s, {:.2} samples/s",
+                    m.epoch, m.lr, m.train_loss, m.val_loss, m.val_miou, m.val_fscore, m.threshold, m.seconds, m.samples_per_s
                 );
             }
         }

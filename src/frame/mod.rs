@@ -9,7 +9,7 @@ pub mod sobel;
 pub mod window;
 
 pub use framer::{Framer, FramerReport};
-pub use resize::AreaResizer;
+pub use resize::{AreaResizer, Fit};
 pub use window::{EventWindow, WindowAccumulator, WindowState};
 
 use serde::{Deserialize, Serialize};
@@ -82,6 +82,7 @@ pub struct FrameRenderer {
     mode: FrameMode,
     representation: Representation,
     out_size: Option<(usize, usize)>,
+    fit: Fit,
     resizer: Option<AreaResizer>,
     plane: Vec<i8>,
     native: Vec<f32>,
@@ -108,6 +109,7 @@ impl FrameRenderer {
             mode,
             representation,
             out_size,
+            fit: Fit::Stretch,
             resizer: None,
             plane: Vec::new(),
             native: Vec::new(),
@@ -117,6 +119,12 @@ impl FrameRenderer {
             values: Vec::new(),
             magnitudes: Vec::new(),
         }
+    }
+
+    /// How a sensor of another aspect ratio fills the output.
+    pub fn with_fit(mut self, fit: Fit) -> Self {
+        self.fit = fit;
+        self
     }
 
     /// Output (width, height) for a sensor of the given size.
@@ -129,8 +137,8 @@ impl FrameRenderer {
         let (ow, oh) = self.output_size(sw, sh);
         let ch = self.mode.channels();
         let mut data = vec![0.0f32; ch * ow * oh];
-        if self.resizer.as_ref().map(AreaResizer::sizes) != Some((sw, sh, ow, oh)) {
-            self.resizer = Some(AreaResizer::new(sw, sh, ow, oh));
+        if self.resizer.as_ref().map(AreaResizer::sizes) != Some((sw, sh, ow, oh, self.fit)) {
+            self.resizer = Some(AreaResizer::with_fit(sw, sh, ow, oh, self.fit));
         }
         match &win.state {
             WindowState::Empty => {}

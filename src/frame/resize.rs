@@ -1,5 +1,19 @@
 //! Resizing by area averaging: each output pixel is the mean of the input area it covers,
-//! partial pixels weighted by their overlap (OpenCV's INTER_AREA for downscaling).
+//! partial pixels weighted by their overlap (OpenCV's INTER_AREA for downscaling). With
+//! [`Fit::Crop`] the input is first cut to the output's aspect ratio about its centre, so a
+//! 1280x720 sensor gives a square model input without squashing the object.
+
+/// How a sensor of one aspect ratio fills a model input of another.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fit {
+    /// The whole sensor, scaled per axis.
+    #[default]
+    Stretch,
+    /// The largest centred part of the sensor with the output's aspect ratio; pixels outside it
+    /// are not used.
+    Crop,
+}
 
 /// For one axis: per output index, the first input index and the overlap weights from there.
 #[derive(Debug, Clone)]
@@ -10,13 +24,14 @@ struct Axis {
 }
 
 impl Axis {
-    fn new(src: usize, dst: usize) -> Self {
-        let scale = src as f64 / dst as f64;
+    /// Input indices `offset..offset + len` of `src` onto `dst` outputs.
+    fn new(src: usize, offset: usize, len: usize, dst: usize) -> Self {
+        let scale = len as f64 / dst as f64;
         let taps = (0..dst)
             .map(|o| {
-                let (a, b) = (o as f64 * scale, (o + 1) as f64 * scale);
+                let (a, b) = (offset as f64 + o as f64 * scale, offset as f64 + (o + 1) as f64 * scale);
                 let first = a.floor() as usize;
-                let last = (b.ceil() as usize).min(src);
+                let last = (b.ceil() as usize).min(offset + len);
                 let w = (first..last)
                     .map(|i| ((b.min(i as f64 + 1.0) - a.max(i as f64)) / scale) as f32)
                     .collect();
@@ -40,18 +55,31 @@ pub struct AreaResizer {
     src_h: usize,
     dst_w: usize,
     dst_h: usize,
+    fit: Fit,
     x: Axis,
     y: Axis,
 }
 
 impl AreaResizer {
+    /// The whole input onto the output (`Fit::Stretch`).
     pub fn new(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize) -> Self {
-        Self { src_w, src_h, dst_w, dst_h, x: Axis::new(src_w, dst_w), y: Axis::new(src_h, dst_h) }
+        Self::with_fit(src_w, src_h, dst_w, dst_h, Fit::Stretch)
     }
 
-    /// (src_w, src_h, dst_w, dst_h)
-    pub fn sizes(&self) -> (usize, usize, usize, usize) {
-        (self.src_w, self.src_h, self.dst_w, self.dst_h)
+    pub fn with_fit(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize, fit: Fit) -> Self {
+        // Crop: keep the full extent of the axis that limits, centre the other.
+        let (cw, ch) = match fit {
+            Fit::Stretch => (src_w, src_h),
+            Fit::Crop if src_w * dst_h > src_h * dst_w => ((src_h * dst_w).div_ceil(dst_h).min(src_w), src_h),
+            Fit::Crop => (src_w, (src_w * dst_h).div_ceil(dst_w).min(src_h)),
+        };
+        let (ox, oy) = ((src_w - cw) / 2, (src_h - ch) / 2);
+        Self { src_w, src_h, dst_w, dst_h, fit, x: Axis::new(src_w, ox, cw, dst_w), y: Axis::new(src_h, oy, ch, dst_h) }
+    }
+
+    /// (src_w, src_h, dst_w, dst_h, fit)
+    pub fn sizes(&self) -> (usize, usize, usize, usize, Fit) {
+        (self.src_w, self.src_h, self.dst_w, self.dst_h, self.fit)
     }
 
     pub fn is_identity(&self) -> bool {
@@ -119,6 +147,32 @@ mod tests {
                 assert!((x - y).abs() < 1e-4, "{dw}x{dh}: {x} vs {y}");
             }
         }
+    }
+
+    #[test]
+    fn crop_keeps_the_centre_square_of_a_wide_sensor() {
+        // 8x4 -> 2x2: columns 2..6 only, as 2x2 blocks.
+        let src: Vec<f32> = (0..32).map(|v| v as f32).collect();
+        let r = AreaResizer::with_fit(8, 4, 2, 2, Fit::Crop);
+        let mut dst = vec![0.0; 4];
+        r.resize(&src, &mut dst);
+        let block = |x0: usize, y0: usize| [0, 1, 8, 9].iter().map(|&d| src[y0 * 8 + x0 + d]).sum::<f32>() / 4.0;
+        assert_eq!(dst, vec![block(2, 0), block(4, 0), block(2, 2), block(4, 2)]);
+        let mut b = vec![0.0; 4];
+        for (i, &v) in src.iter().enumerate() {
+            r.scatter(i, v, &mut b);
+        }
+        assert_eq!(b, dst, "pixels outside the crop scatter nowhere");
+        // A tall sensor crops rows; a matching aspect ratio crops nothing.
+        let tall = AreaResizer::with_fit(4, 8, 2, 2, Fit::Crop);
+        let mut t = vec![0.0; 4];
+        tall.resize(&(0..32).map(|v| v as f32).collect::<Vec<_>>(), &mut t);
+        assert_eq!(t[0], [8.0, 9.0, 12.0, 13.0].iter().sum::<f32>() / 4.0);
+        let mut a = vec![0.0; 4];
+        let mut c = vec![0.0; 4];
+        AreaResizer::new(4, 4, 2, 2).resize(&src[..16], &mut a);
+        AreaResizer::with_fit(4, 4, 2, 2, Fit::Crop).resize(&src[..16], &mut c);
+        assert_eq!(a, c);
     }
 
     #[test]

@@ -1,10 +1,14 @@
 //! Training and evaluation data: dataset samples through the node's own framing code (framer ->
-//! renderer -> scan, `pipeline::scans_offline`) into network inputs, on worker threads.
+//! renderer -> scan, `pipeline::scans_offline`) into network inputs, on worker threads; a cache of
+//! those inputs per dataset and input spec, so an epoch costs only the network; and the exact
+//! quarter-turn augmentation.
 
 use super::{InputSpec, ModelError, scan_input};
 use crate::config::Config;
 use crate::dataset::{Dataset, Entry, Split, events_to_packets};
 use crate::scan::PartialScan;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -31,6 +35,7 @@ pub fn framing_config(spec: &InputSpec) -> Config {
     cfg.frame.mode = spec.mode;
     cfg.frame.representation = spec.representation;
     cfg.frame.size = [spec.size as u32, spec.size as u32];
+    cfg.frame.fit = crate::frame::Fit::Crop;
     cfg.scan.frames = spec.frames;
     cfg.scan.partial = PartialScan::Drop;
     cfg
@@ -80,4 +85,151 @@ pub fn load_split(
         }
     }
     (samples, errors)
+}
+
+/// Where the inputs of one split are cached: `<root>/.evox-cache/<split>-<key>.bin`, `key` a hash
+/// of the cache format, the input spec, and every sample's name and file sizes and times, so a
+/// changed spec or dataset gets a new file.
+pub fn cache_path(ds: &Dataset, split: Split, spec: &InputSpec, limit: Option<usize>) -> PathBuf {
+    let mut h = Fnv::default();
+    h.write(b"evox input cache v1");
+    h.write(toml::to_string(spec).expect("spec serialises").as_bytes());
+    for e in ds.split(split).take(limit.unwrap_or(usize::MAX)) {
+        h.write(e.synset.as_bytes());
+        h.write(e.model_id.as_bytes());
+        let dir = ds.sample_dir(e);
+        for f in ["scan.mcap", "events.npz", "model_normalized.npz"] {
+            if let Ok(m) = std::fs::metadata(dir.join(f)) {
+                h.write(f.as_bytes());
+                h.write(&m.len().to_le_bytes());
+                let t = m.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos());
+                h.write(&t.to_le_bytes());
+            }
+        }
+    }
+    ds.root.join(".evox-cache").join(format!("{}-{:016x}.bin", split.as_str(), h.0))
+}
+
+/// FNV-1a, 64 bit: a hash that stays the same across Rust versions and machines.
+struct Fnv(u64);
+
+impl Default for Fnv {
+    fn default() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+        self.0 = (self.0 ^ 0xff).wrapping_mul(0x0100_0000_01b3); // field separator
+    }
+}
+
+/// [`load_split`] through the cache: read when it exists for this dataset and spec, else built
+/// and written (best effort: a read-only dataset is loaded every time, with a warning).
+pub fn load_split_cached(
+    ds: &Dataset,
+    split: Split,
+    spec: &InputSpec,
+    limit: Option<usize>,
+    workers: usize,
+    tick: &(dyn Fn() + Sync),
+) -> (Vec<Sample>, Vec<String>) {
+    let path = cache_path(ds, split, spec, limit);
+    let entries: Vec<&Entry> = ds.split(split).take(limit.unwrap_or(usize::MAX)).collect();
+    match read_cache(&path, &entries, spec) {
+        Ok(samples) => {
+            tracing::info!("{}: {} {} samples from the input cache", path.display(), samples.len(), split.as_str());
+            for _ in &samples {
+                tick();
+            }
+            return (samples, Vec::new());
+        }
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => tracing::warn!("{}: {e}; rebuilding it", path.display()),
+        Err(_) => {}
+    }
+    let (samples, errors) = load_split(ds, split, spec, limit, workers, tick);
+    if errors.is_empty()
+        && let Err(e) = write_cache(&path, &samples)
+    {
+        tracing::warn!("{}: input cache not written ({e}); the next run loads the samples again", path.display());
+    }
+    (samples, errors)
+}
+
+const CACHE_MAGIC: &[u8; 8] = b"EVXCACH1";
+
+fn write_cache(path: &Path, samples: &[Sample]) -> std::io::Result<()> {
+    let dir = path.parent().expect("cache file in a folder");
+    std::fs::create_dir_all(dir)?;
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
+    {
+        let mut w = std::io::BufWriter::new(tmp.as_file_mut());
+        w.write_all(CACHE_MAGIC)?;
+        w.write_all(&(samples.len() as u64).to_le_bytes())?;
+        for s in samples {
+            w.write_all(&(s.input.len() as u64).to_le_bytes())?;
+            for v in &s.input {
+                w.write_all(&v.to_le_bytes())?;
+            }
+            w.write_all(&s.target)?;
+        }
+        w.flush()?;
+    }
+    tmp.persist(path).map_err(|e| e.error)?;
+    Ok(())
+}
+
+fn read_cache(path: &Path, entries: &[&Entry], spec: &InputSpec) -> std::io::Result<Vec<Sample>> {
+    let bad = |what: &str| std::io::Error::new(std::io::ErrorKind::InvalidData, format!("not an evox input cache ({what})"));
+    let mut r = std::io::BufReader::new(std::fs::File::open(path)?);
+    let mut head = [0u8; 16];
+    r.read_exact(&mut head)?;
+    if &head[..8] != CACHE_MAGIC {
+        return Err(bad("magic"));
+    }
+    if u64::from_le_bytes(head[8..].try_into().expect("8 bytes")) != entries.len() as u64 {
+        return Err(bad("sample count"));
+    }
+    let mut samples = Vec::with_capacity(entries.len());
+    let mut bytes = vec![0u8; spec.len() * 4];
+    for e in entries {
+        let mut n = [0u8; 8];
+        r.read_exact(&mut n)?;
+        if u64::from_le_bytes(n) != spec.len() as u64 {
+            return Err(bad("input length"));
+        }
+        r.read_exact(&mut bytes)?;
+        let input = bytes.chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().expect("4 bytes"))).collect();
+        let mut target = vec![0u8; super::VOXELS];
+        r.read_exact(&mut target)?;
+        samples.push(Sample { entry: (*e).clone(), input, target });
+    }
+    Ok(samples)
+}
+
+/// The exact augmentation of a one-revolution scan: starting the scan `k` quarter turns later is
+/// the same as seeing the object turned by -k x 90 degrees about y from the original start (the
+/// camera orbits towards +azimuth, lights turn with it). So the input's network frames shift
+/// circularly by k quarters and the label turns by -k quarter turns. Needs `spec.depth()` to be a
+/// multiple of 4 ([`quarter_turns_divide`]).
+pub fn turn_sample(input: &[f32], target: &[u8], spec: &InputSpec, k: usize) -> (Vec<f32>, Vec<u8>) {
+    let (c, t, plane) = (spec.channels(), spec.depth(), spec.size * spec.size);
+    let shift = k % 4 * t / 4;
+    let mut out = vec![0f32; input.len()];
+    for ch in 0..c {
+        for f in 0..t {
+            let src = &input[(ch * t + (f + shift) % t) * plane..][..plane];
+            out[(ch * t + f) * plane..][..plane].copy_from_slice(src);
+        }
+    }
+    (out, crate::sim::mesh::turn_grid_about_y(target, super::GRID, -((k % 4) as i32)))
+}
+
+/// Whether a quarter turn is a whole number of network frames.
+pub fn quarter_turns_divide(spec: &InputSpec) -> bool {
+    spec.depth().is_multiple_of(4) && spec.frames.is_multiple_of(4)
 }

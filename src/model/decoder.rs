@@ -1,20 +1,35 @@
 //! The E2V-style voxel decoder: transposed 3D convolutions from 4^3 up to 32^3, with a skip from
 //! every encoder stage. Encoder features live on (frames, rows, columns), not on voxels, so each
-//! skip passes an output reshaping module, [`ViewToVoxel`], first: a learned linear map from
-//! (frames x columns) to (x, z) shared by every row and channel, with image rows -> voxel y (the
-//! turntable axis is vertical in the image). Nothing about the camera's path is assumed; the map
-//! starts random and is learned.
+//! skip passes an output reshaping module, [`ViewToVoxel`], first: a learned linear map from image
+//! rows to voxel y (the turntable axis is vertical in the image, but the object covers only part
+//! of the rows and is seen from above, so the relation is learned, starting from an even pooling),
+//! then a learned linear map from (frames x columns) to (x, z), both shared by every channel.
+//! Nothing about the camera's path is assumed; the maps are learned.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::conv::{Conv3d, Conv3dConfig, ConvTranspose3d, ConvTranspose3dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig3d};
-use burn::tensor::{Device, Tensor, activation::relu};
+use burn::tensor::{Device, Tensor, TensorData, activation::relu};
+use serde::{Deserialize, Serialize};
+
+/// How [`ViewToVoxel`] maps image rows to voxel y.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RowMap {
+    /// Rows averaged in even groups, one group per y (models trained before the learned map).
+    #[default]
+    Pool,
+    /// A learned linear map from rows to y, initialised to the even pooling.
+    Learned,
+}
 
 /// Encoder stage features [B, C, T, H, W] -> voxel features [B, D, G, G, G] (x, y, z).
 #[derive(Module, Debug)]
 pub struct ViewToVoxel {
     project: Conv3d,
     bn: BatchNorm,
+    /// Rows -> y, when learned.
+    rows: Option<Linear>,
     map: Linear,
     grid: usize,
     row_pool: usize,
@@ -22,13 +37,22 @@ pub struct ViewToVoxel {
 
 impl ViewToVoxel {
     /// For features of `t` frames, `h` rows (a multiple of `grid`), `w` columns.
-    pub fn new(channels: usize, out: usize, [t, h, w]: [usize; 3], grid: usize, device: &Device) -> Self {
+    pub fn new(channels: usize, out: usize, [t, h, w]: [usize; 3], grid: usize, row_map: RowMap, device: &Device) -> Self {
+        let row_pool = h / grid;
+        let rows = (row_map == RowMap::Learned).then(|| {
+            // [h, grid], starting as the even pooling.
+            let pool: Vec<f32> = (0..h * grid).map(|k| if (k / grid) / row_pool == k % grid { 1.0 / row_pool as f32 } else { 0.0 }).collect();
+            let mut rows = LinearConfig::new(h, grid).with_bias(false).init(device);
+            rows.weight = Param::from_tensor(Tensor::from_data(TensorData::new(pool, [h, grid]), device));
+            rows
+        });
         Self {
             project: Conv3dConfig::new([channels, out], [1, 1, 1]).with_bias(false).init(device),
             bn: BatchNormConfig::new(out).init(device),
+            rows,
             map: LinearConfig::new(t * w, grid * grid).init(device),
             grid,
-            row_pool: h / grid,
+            row_pool,
         }
     }
 
@@ -36,8 +60,13 @@ impl ViewToVoxel {
         let x = relu(self.bn.forward(self.project.forward(x)));
         let [b, d, t, _, w] = x.dims();
         let g = self.grid;
-        // rows -> y: average groups of `row_pool` rows
-        let x = if self.row_pool > 1 { x.reshape([b * d * t, g, self.row_pool, w]).mean_dim(2).reshape([b, d, t, g, w]) } else { x };
+        let x = match &self.rows {
+            // rows -> y, learned: [B, D, T, W, H] -> [B, D, T, W, y] -> [B, D, T, y, W]
+            Some(rows) => rows.forward(x.permute([0, 1, 2, 4, 3])).permute([0, 1, 2, 4, 3]),
+            // rows -> y: average groups of `row_pool` rows
+            None if self.row_pool > 1 => x.reshape([b * d * t, g, self.row_pool, w]).mean_dim(2).reshape([b, d, t, g, w]),
+            None => x,
+        };
         // [B, D, y, T*W] -> [B, D, y, x*z]
         let x = x.permute([0, 1, 3, 2, 4]).reshape([b, d, g, t * w]);
         let x = self.map.forward(x).reshape([b, d, g, g, g]); // [B, D, y, x, z]
@@ -88,8 +117,8 @@ pub const STAGE_GRIDS: [usize; 4] = [32, 16, 8, 4];
 impl Decoder {
     /// `stages`: (channels, [t, h, w]) of the four encoder outputs; `widths`: decoder channels at
     /// 32^3, 16^3, 8^3, 4^3.
-    pub fn new(stages: &[(usize, [usize; 3]); 4], widths: [usize; 4], dropout: f64, device: &Device) -> Self {
-        let skips = (0..4).map(|s| ViewToVoxel::new(stages[s].0, widths[s], stages[s].1, STAGE_GRIDS[s], device)).collect();
+    pub fn new(stages: &[(usize, [usize; 3]); 4], widths: [usize; 4], dropout: f64, row_map: RowMap, device: &Device) -> Self {
+        let skips = (0..4).map(|s| ViewToVoxel::new(stages[s].0, widths[s], stages[s].1, STAGE_GRIDS[s], row_map, device)).collect();
         let ups = (0..3).rev().map(|s| UpBlock::new(widths[s + 1], widths[s], device)).collect();
         Self {
             skips,

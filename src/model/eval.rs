@@ -2,7 +2,7 @@
 //! by F-Score (or the model's stored p* when the data has no validation split), then mIoU and voxel
 //! F-Score on the test split, overall and per category.
 
-use super::data::{Sample, load_split};
+use super::data::{Sample, load_split_cached};
 use super::metrics::{Confusion, SweepPoint, best};
 use super::train::{predict, sweep_samples};
 use super::Model;
@@ -52,7 +52,7 @@ pub struct EvalRequest<'a> {
 }
 
 fn load(model: &Model, req: &EvalRequest, split: Split) -> anyhow::Result<Vec<Sample>> {
-    let (samples, errors) = load_split(req.data, split, &model.manifest.model.input, req.limit, req.workers, req.tick);
+    let (samples, errors) = load_split_cached(req.data, split, &model.manifest.model.input, req.limit, req.workers, req.tick);
     if !errors.is_empty() {
         anyhow::bail!("{} {} samples could not be read:\n  {}", errors.len(), split.as_str(), errors.join("\n  "));
     }
@@ -62,13 +62,20 @@ fn load(model: &Model, req: &EvalRequest, split: Split) -> anyhow::Result<Vec<Sa
 pub fn evaluate(model: &Model, req: &EvalRequest) -> anyhow::Result<EvalReport> {
     let cfg = &model.manifest.model;
     let has_val = req.split != Split::Val && req.data.split(Split::Val).next().is_some();
-    let (thresholds, (t_iou, t_f), source) = if has_val {
-        let val = load(model, req, Split::Val)?;
-        let points = sweep_samples(&val, &predict(&model.net, cfg, &val, req.batch, &model.device));
-        let (a, b) = best(&points);
-        (points, (a.threshold, b.threshold), "val")
+    let val = if has_val {
+        load(model, req, Split::Val)
+            .inspect_err(|e| tracing::warn!("{}: the val split cannot be read, so p* is the model's stored one: {e:#}", req.data.root.display()))
+            .ok()
     } else {
-        (Vec::new(), (model.manifest.threshold.miou, model.manifest.threshold.fscore), "model")
+        None
+    };
+    let (thresholds, (t_iou, t_f), source) = match val {
+        Some(val) if !val.is_empty() => {
+            let points = sweep_samples(&val, &predict(&model.net, cfg, &val, req.batch, &model.device));
+            let (a, b) = best(&points);
+            (points, (a.threshold, b.threshold), "val")
+        }
+        _ => (Vec::new(), (model.manifest.threshold.miou, model.manifest.threshold.fscore), "model"),
     };
     let samples = load(model, req, req.split)?;
     if samples.is_empty() {

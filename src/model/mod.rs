@@ -19,6 +19,7 @@ use crate::frame::{FrameMode, Representation};
 use crate::scan::Scan;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
+pub use decoder::RowMap;
 use decoder::{Decoder, STAGE_GRIDS};
 use resnet::{Encoder, EncoderSpec};
 use serde::{Deserialize, Serialize};
@@ -81,6 +82,9 @@ pub struct ModelConfig {
     /// Decoder channels at 32^3, 16^3, 8^3, 4^3.
     pub decoder: [usize; 4],
     pub dropout: f64,
+    /// Image rows -> voxel y in the decoder's skips (absent in older model.toml: pooled).
+    #[serde(default)]
+    pub row_map: RowMap,
 }
 
 /// Why a config, a model directory or an input cannot be used.
@@ -109,15 +113,16 @@ impl ModelConfig {
             eca: true,
             decoder: [32, 64, 128, 256],
             dropout: 0.25,
+            row_map: RowMap::Learned,
         }
     }
 
-    /// Sized to train on two CPU cores: ECA ResNet-10, 25 network frames (4 frames averaged, 20 ms
-    /// each, 14.4 degrees of turn) of 64x64.
+    /// Sized to train on two CPU cores: ECA ResNet-10, 20 network frames (5 frames averaged, 25 ms
+    /// each, 18 degrees of turn, so a quarter turn is 5 network frames) of 64x64.
     pub fn cpu() -> Self {
         Self {
             name: "cpu".into(),
-            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 64, frames: 100, time_pool: 4 },
+            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 64, frames: 100, time_pool: 5 },
             depth: 10,
             stem_width: 12,
             stem_kernel: [3, 5, 5],
@@ -126,6 +131,7 @@ impl ModelConfig {
             eca: true,
             decoder: [8, 16, 32, 64],
             dropout: 0.25,
+            row_map: RowMap::Learned,
         }
     }
 
@@ -197,7 +203,7 @@ impl ModelConfig {
         self.validate()?;
         Ok(VoxelNet {
             encoder: Encoder::new(&self.encoder_spec(), device),
-            decoder: Decoder::new(&self.stage_shapes(), self.decoder, self.dropout, device),
+            decoder: Decoder::new(&self.stage_shapes(), self.decoder, self.dropout, self.row_map, device),
         })
     }
 }

@@ -30,7 +30,7 @@ fn every_depth_gives_32_cubed_logits() {
 fn named_configs_are_valid_with_the_expected_stage_shapes() {
     let cpu = ModelConfig::cpu();
     cpu.validate().unwrap();
-    assert_eq!(cpu.stage_shapes(), [(12, [25, 32, 32]), (24, [13, 16, 16]), (48, [7, 8, 8]), (96, [4, 4, 4])]);
+    assert_eq!(cpu.stage_shapes(), [(12, [20, 32, 32]), (24, [10, 16, 16]), (48, [5, 8, 8]), (96, [3, 4, 4])]);
     let net = cpu.init(&Device::flex()).unwrap().valid();
     let x = Tensor::<5>::from_data(TensorData::new(input(&cpu, 1, 2), cpu.input.dims(1)), &Device::flex());
     assert_eq!(net.forward(x).dims(), [1, 1, 32, 32, 32]);
@@ -42,7 +42,7 @@ fn named_configs_are_valid_with_the_expected_stage_shapes() {
     // Sep frames have two channels.
     let mut sep = ModelConfig::cpu();
     sep.input.mode = crate::frame::FrameMode::Sep;
-    assert_eq!(sep.input.dims(3), [3, 2, 25, 64, 64]);
+    assert_eq!(sep.input.dims(3), [3, 2, 20, 64, 64]);
     // A size whose stages miss the skip grids is refused, naming the key.
     let mut bad = ModelConfig::cpu();
     bad.input.size = 48;
@@ -132,12 +132,12 @@ fn a_tiny_net_overfits_a_few_samples() {
         .into_iter()
         .map(|(target, seed)| data::Sample { entry: crate::dataset::Entry { synset: "x".into(), model_id: "y".into(), split: crate::dataset::Split::Train }, input: input(&cfg, 1, seed), target })
         .collect();
-    let batch: Vec<&data::Sample> = samples.iter().collect();
+    let batch: Vec<(&[f32], &[u8])> = samples.iter().map(|s| (s.input.as_slice(), s.target.as_slice())).collect();
     let loss_fn = FocalLoss::default();
-    let first = train::batch_loss(&net, &cfg, &loss_fn, &batch, &device).into_scalar::<f32>();
+    let first = train::batch_forward(&net, &cfg, &loss_fn, &batch, &device).1.into_scalar::<f32>();
     let mut last = first;
     for _ in 0..60 {
-        let loss = train::batch_loss(&net, &cfg, &loss_fn, &batch, &device);
+        let (_, loss) = train::batch_forward(&net, &cfg, &loss_fn, &batch, &device);
         last = loss.clone().into_scalar::<f32>();
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         net = optim.step(1e-2, net, grads);
@@ -164,4 +164,38 @@ fn saved_and_loaded_weights_give_identical_logits() {
     // Weights of another architecture are refused with the file named.
     let e = load_weights(tiny(10).init(&device).unwrap(), &path).err().unwrap().to_string();
     assert!(e.contains(WEIGHTS), "{e}");
+}
+
+#[test]
+fn a_quarter_turn_shifts_the_frames_and_turns_the_label() {
+    let spec = InputSpec { mode: crate::frame::FrameMode::Sep, representation: crate::frame::Representation::Sobel, size: 2, frames: 8, time_pool: 1 };
+    assert!(data::quarter_turns_divide(&spec));
+    let input: Vec<f32> = (0..spec.len()).map(|v| v as f32).collect();
+    let target: Vec<u8> = (0..VOXELS).map(|i| u8::from(i % 7 == 0 || i / 1024 < 3)).collect();
+    let (a, t) = data::turn_sample(&input, &target, &spec, 1);
+    // Channel 1, network frame 0 is the original frame 2 (a quarter of 8 frames later).
+    let plane = 4;
+    assert_eq!(a[(8 + 0) * plane..][..plane], input[(8 + 2) * plane..][..plane]);
+    assert_eq!(a[(8 + 7) * plane..][..plane], input[(8 + 1) * plane..][..plane]);
+    assert_eq!(t, crate::sim::mesh::turn_grid_about_y(&target, GRID, -1));
+    // Four quarter turns are the identity; k and k + 4 agree.
+    let mut x = (input.clone(), target.clone());
+    for _ in 0..4 {
+        x = data::turn_sample(&x.0, &x.1, &spec, 1);
+    }
+    assert_eq!(x, (input.clone(), target.clone()));
+    assert_eq!(data::turn_sample(&input, &target, &spec, 5), (a, t));
+    let odd = InputSpec { time_pool: 4, frames: 100, ..spec };
+    assert!(!data::quarter_turns_divide(&odd), "25 network frames: a quarter turn is 6.25 frames");
+}
+
+#[test]
+fn cosine_schedule_runs_from_lr_to_lr_min() {
+    let cfg = train::TrainConfig { lr: 1e-3, lr_min: 1e-5, ..Default::default() };
+    assert!((cfg.lr_at(0.0) - 1e-3).abs() < 1e-12);
+    assert!((cfg.lr_at(1.0) - 1e-5).abs() < 1e-12);
+    assert!((cfg.lr_at(0.5) - (1e-3 + 1e-5) / 2.0).abs() < 1e-12);
+    assert!(cfg.lr_at(0.3) > cfg.lr_at(0.6));
+    let constant = train::TrainConfig { schedule: train::Schedule::Constant, ..cfg };
+    assert_eq!(constant.lr_at(0.9), constant.lr);
 }

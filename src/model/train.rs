@@ -1,10 +1,12 @@
-//! Training: focal loss, Adam, a checkpoint every epoch (`--resume` continues from it), a metrics
+//! Training: focal loss, Adam with a cosine learning-rate schedule, a checkpoint every epoch
+//! (`--resume` continues from it, across sessions), the best-validation weights kept, a metrics
 //! CSV row per epoch, and p* chosen on the validation split at the end.
 //!
-//! No augmentation: for Pos/Neg frames none is label-consistent without camera geometry (a
+//! Augmentation is exact only: a quarter-turn shift of the scan with the label turned to match
+//! ([`super::data::turn_sample`]). Nothing else is label-consistent without camera geometry (a
 //! horizontal flip plus time reversal mirrors the object but swaps event polarity).
 
-use super::data::{Sample, load_split};
+use super::data::{Sample, load_split_cached, quarter_turns_divide, turn_sample};
 use super::loss::FocalLoss;
 use super::metrics::{best, sweep, sweep_thresholds};
 use super::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, load_weights, probabilities, save_weights};
@@ -34,7 +36,13 @@ pub struct TrainConfig {
     pub out: PathBuf,
     pub epochs: usize,
     pub batch: usize,
+    /// Peak learning rate.
     pub lr: f64,
+    pub schedule: Schedule,
+    /// Learning rate at the end of a cosine schedule.
+    pub lr_min: f64,
+    /// Shift each training scan by a random number of quarter turns, label turned to match.
+    pub augment_quarter_turns: bool,
     pub beta_1: f32,
     pub beta_2: f32,
     pub seed: u64,
@@ -58,6 +66,9 @@ impl Default for TrainConfig {
             epochs: 6,
             batch: 4,
             lr: 1e-3,
+            schedule: Schedule::Cosine,
+            lr_min: 2e-5,
+            augment_quarter_turns: true,
             beta_1: 0.9,
             beta_2: 0.999,
             seed: 1,
@@ -69,15 +80,46 @@ impl Default for TrainConfig {
     }
 }
 
+/// How the learning rate changes over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Schedule {
+    Constant,
+    /// From `lr` down to `lr_min` along half a cosine, per batch, over all epochs.
+    Cosine,
+}
+
 impl TrainConfig {
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let text = std::fs::read_to_string(path).map_err(|e| super::file_err(path, e))?;
         let cfg: Self = toml::from_str(&text).map_err(|e| super::file_err(path, e.message()))?;
-        cfg.model_config().map_err(|e| super::file_err(path, e))?;
-        if cfg.epochs == 0 || cfg.batch == 0 || !(cfg.lr > 0.0) {
-            return Err(super::file_err(path, "epochs, batch and lr must be positive"));
-        }
+        cfg.validate().map_err(|e| super::file_err(path, e))?;
         Ok(cfg)
+    }
+
+    /// Checks the schedule and the model; call again after overriding fields.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let m = self.model_config()?;
+        if self.epochs == 0 || self.batch == 0 || !(self.lr > 0.0) || !(self.lr_min >= 0.0 && self.lr_min <= self.lr) {
+            return Err(ModelError::Config("epochs, batch and lr must be positive, and 0 <= lr_min <= lr".into()));
+        }
+        if self.augment_quarter_turns && !quarter_turns_divide(&m.input) {
+            return Err(ModelError::Config(format!(
+                "augment_quarter_turns needs a quarter turn to be whole network frames: input.frames = {} / time_pool = {} gives {} frames, not a multiple of 4",
+                m.input.frames,
+                m.input.time_pool,
+                m.input.depth()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Learning rate at `progress` in [0, 1] of the whole run.
+    pub fn lr_at(&self, progress: f64) -> f64 {
+        match self.schedule {
+            Schedule::Constant => self.lr,
+            Schedule::Cosine => self.lr_min + 0.5 * (self.lr - self.lr_min) * (1.0 + (std::f64::consts::PI * progress.clamp(0.0, 1.0)).cos()),
+        }
     }
 
     /// The preset with this config's overrides.
@@ -105,12 +147,16 @@ impl TrainConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct EpochMetrics {
     pub epoch: usize,
+    /// Learning rate at the end of the epoch.
+    pub lr: f64,
     pub train_loss: f64,
     pub val_loss: f64,
     pub val_miou: f64,
     pub val_fscore: f64,
     pub threshold: f32,
     pub seconds: f64,
+    /// Training samples per second (the network only: inputs come from the cache).
+    pub samples_per_s: f64,
 }
 
 /// What training reports as it goes (for progress bars).
@@ -119,7 +165,8 @@ pub enum TrainEvent {
     Loading { split: Split, total: usize },
     Loaded,
     Epoch { epoch: usize, batches: usize },
-    Batch { loss: f64, samples_per_s: f64 },
+    /// `eta_s`: seconds until the last epoch ends at this epoch's rate (validation not included).
+    Batch { loss: f64, samples_per_s: f64, eta_s: f64 },
     EpochDone(EpochMetrics),
 }
 
@@ -128,6 +175,11 @@ pub enum TrainEvent {
 struct State {
     epochs_done: usize,
     seconds: f64,
+    /// Best validation mIoU so far and its epoch (its weights are in `best.bpk`).
+    #[serde(default)]
+    best_miou: f64,
+    #[serde(default)]
+    best_epoch: usize,
 }
 
 /// The result of a whole run.
@@ -144,13 +196,28 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> ModelError + '_ {
     move |e| super::file_err(path, e)
 }
 
-/// Focal loss of a batch; `net` decides whether gradients are tracked.
-pub fn batch_loss(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, batch: &[&Sample], device: &Device) -> Tensor<1> {
-    let input: Vec<f32> = batch.iter().flat_map(|s| s.input.iter().copied()).collect();
-    let target: Vec<f32> = batch.iter().flat_map(|s| s.target.iter().map(|&v| f32::from(v))).collect();
+/// Logits and focal loss of a batch of (input, target) pairs; `net` decides whether gradients are
+/// tracked.
+pub fn batch_forward(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, batch: &[(&[f32], &[u8])], device: &Device) -> (Tensor<5>, Tensor<1>) {
+    let input: Vec<f32> = batch.iter().flat_map(|s| s.0.iter().copied()).collect();
+    let target: Vec<f32> = batch.iter().flat_map(|s| s.1.iter().map(|&v| f32::from(v))).collect();
     let x = Tensor::<5>::from_data(TensorData::new(input, cfg.input.dims(batch.len())), device);
     let y = Tensor::<5>::from_data(TensorData::new(target, [batch.len(), 1, 32, 32, 32]), device);
-    loss.forward(net.forward(x), y)
+    let logits = net.forward(x);
+    (logits.clone(), loss.forward(logits, y))
+}
+
+/// Validation: one forward pass per batch gives both the mean loss and the probabilities.
+pub fn validate(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, samples: &[Sample], batch: usize, device: &Device) -> (f64, Vec<Vec<f32>>) {
+    let (mut total, mut probs) = (0.0, Vec::with_capacity(samples.len()));
+    for chunk in samples.chunks(batch.max(1)) {
+        let pairs: Vec<(&[f32], &[u8])> = chunk.iter().map(|s| (s.input.as_slice(), s.target.as_slice())).collect();
+        let (logits, l) = batch_forward(net, cfg, loss, &pairs, device);
+        total += f64::from(l.into_scalar::<f32>()) * chunk.len() as f64;
+        let p = burn::tensor::activation::sigmoid(logits).into_data().try_to_vec::<f32>().expect("f32 output");
+        probs.extend(p.chunks(VOXELS).map(<[f32]>::to_vec));
+    }
+    (total / samples.len().max(1) as f64, probs)
 }
 
 /// Probabilities for every sample, in batches.
@@ -172,11 +239,12 @@ pub fn sweep_samples(samples: &[Sample], probs: &[Vec<f32>]) -> Vec<super::metri
 
 /// Trains (or, with `resume`, continues) the model of `cfg` into `cfg.out`.
 pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Sync)) -> anyhow::Result<TrainSummary> {
+    cfg.validate()?;
     let model_cfg = cfg.model_config()?;
     let ds = Dataset::open(&cfg.data)?;
     let load = |split| -> anyhow::Result<Vec<Sample>> {
         report(TrainEvent::Loading { split, total: ds.split(split).take(cfg.limit().unwrap_or(usize::MAX)).count() });
-        let (samples, errors) = load_split(&ds, split, &model_cfg.input, cfg.limit(), cfg.workers, &|| report(TrainEvent::Loaded));
+        let (samples, errors) = load_split_cached(&ds, split, &model_cfg.input, cfg.limit(), cfg.workers, &|| report(TrainEvent::Loaded));
         if !errors.is_empty() {
             anyhow::bail!("{} {} samples could not be read:\n  {}", errors.len(), split.as_str(), errors.join("\n  "));
         }
@@ -195,7 +263,7 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
     device.seed(cfg.seed);
     let mut net = model_cfg.init(&device)?;
     let mut optim = AdamConfig::new().with_beta_1(cfg.beta_1).with_beta_2(cfg.beta_2).init();
-    let (state_path, metrics_path) = (ckpt.join("state.toml"), out.join("metrics.csv"));
+    let (state_path, metrics_path, best_path) = (ckpt.join("state.toml"), out.join("metrics.csv"), ckpt.join("best.bpk"));
     let mut state = State::default();
     let mut metrics = Vec::new();
     if resume && state_path.exists() {
@@ -209,57 +277,83 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
         tracing::warn!("{}: no checkpoint; starting from scratch", state_path.display());
     }
 
-    let mut rng = Rng::new(cfg.seed);
-    for _ in 0..state.epochs_done {
-        shuffled(&mut rng, train_set.len()); // the same order a run without a stop would have used
-    }
+    let batches_per_epoch = train_set.len().div_ceil(cfg.batch);
+    let total_batches = (cfg.epochs * batches_per_epoch) as f64;
     for epoch in state.epochs_done..cfg.epochs {
         let started = Instant::now();
+        // Each epoch draws from its own stream, so a resumed run continues exactly as one without a stop.
+        let mut rng = Rng::derive(cfg.seed, epoch as u64);
         let order = shuffled(&mut rng, train_set.len());
-        let batches: Vec<Vec<&Sample>> = order.chunks(cfg.batch).map(|c| c.iter().map(|&i| &train_set[i]).collect()).collect();
-        report(TrainEvent::Epoch { epoch: epoch + 1, batches: batches.len() });
-        let (mut total, mut seen) = (0.0, 0usize);
-        for batch in &batches {
-            let loss = batch_loss(&net, &model_cfg, &cfg.loss, batch, &device);
+        report(TrainEvent::Epoch { epoch: epoch + 1, batches: batches_per_epoch });
+        let (mut total, mut seen, mut lr) = (0.0, 0usize, cfg.lr);
+        for (b, idx) in order.chunks(cfg.batch).enumerate() {
+            let turned: Vec<(Vec<f32>, Vec<u8>)> = idx
+                .iter()
+                .map(|&i| {
+                    let s = &train_set[i];
+                    let k = if cfg.augment_quarter_turns { (rng.next_u64() % 4) as usize } else { 0 };
+                    if k == 0 { (s.input.clone(), s.target.clone()) } else { turn_sample(&s.input, &s.target, &model_cfg.input, k) }
+                })
+                .collect();
+            let pairs: Vec<(&[f32], &[u8])> = turned.iter().map(|(i, t)| (i.as_slice(), t.as_slice())).collect();
+            let (_, loss) = batch_forward(&net, &model_cfg, &cfg.loss, &pairs, &device);
             let value = f64::from(loss.clone().into_scalar::<f32>());
             let grads = GradientsParams::from_grads(loss.backward(), &net);
-            net = optim.step(cfg.lr, net, grads);
-            total += value * batch.len() as f64;
-            seen += batch.len();
-            report(TrainEvent::Batch { loss: value, samples_per_s: seen as f64 / started.elapsed().as_secs_f64() });
+            lr = cfg.lr_at((epoch * batches_per_epoch + b) as f64 / total_batches);
+            net = optim.step(lr, net, grads);
+            total += value * idx.len() as f64;
+            seen += idx.len();
+            let rate = seen as f64 / started.elapsed().as_secs_f64();
+            let left = (cfg.epochs - epoch) * train_set.len() - seen;
+            report(TrainEvent::Batch { loss: value, samples_per_s: rate, eta_s: left as f64 / rate });
         }
+        let train_seconds = started.elapsed().as_secs_f64();
         let valid = net.valid();
         let plain = device.clone().without_autodiff();
-        let val_loss = val_set.chunks(cfg.batch).map(|c| f64::from(batch_loss(&valid, &model_cfg, &cfg.loss, &c.iter().collect::<Vec<_>>(), &plain).into_scalar::<f32>()) * c.len() as f64).sum::<f64>()
-            / val_set.len() as f64;
-        let probs = predict(&valid, &model_cfg, &val_set, cfg.batch, &plain);
+        let (val_loss, probs) = validate(&valid, &model_cfg, &cfg.loss, &val_set, cfg.batch, &plain);
         let (by_iou, _) = best(&sweep_samples(&val_set, &probs));
         let m = EpochMetrics {
             epoch: epoch + 1,
+            lr,
             train_loss: total / seen as f64,
             val_loss,
             val_miou: by_iou.miou,
             val_fscore: by_iou.fscore,
             threshold: by_iou.threshold,
             seconds: started.elapsed().as_secs_f64(),
+            samples_per_s: seen as f64 / train_seconds,
         };
         metrics.push(m);
-        state = State { epochs_done: epoch + 1, seconds: state.seconds + m.seconds };
+        let improved = m.val_miou > state.best_miou;
+        state = State {
+            epochs_done: epoch + 1,
+            seconds: state.seconds + m.seconds,
+            best_miou: state.best_miou.max(m.val_miou),
+            best_epoch: if improved { epoch + 1 } else { state.best_epoch },
+        };
         save_weights(&net, &ckpt.join("model.bpk"))?;
+        if improved {
+            save_weights(&net, &best_path)?;
+        }
         optim.save(ckpt.join("optim.bpk")).map_err(|e| super::file_err(&ckpt.join("optim.bpk"), e))?;
         write_metrics(&metrics_path, &metrics)?;
         std::fs::write(&state_path, toml::to_string(&state)?).map_err(io_err(&state_path))?;
         report(TrainEvent::EpochDone(m));
     }
 
-    // p* on the validation split (the Optimal Binarization Threshold Selection Principle).
-    let valid = net.valid();
+    // The best validation epoch's weights, and p* on the validation split (the Optimal
+    // Binarization Threshold Selection Principle).
     let plain = device.clone().without_autodiff();
-    let probs = predict(&valid, &model_cfg, &val_set, cfg.batch, &plain);
+    let valid = if best_path.exists() { load_weights(model_cfg.init(&plain)?, &best_path)? } else { net.valid() };
+    let (_, probs) = validate(&valid, &model_cfg, &cfg.loss, &val_set, cfg.batch, &plain);
     let (by_iou, by_f) = best(&sweep_samples(&val_set, &probs));
     let manifest = Manifest {
         model: model_cfg,
-        threshold: Thresholds { miou: by_iou.threshold, fscore: by_f.threshold, chosen_on: format!("val split of {}", cfg.data.display()) },
+        threshold: Thresholds {
+            miou: by_iou.threshold,
+            fscore: by_f.threshold,
+            chosen_on: format!("val split of {} (epoch {} of {}, the best by val mIoU)", cfg.data.display(), state.best_epoch.max(1), state.epochs_done),
+        },
     };
     save_weights(&valid, &out.join(super::WEIGHTS))?;
     manifest.save(out)?;
@@ -274,12 +368,15 @@ fn shuffled(rng: &mut Rng, n: usize) -> Vec<usize> {
     v
 }
 
-const METRICS_HEADER: &str = "epoch,train_loss,val_loss,val_miou,val_fscore,threshold,seconds";
+const METRICS_HEADER: &str = "epoch,lr,train_loss,val_loss,val_miou,val_fscore,threshold,seconds,samples_per_s";
 
 fn write_metrics(path: &Path, rows: &[EpochMetrics]) -> Result<(), ModelError> {
     let mut text = format!("{METRICS_HEADER}\n");
     for m in rows {
-        text.push_str(&format!("{},{:.6},{:.6},{:.4},{:.4},{:.2},{:.1}\n", m.epoch, m.train_loss, m.val_loss, m.val_miou, m.val_fscore, m.threshold, m.seconds));
+        text.push_str(&format!(
+            "{},{:.3e},{:.6},{:.6},{:.4},{:.4},{:.2},{:.1},{:.3}\n",
+            m.epoch, m.lr, m.train_loss, m.val_loss, m.val_miou, m.val_fscore, m.threshold, m.seconds, m.samples_per_s
+        ));
     }
     std::fs::write(path, text).map_err(io_err(path))
 }
@@ -292,8 +389,8 @@ fn read_metrics(path: &Path) -> Result<Vec<EpochMetrics>, ModelError> {
         .skip(1)
         .map(|(n, line)| {
             let v: Vec<f64> = line.split(',').map(|c| c.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad(n))?;
-            let [epoch, train_loss, val_loss, val_miou, val_fscore, threshold, seconds] = v[..] else { return Err(bad(n)) };
-            Ok(EpochMetrics { epoch: epoch as usize, train_loss, val_loss, val_miou, val_fscore, threshold: threshold as f32, seconds })
+            let [epoch, lr, train_loss, val_loss, val_miou, val_fscore, threshold, seconds, samples_per_s] = v[..] else { return Err(bad(n)) };
+            Ok(EpochMetrics { epoch: epoch as usize, lr, train_loss, val_loss, val_miou, val_fscore, threshold: threshold as f32, seconds, samples_per_s })
         })
         .collect()
 }

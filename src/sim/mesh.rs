@@ -1,11 +1,15 @@
 //! Triangle meshes: primitives, ShapeNet-style normalisation, voxelisation, and loading real meshes
 //! (OBJ, OFF, PLY, STL).
 //!
-//! Voxelisation rule (the ground truth): the grid covers the unit cube [-0.5, 0.5]^3 with n^3 voxels;
-//! a voxel is occupied when its centre is inside the solid. "Inside" is decided by ray parity along
-//! +z for each (x, y) column of voxel centres, so a closed (watertight) mesh voxelises exactly,
-//! holes included. A union of parts is voxelised part by part and OR-ed (parity would cancel
-//! overlaps). Voxel (x, y, z) is at index (x * n + y) * n + z, the order of evox_msgs/msg/VoxelGrid.
+//! Voxelisation rule (the ground truth), as ShapeNet's binvox grids and SynthEVox3D are made: the
+//! grid covers the unit cube [-0.5, 0.5]^3 with n^3 voxels, and a voxel is occupied when the surface
+//! passes through it (triangle/box overlap, Akenine-Moller's separating-axis test; a face that only
+//! touches a voxel's boundary does not count) or when its centre is inside the solid (the filled
+//! interior). So wings, legs and sails thinner than a voxel still exist in the grid. "Inside" is
+//! decided by ray parity along +z for each (x, y) column of voxel centres, so a closed (watertight)
+//! mesh fills exactly, holes included; a union of parts is filled part by part and OR-ed (parity
+//! would cancel overlaps). Voxel (x, y, z) is at index (x * n + y) * n + z, the order of
+//! evox_msgs/msg/VoxelGrid.
 
 use std::path::{Path, PathBuf};
 
@@ -159,14 +163,104 @@ impl Mesh {
     pub fn voxelize(&self, n: usize) -> Vec<u8> {
         let mut grid = vec![0u8; n * n * n];
         for part in &self.parts {
-            voxelize_part(&part.triangles, n, &mut grid);
+            fill_interior(&part.triangles, n, &mut grid);
+            mark_surface(&part.triangles, n, &mut grid);
         }
         grid
     }
+
+    /// The mesh turned by `quarter_turns` x 90 degrees about +y (right-handed: +z towards +x).
+    pub fn turned_about_y(&self, quarter_turns: i32) -> Self {
+        let r = rotation(1, f64::from(quarter_turns) * std::f64::consts::FRAC_PI_2);
+        let mut m = self.clone();
+        for v in m.parts.iter_mut().flat_map(|p| p.triangles.iter_mut().flatten()) {
+            *v = apply(&r, *v);
+        }
+        m
+    }
 }
 
-/// ORs the parity voxelisation of one closed triangle set into `grid`.
-fn voxelize_part(tris: &[[V3; 3]], n: usize, grid: &mut [u8]) {
+/// An n^3 grid (index (x * n + y) * n + z) turned by `quarter_turns` x 90 degrees about +y, the
+/// same turn as [`Mesh::turned_about_y`]: exact, since the grid is centred on the axis.
+pub fn turn_grid_about_y<T: Copy>(grid: &[T], n: usize, quarter_turns: i32) -> Vec<T> {
+    let k = quarter_turns.rem_euclid(4);
+    let last = n - 1;
+    let mut out = grid.to_vec();
+    for x in 0..n {
+        for y in 0..n {
+            for z in 0..n {
+                // Rotation about y by +90: (x, z) -> (z, -x) in centred coordinates.
+                let (tx, tz) = match k {
+                    0 => (x, z),
+                    1 => (z, last - x),
+                    2 => (last - x, last - z),
+                    _ => (last - z, x),
+                };
+                out[(tx * n + y) * n + tz] = grid[(x * n + y) * n + z];
+            }
+        }
+    }
+    out
+}
+
+/// Marks every voxel whose box the triangles pass through (see the module doc).
+fn mark_surface(tris: &[[V3; 3]], n: usize, grid: &mut [u8]) {
+    let size = 1.0 / n as f64;
+    let half = size / 2.0;
+    let cell = |c: f64| ((c + 0.5) * n as f64).floor().clamp(0.0, n as f64 - 1.0) as usize;
+    for t in tris {
+        let lo: [usize; 3] = std::array::from_fn(|a| cell(t[0][a].min(t[1][a]).min(t[2][a])));
+        let hi: [usize; 3] = std::array::from_fn(|a| cell(t[0][a].max(t[1][a]).max(t[2][a])));
+        for x in lo[0]..=hi[0] {
+            for y in lo[1]..=hi[1] {
+                for z in lo[2]..=hi[2] {
+                    let i = (x * n + y) * n + z;
+                    if grid[i] == 0 {
+                        let c = [x, y, z].map(|k| -0.5 + (k as f64 + 0.5) * size);
+                        if triangle_overlaps_box(t, c, half) {
+                            grid[i] = 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Akenine-Moller's separating-axis test of a triangle against the cube of centre `c` and half edge
+/// `h`. Touching (a separation of exactly zero) counts as apart.
+fn triangle_overlaps_box(t: &[V3; 3], c: V3, h: f64) -> bool {
+    let v = [sub(t[0], c), sub(t[1], c), sub(t[2], c)];
+    let apart = |axis: V3| {
+        let p = v.map(|q| dot(q, axis));
+        let r = h * (axis[0].abs() + axis[1].abs() + axis[2].abs());
+        let (min, max) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
+        min >= r || max <= -r
+    };
+    let edges = [sub(v[1], v[0]), sub(v[2], v[1]), sub(v[0], v[2])];
+    let unit = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    for a in unit {
+        if apart(a) {
+            return false;
+        }
+    }
+    let normal = cross(edges[0], edges[1]);
+    if dot(normal, normal) > 0.0 && apart(normal) {
+        return false;
+    }
+    for e in edges {
+        for a in unit {
+            let axis = cross(a, e);
+            if dot(axis, axis) > 1e-30 && apart(axis) {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// ORs the parity fill (voxel centres inside) of one closed triangle set into `grid`.
+fn fill_interior(tris: &[[V3; 3]], n: usize, grid: &mut [u8]) {
     let centre = |i: usize| -0.5 + (i as f64 + 0.5) / n as f64;
     let index = |c: f64| ((c + 0.5) * n as f64 - 0.5).round() as i64;
     let mut hits: Vec<Vec<f64>> = vec![Vec::new(); n * n];
@@ -352,24 +446,103 @@ pub fn parse_off(text: &str) -> Result<Vec<[V3; 3]>, String> {
 mod tests {
     use super::*;
 
+    /// Voxels whose closed box holds a point of the solid `inside`, by 9^3 samples per voxel
+    /// (boundary included): the rule's exact answer for a smooth solid, up to sampling.
+    pub(crate) fn reference_count(n: usize, inside: impl Fn(V3) -> bool) -> usize {
+        let s = 1.0 / n as f64;
+        (0..n * n * n)
+            .filter(|&i| {
+                let (x, y, z) = (i / (n * n), i / n % n, i % n);
+                (0..9 * 9 * 9).any(|k| {
+                    let f = |j: usize, o: usize| -0.5 + (o as f64 + j as f64 / 8.0) * s;
+                    inside([f(k / 81, x), f(k / 9 % 9, y), f(k % 9, z)])
+                })
+            })
+            .count()
+    }
+
     #[test]
-    fn sphere_volume_within_two_percent() {
+    fn sphere_fills_every_voxel_it_touches() {
         let mut m = Mesh::default();
         m.ellipsoid([0.0; 3], [0.45; 3], IDENTITY, 1.0);
-        let g = m.voxelize(32);
-        let vol = g.iter().filter(|&&v| v == 1).count() as f64 / 32f64.powi(3);
-        let want = 4.0 / 3.0 * std::f64::consts::PI * 0.45f64.powi(3);
-        assert!((vol - want).abs() / want < 0.02, "{vol} vs {want}");
+        let got = m.voxelize(32).iter().filter(|&&v| v == 1).count() as f64;
+        let want = reference_count(32, |p| dot(p, p) <= 0.45 * 0.45) as f64;
+        // The inscribed polyhedron is a hair smaller than the sphere.
+        assert!((got - want).abs() / want < 0.02, "{got} vs {want}");
+        // The old rule (centres inside) would give the ball's volume, ~12,500: the shell counts.
+        assert!(got > 14_000.0, "{got}");
     }
 
     #[test]
     fn box_voxelises_exactly_and_overlapping_parts_union() {
         let mut m = Mesh::default();
+        // Faces on voxel boundaries touch the next voxels only at their faces: not occupied.
         m.cuboid([0.0; 3], [0.25; 3], IDENTITY, 1.0);
         assert_eq!(m.voxelize(32).iter().filter(|&&v| v == 1).count(), 16 * 16 * 16);
         m.cuboid([0.125, 0.0, 0.0], [0.25; 3], IDENTITY, 1.0);
         // Union: x in [-0.25, 0.375] -> 20 voxels wide.
         assert_eq!(m.voxelize(32).iter().filter(|&&v| v == 1).count(), 20 * 16 * 16);
+    }
+
+    #[test]
+    fn a_sheet_thinner_than_a_voxel_still_occupies_its_layer() {
+        // A wing: 0.8 x 0.01 x 0.3, inside one layer of voxels in y. Centres-inside gives nothing.
+        let mut m = Mesh::default();
+        m.cuboid([0.0, 0.01, 0.0], [0.4, 0.005, 0.15], IDENTITY, 1.0);
+        let g = m.voxelize(32);
+        let filled = g.iter().filter(|&&v| v == 1).count();
+        // x in [-0.4, 0.4] and z in [-0.15, 0.15] cover 26 x 10 voxels (partly), y one layer.
+        assert_eq!(filled, 26 * 10, "{filled}");
+        assert!((0..32 * 32 * 32).filter(|&i| g[i] == 1).all(|i| i / 32 % 32 == 16));
+    }
+
+    #[test]
+    fn torus_fills_what_it_touches_with_its_hole_empty() {
+        // A torus (genus 1) as an OFF file: R = 0.3, r = 0.12, in the xz plane.
+        let (big, small, nu, nv) = (0.3f64, 0.12f64, 96usize, 48usize);
+        let mut text = format!("OFF\n{} {} 0\n", nu * nv, nu * nv);
+        for i in 0..nu {
+            for j in 0..nv {
+                let (u, v) = (std::f64::consts::TAU * i as f64 / nu as f64, std::f64::consts::TAU * j as f64 / nv as f64);
+                let rr = big + small * v.cos();
+                text += &format!("{} {} {}\n", rr * u.cos(), small * v.sin(), rr * u.sin());
+            }
+        }
+        for i in 0..nu {
+            for j in 0..nv {
+                let (a, b) = (i * nv + j, ((i + 1) % nu) * nv + j);
+                let (c, d) = (((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv);
+                text += &format!("4 {a} {d} {c} {b}\n");
+            }
+        }
+        let mut m = Mesh { parts: vec![Part { triangles: parse_off(&text).unwrap(), albedo: 1.0 }] };
+        m.normalise();
+        let g = m.voxelize(32);
+        // Normalised to extent 1: R = 0.3 / 0.84, r = 0.12 / 0.84.
+        let s = 2.0 * (big + small);
+        let (rb, rs) = (big / s, small / s);
+        let want = reference_count(32, |p| {
+            let ring = (p[0] * p[0] + p[2] * p[2]).sqrt() - rb;
+            ring * ring + p[1] * p[1] <= rs * rs
+        }) as f64;
+        let got = g.iter().filter(|&&v| v == 1).count() as f64;
+        assert!((got - want).abs() / want < 0.03, "{got} vs {want}");
+        // The hole: the column through the centre is empty.
+        for y in 0..32 {
+            assert_eq!(g[(16 * 32 + y) * 32 + 16], 0);
+        }
+    }
+
+    #[test]
+    fn turning_the_mesh_turns_its_grid() {
+        let mut m = Mesh::default();
+        m.cuboid([0.21, -0.1, 0.05], [0.2, 0.15, 0.05], rotation(0, 0.3), 1.0);
+        m.ellipsoid([-0.2, 0.2, -0.25], [0.1, 0.2, 0.15], IDENTITY, 1.0);
+        let g = m.voxelize(32);
+        for k in 0..4 {
+            assert_eq!(m.turned_about_y(k).voxelize(32), turn_grid_about_y(&g, 32, k), "{k} quarter turns");
+        }
+        assert_ne!(turn_grid_about_y(&g, 32, 1), g);
     }
 
     #[test]

@@ -9,6 +9,11 @@
 //! A scan: the camera orbits the object once in `revolution_s` (0.5 s) from a fixed start azimuth
 //! and elevation, each jittered per sample by up to `jitter_deg`, so time in the scan stays tied to
 //! the viewing angle (the network gets no trajectory).
+//!
+//! [`Appearance`] draws everything that changes how a sample looks but not what it is (lights,
+//! albedo, shading, texture, background, sensor size, thresholds, noise, render rate, camera
+//! distance and elevation) per sample from documented ranges, so that a model learns shapes, not
+//! one renderer's look.
 
 pub mod events;
 pub mod mesh;
@@ -18,7 +23,8 @@ pub mod shapes;
 use crate::codec::Event;
 pub use events::{EventConfig, EventModel};
 use mesh::Mesh;
-use render::{Camera, Renderer};
+use render::{Camera, Renderer, Shading};
+use serde::{Deserialize, Serialize};
 pub use shapes::Category;
 
 /// Simulation settings.
@@ -37,12 +43,12 @@ pub struct SimConfig {
     pub azimuth_deg: f64,
     pub elevation_deg: f64,
     pub jitter_deg: f64,
-    /// Camera distance from the object centre (the object fits the unit cube) and field of view.
+    /// Camera distance from the object centre (the object fits the unit cube) and vertical field
+    /// of view.
     pub distance: f64,
     pub fov_deg: f64,
-    /// Surface checker texture contrast (0 = plain) and a moving textured background.
-    pub texture: f64,
-    pub textured_background: bool,
+    /// Lights, surface and background.
+    pub shading: Shading,
 }
 
 impl Default for SimConfig {
@@ -59,8 +65,164 @@ impl Default for SimConfig {
             jitter_deg: 3.0,
             distance: 2.2,
             fov_deg: 40.0,
-            texture: 0.0,
-            textured_background: false,
+            shading: Shading::default(),
+        }
+    }
+}
+
+/// A closed range `[lo, hi]` to draw from uniformly (`lo == hi` fixes the value).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Range(pub f64, pub f64);
+
+impl Range {
+    fn draw(self, rng: &mut Rng) -> f64 {
+        rng.range(self.0, self.1)
+    }
+    fn check(self, name: &str, lo: f64, hi: f64) -> Result<(), String> {
+        if self.0.is_finite() && self.1.is_finite() && self.0 <= self.1 && self.0 >= lo && self.1 <= hi {
+            Ok(())
+        } else {
+            Err(format!("{name} = [{}, {}]: must be a range within [{lo}, {hi}]", self.0, self.1))
+        }
+    }
+}
+
+/// The per-sample randomisation of appearance and sensor (README, "Simulator"). Geometry and the
+/// turntable path (start azimuth, one revolution in 0.5 s) are not touched. Shares are
+/// probabilities in [0, 1]. Written next to every generated dataset (`evox_dataset.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Appearance {
+    /// Light direction in the camera frame: degrees to the right of the view axis, and above it.
+    pub light_azimuth_deg: Range,
+    pub light_elevation_deg: Range,
+    pub light_intensity: Range,
+    pub ambient: Range,
+    /// Albedo of each part, drawn per part.
+    pub albedo: Range,
+    pub smooth_share: f64,
+    pub textured_share: f64,
+    /// Checker contrast of a textured object.
+    pub texture: Range,
+    pub textured_background_share: f64,
+    pub background: Range,
+    /// Mean contrast threshold (log intensity), and its per-pixel mismatch (sigma).
+    pub threshold: Range,
+    pub threshold_sigma: Range,
+    /// Share of clean sensors (no shot or leak noise); the others draw the rates below.
+    pub clean_share: f64,
+    pub shot_hz: Range,
+    pub leak_hz: Range,
+    pub refractory_us: Range,
+    pub render_hz: Range,
+    pub distance: Range,
+    pub elevation_deg: Range,
+    /// Sensor (width, height) and the weight of each.
+    pub sensors: Vec<(u32, u32, f64)>,
+}
+
+impl Default for Appearance {
+    /// The training ranges.
+    fn default() -> Self {
+        Self {
+            light_azimuth_deg: Range(-75.0, 75.0),
+            light_elevation_deg: Range(-10.0, 70.0),
+            light_intensity: Range(0.7, 1.3),
+            ambient: Range(0.05, 0.35),
+            albedo: Range(0.45, 0.95),
+            smooth_share: 0.5,
+            textured_share: 0.35,
+            texture: Range(0.1, 0.4),
+            textured_background_share: 0.3,
+            background: Range(0.1, 0.5),
+            threshold: Range(0.15, 0.35),
+            threshold_sigma: Range(0.0, 0.05),
+            clean_share: 0.25,
+            shot_hz: Range(0.5, 5.0),
+            leak_hz: Range(0.0, 0.2),
+            refractory_us: Range(0.0, 500.0),
+            render_hz: Range(1000.0, 2500.0),
+            distance: Range(2.0, 2.6),
+            elevation_deg: Range(15.0, 35.0),
+            sensors: vec![(256, 256, 0.35), (346, 260, 0.2), (320, 240, 0.1), (480, 360, 0.1), (512, 512, 0.1), (640, 480, 0.1), (1280, 720, 0.05)],
+        }
+    }
+}
+
+impl Appearance {
+    /// Reads a TOML file of ranges (keys missing from it keep the training ranges).
+    pub fn load(path: &std::path::Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let a: Self = toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))?;
+        a.validate().map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(a)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        self.light_azimuth_deg.check("light_azimuth_deg", -180.0, 180.0)?;
+        self.light_elevation_deg.check("light_elevation_deg", -90.0, 90.0)?;
+        self.light_intensity.check("light_intensity", 0.0, 10.0)?;
+        self.ambient.check("ambient", 0.0, 0.99)?;
+        self.albedo.check("albedo", 0.0, 1.0)?;
+        self.texture.check("texture", 0.0, 1.0)?;
+        self.background.check("background", 0.0, 1.0)?;
+        self.threshold.check("threshold", 0.01, 2.0)?;
+        self.threshold_sigma.check("threshold_sigma", 0.0, 1.0)?;
+        self.shot_hz.check("shot_hz", 0.0, 1000.0)?;
+        self.leak_hz.check("leak_hz", 0.0, 100.0)?;
+        self.refractory_us.check("refractory_us", 0.0, 100_000.0)?;
+        self.render_hz.check("render_hz", 100.0, 100_000.0)?;
+        self.distance.check("distance", 1.0, 100.0)?;
+        self.elevation_deg.check("elevation_deg", -89.0, 89.0)?;
+        for (name, p) in [("smooth_share", self.smooth_share), ("textured_share", self.textured_share), ("textured_background_share", self.textured_background_share), ("clean_share", self.clean_share)] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("{name} = {p}: must be in [0, 1]"));
+            }
+        }
+        if self.sensors.is_empty() || self.sensors.iter().any(|&(w, h, p)| w == 0 || h == 0 || w > 2048 || h > 2048 || !(p > 0.0)) {
+            return Err("sensors: need at least one (width, height, weight) with sizes in 1..=2048 and weight > 0".into());
+        }
+        Ok(())
+    }
+
+    /// Draws one sample's settings from `rng`: the returned config, and `mesh` with new albedos.
+    /// Everything not randomised (revolution, start azimuth, jitter, field of view) comes from `base`.
+    pub fn draw(&self, base: &SimConfig, mesh: &mut Mesh, rng: &mut Rng) -> SimConfig {
+        let (az, el) = (self.light_azimuth_deg.draw(rng).to_radians(), self.light_elevation_deg.draw(rng).to_radians());
+        let mut share = |p: f64| rng.uniform() < p;
+        let (smooth, textured, textured_background, clean) = (share(self.smooth_share), share(self.textured_share), share(self.textured_background_share), share(self.clean_share));
+        let shading = Shading {
+            light: [az.sin() * el.cos(), el.sin(), az.cos() * el.cos()],
+            intensity: self.light_intensity.draw(rng),
+            ambient: self.ambient.draw(rng),
+            smooth,
+            texture: if textured { self.texture.draw(rng) } else { 0.0 },
+            background: self.background.draw(rng),
+            textured_background,
+            two_sided: base.shading.two_sided,
+        };
+        for part in &mut mesh.parts {
+            part.albedo = self.albedo.draw(rng);
+        }
+        let events = EventConfig {
+            threshold: self.threshold.draw(rng),
+            threshold_sigma: self.threshold_sigma.draw(rng),
+            refractory_ns: (self.refractory_us.draw(rng) * 1e3) as u64,
+            shot_hz: if clean { 0.0 } else { self.shot_hz.draw(rng) },
+            leak_hz: if clean { 0.0 } else { self.leak_hz.draw(rng) },
+        };
+        let total: f64 = self.sensors.iter().map(|s| s.2).sum();
+        let mut pick = rng.uniform() * total;
+        let &(width, height, _) = self.sensors.iter().find(|s| { pick -= s.2; pick < 0.0 }).unwrap_or(&self.sensors[self.sensors.len() - 1]);
+        SimConfig {
+            width,
+            height,
+            render_hz: self.render_hz.draw(rng),
+            events,
+            elevation_deg: self.elevation_deg.draw(rng),
+            distance: self.distance.draw(rng),
+            shading,
+            ..base.clone()
         }
     }
 }
@@ -143,8 +305,7 @@ impl SimConfig {
 pub fn simulate(mesh: &Mesh, cfg: &SimConfig, rng: &mut Rng, mut emit: impl FnMut(&[Event])) -> Orbit {
     let orbit = cfg.orbit(rng);
     let mut renderer = Renderer::new(cfg.width, cfg.height, cfg.fov_deg);
-    renderer.texture = cfg.texture;
-    renderer.textured_background = cfg.textured_background;
+    renderer.shading = cfg.shading;
     let camera_at = |t_s: f64| {
         let az = orbit.azimuth_deg.to_radians() + std::f64::consts::TAU * t_s / cfg.revolution_s;
         Camera::orbit(az, orbit.elevation_deg.to_radians(), cfg.distance)
@@ -185,6 +346,58 @@ mod tests {
         assert!(a.windows(2).all(|w| w[0].t <= w[1].t));
         assert_eq!(a, run(9));
         assert_ne!(a, run(10));
+    }
+
+    #[test]
+    fn appearance_draws_within_its_ranges_and_the_same_seed_draws_the_same() {
+        let a = Appearance::default();
+        a.validate().unwrap();
+        let base = SimConfig::default();
+        let mesh = Category::Chair.generate(&mut Rng::new(3));
+        let draw = |seed| {
+            let mut m = mesh.clone();
+            let c = a.draw(&base, &mut m, &mut Rng::new(seed));
+            (c, m)
+        };
+        let mut sensors = std::collections::BTreeSet::new();
+        let mut smooth = 0;
+        for seed in 0..200 {
+            let (c, m) = draw(seed);
+            assert_eq!(draw(seed).0, c);
+            assert!((15.0..=35.0).contains(&c.elevation_deg) && (0.15..=0.35).contains(&c.events.threshold));
+            assert!(m.parts.iter().all(|p| (0.45..=0.95).contains(&p.albedo)));
+            assert!(c.shading.light[2] > 0.0, "the light is on the camera's side");
+            sensors.insert((c.width, c.height));
+            smooth += usize::from(c.shading.smooth);
+            assert_eq!(m.voxelize(8), mesh.voxelize(8), "appearance never changes the geometry");
+        }
+        assert!(sensors.len() >= 5, "{sensors:?}");
+        assert!((60..140).contains(&smooth), "{smooth}");
+        let bad = Appearance { threshold: Range(0.4, 0.2), ..Appearance::default() };
+        assert!(bad.validate().unwrap_err().contains("threshold"));
+    }
+
+    #[test]
+    fn a_quarter_turn_later_in_the_scan_sees_the_object_turned_back_a_quarter() {
+        // What the quarter-turn augmentation (model::data::turn_sample) rests on: lights turn
+        // with the camera, so the view k quarter turns later equals the object turned by -k
+        // quarters, seen now; and its label is the grid turned the same way.
+        let mesh = Category::Chair.generate(&mut Rng::new(5));
+        let mut r = Renderer::new(96, 96, 40.0);
+        r.shading.smooth = true;
+        r.shading.light = mesh::norm([0.6, -0.2, 0.7]);
+        let el = 25f64.to_radians();
+        for t in [0.0, 0.13, 0.61] {
+            let az = t * std::f64::consts::TAU;
+            let later = r.render(&mesh, &Camera::orbit(az + std::f64::consts::FRAC_PI_2, el, 2.2));
+            let turned = r.render(&mesh.turned_about_y(-1), &Camera::orbit(az, el, 2.2));
+            let now = r.render(&mesh, &Camera::orbit(az, el, 2.2));
+            let differ = |a: &[f32], b: &[f32]| a.iter().zip(b).filter(|(x, y)| (*x - *y).abs() > 1e-4).count();
+            assert!(differ(&later, &turned) <= 10, "{} pixels differ at t = {t}", differ(&later, &turned));
+            assert!(differ(&later, &now) > 300, "the chair looks different from another side");
+        }
+        let (grid, turned) = (mesh.voxelize(32), mesh.turned_about_y(-1).voxelize(32));
+        assert_eq!(turned, mesh::turn_grid_about_y(&grid, 32, -1));
     }
 
     #[test]

@@ -1,14 +1,17 @@
-//! Triangle rasteriser with a z-buffer, flat Lambertian shading, an optional procedural surface
-//! texture and a pinhole camera.
+//! Triangle rasteriser with a z-buffer, Lambertian shading (flat, or smooth with per-vertex normals),
+//! an optional procedural surface texture and a pinhole camera.
 //!
 //! Camera: looks at the origin from `distance` at azimuth `az` (about +y, from +z towards +x) and
-//! elevation `el`; focal length f = (W/2) / tan(fov/2) pixels, principal point at the image centre,
-//! pixel centres sampled. Light: directional, fixed to the camera (from above-left of the view), as on
-//! a turntable where the object turns under fixed lights: I = albedo * texture * (0.1 + 0.9 max(0, n.l)).
-//! Background: constant grey (fires no events), or a world-fixed checker on the view sphere, which
-//! moves with the orbit and fires events.
+//! elevation `el`; focal length f = (H/2) / tan(fov/2) pixels (fov is vertical, so a wide sensor
+//! sees more to the sides, not a smaller object), principal point at the image centre, pixel centres
+//! sampled. Light: directional and fixed to the camera, as on a turntable where the object turns
+//! under fixed lights (which is what makes a quarter-turn shift of a scan the same as the object
+//! turned by 90 degrees): I = albedo * texture * (ambient + (1 - ambient) * intensity * max(0, n.l)).
+//! Background: a constant level (fires no events), or a world-fixed checker on the view sphere,
+//! which moves with the orbit and fires events.
 
 use super::mesh::{Mesh, V3, cross, dot, norm, sub};
+use std::collections::HashMap;
 
 /// A pinhole camera looking at the origin.
 #[derive(Debug, Clone, Copy)]
@@ -29,8 +32,88 @@ impl Camera {
     }
 }
 
-/// Image value where no object is.
+/// Image value where no object is (the default background level).
 pub const BACKGROUND: f32 = 0.25;
+
+/// How a scene looks: lights, surface and background. Everything here changes appearance only,
+/// never geometry, so it can be randomised per sample without touching the ground truth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shading {
+    /// Direction towards the light in the camera frame: (right, up, back towards the camera).
+    pub light: V3,
+    /// Scale of the diffuse term.
+    pub intensity: f64,
+    /// Ambient share in [0, 1).
+    pub ambient: f64,
+    /// Smooth (per-vertex normals, creases above 60 degrees kept sharp) instead of flat shading.
+    pub smooth: bool,
+    /// Checker texture contrast on surfaces (0 = plain).
+    pub texture: f64,
+    /// Level of a plain background, or the mean of a textured one.
+    pub background: f64,
+    /// World-fixed checker background (fires events) instead of a constant one.
+    pub textured_background: bool,
+    /// Draw back faces too (with flipped normals): meshes whose winding is inconsistent render
+    /// whole. Closed, outward-wound meshes look the same either way.
+    pub two_sided: bool,
+}
+
+impl Default for Shading {
+    /// Light from above-left of the view, 10% ambient, flat, plain, grey background.
+    fn default() -> Self {
+        Self {
+            light: norm([-0.4, 0.5, 1.0]),
+            intensity: 1.0,
+            ambient: 0.1,
+            smooth: false,
+            texture: 0.0,
+            background: f64::from(BACKGROUND),
+            textured_background: false,
+            two_sided: false,
+        }
+    }
+}
+
+/// Per-triangle corner normals of every part, for smooth shading.
+#[derive(Debug, Clone, Default)]
+pub struct VertexNormals(Vec<Vec<[V3; 3]>>);
+
+impl VertexNormals {
+    /// Area-weighted normals of the faces that meet at each corner, within 60 degrees of the
+    /// corner's own face (so a box keeps its edges and a sphere turns smooth).
+    pub fn of(mesh: &Mesh) -> Self {
+        Self(
+            mesh.parts
+                .iter()
+                .map(|part| {
+                    let face: Vec<V3> = part.triangles.iter().map(|t| cross(sub(t[1], t[0]), sub(t[2], t[0]))).collect();
+                    let mut at: HashMap<[u64; 3], Vec<usize>> = HashMap::new();
+                    for (k, t) in part.triangles.iter().enumerate() {
+                        for v in t {
+                            at.entry(v.map(f64::to_bits)).or_default().push(k);
+                        }
+                    }
+                    part.triangles
+                        .iter()
+                        .enumerate()
+                        .map(|(k, t)| {
+                            let own = norm(face[k]);
+                            t.map(|v| {
+                                let mut sum = [0.0; 3];
+                                for &j in &at[&v.map(f64::to_bits)] {
+                                    if dot(norm(face[j]), own) > 0.5 {
+                                        sum = [sum[0] + face[j][0], sum[1] + face[j][1], sum[2] + face[j][2]];
+                                    }
+                                }
+                                norm(sum)
+                            })
+                        })
+                        .collect()
+                })
+                .collect(),
+        )
+    }
+}
 
 /// Renders meshes into grey-level images in [0, 1].
 #[derive(Debug, Clone)]
@@ -38,11 +121,11 @@ pub struct Renderer {
     width: u32,
     height: u32,
     focal: f64,
-    /// Checker texture contrast on surfaces (0 = plain).
-    pub texture: f64,
-    /// World-fixed checker background (fires events) instead of a constant one.
-    pub textured_background: bool,
+    pub shading: Shading,
     depth: Vec<f32>,
+    normals: VertexNormals,
+    /// Identity of the mesh `normals` belong to (address and triangle count).
+    normals_of: (usize, usize),
 }
 
 /// A 3-D checker of period 1/`f`, in {-1, +1}.
@@ -56,10 +139,11 @@ impl Renderer {
         Self {
             width,
             height,
-            focal: f64::from(width) / 2.0 / (fov_deg.to_radians() / 2.0).tan(),
-            texture: 0.0,
-            textured_background: false,
+            focal: f64::from(height) / 2.0 / (fov_deg.to_radians() / 2.0).tan(),
+            shading: Shading::default(),
             depth: Vec::new(),
+            normals: VertexNormals::default(),
+            normals_of: (0, 0),
         }
     }
 
@@ -70,13 +154,21 @@ impl Renderer {
         img
     }
 
-    /// Renders into `img`, storing `map(intensity)` per pixel. Shading is flat, so `map` runs per
+    /// Renders into `img`, storing `map(intensity)` per pixel. With flat shading `map` runs per
     /// triangle (and texture phase), not per pixel: the simulator maps straight to log intensity.
     pub fn render_into(&mut self, mesh: &Mesh, cam: &Camera, img: &mut [f32], map: impl Fn(f64) -> f32) {
+        let sh = self.shading;
+        if sh.smooth {
+            let id = (std::ptr::from_ref(mesh) as usize, mesh.parts.iter().map(|p| p.triangles.len()).sum());
+            if self.normals_of != id || self.normals.0.len() != mesh.parts.len() {
+                self.normals = VertexNormals::of(mesh);
+                self.normals_of = id;
+            }
+        }
         let (w, h) = (self.width as usize, self.height as usize);
         let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
-        let bg = [map(f64::from(BACKGROUND) * 1.4), map(f64::from(BACKGROUND) * 0.6)];
-        if self.textured_background {
+        let bg = [map((sh.background * 1.4).min(1.0)), map(sh.background * 0.6)];
+        if sh.textured_background {
             for y in 0..h {
                 for x in 0..w {
                     let (dx, dy) = ((x as f64 + 0.5 - cx) / self.focal, (cy - y as f64 - 0.5) / self.focal);
@@ -85,22 +177,30 @@ impl Renderer {
                 }
             }
         } else {
-            img.fill(map(f64::from(BACKGROUND)));
+            img.fill(map(sh.background));
         }
         self.depth.clear();
         self.depth.resize(w * h, f32::INFINITY);
-        let l = [-cam.fwd[0] + 0.5 * cam.up[0] - 0.4 * cam.right[0], -cam.fwd[1] + 0.5 * cam.up[1] - 0.4 * cam.right[1], -cam.fwd[2] + 0.5 * cam.up[2] - 0.4 * cam.right[2]];
-        let light = norm(l);
-        for part in &mesh.parts {
-            'tri: for tri in &part.triangles {
-                let n = norm(cross(sub(tri[1], tri[0]), sub(tri[2], tri[0])));
-                if dot(n, sub(cam.pos, tri[0])) <= 0.0 {
-                    continue; // back face
+        let l = sh.light;
+        let light = norm([0, 1, 2].map(|a| l[0] * cam.right[a] + l[1] * cam.up[a] - l[2] * cam.fwd[a]));
+        let tex = sh.texture;
+        for (pi, part) in mesh.parts.iter().enumerate() {
+            let lit = |n: V3| part.albedo * (sh.ambient + (1.0 - sh.ambient) * sh.intensity * dot(n, light).max(0.0));
+            'tri: for (ti, tri) in part.triangles.iter().enumerate() {
+                let mut n = norm(cross(sub(tri[1], tri[0]), sub(tri[2], tri[0])));
+                let facing = if dot(n, sub(cam.pos, tri[0])) > 0.0 { 1.0 } else { -1.0 };
+                if facing < 0.0 {
+                    if !sh.two_sided {
+                        continue; // back face
+                    }
+                    n = n.map(|c| -c);
                 }
-                let shade = part.albedo * (0.1 + 0.9 * dot(n, light).max(0.0));
+                let shade = lit(n);
                 // Stored values: plain, and the two checker phases when textured.
-                let tex = self.texture;
                 let vals = [map(shade.clamp(0.0, 1.0)), map((shade * (1.0 + tex)).clamp(0.0, 1.0)), map((shade * (1.0 - tex)).clamp(0.0, 1.0))];
+                // Smooth: the corners' intensities, interpolated per pixel (Gouraud).
+                let corner = if sh.smooth { self.normals.0[pi][ti].map(|vn| lit(vn.map(|c| c * facing))) } else { [shade; 3] };
+                let gouraud = corner[0] != corner[1] || corner[1] != corner[2];
                 let mut s = [[0.0f64; 3]; 3];
                 for (k, v) in tri.iter().enumerate() {
                     let d = sub(*v, cam.pos);
@@ -142,12 +242,19 @@ impl Renderer {
                         let i = y * w + x;
                         if (z as f32) < self.depth[i] {
                             self.depth[i] = z as f32;
-                            img[i] = if tex > 0.0 {
+                            let phase = if tex > 0.0 {
                                 // Perspective-correct world position of the pixel.
                                 let p = [0, 1, 2].map(|a| (w0 * s[0][2] * tri[0][a] + w1 * s[1][2] * tri[1][a] + w2 * s[2][2] * tri[2][a]) * z);
-                                if checker(p, 10.0) > 0.0 { vals[1] } else { vals[2] }
+                                if checker(p, 10.0) > 0.0 { 1 } else { 2 }
                             } else {
-                                vals[0]
+                                0
+                            };
+                            img[i] = if gouraud {
+                                let g = (w0 * s[0][2] * corner[0] + w1 * s[1][2] * corner[1] + w2 * s[2][2] * corner[2]) * z;
+                                let t = [1.0, 1.0 + tex, 1.0 - tex][phase];
+                                map((g * t).clamp(0.0, 1.0))
+                            } else {
+                                vals[phase]
                             };
                         }
                     }
@@ -171,10 +278,54 @@ mod tests {
         let img = r.render(&m, &cam);
         assert_ne!(img[32 * 64 + 32], BACKGROUND);
         assert_eq!(img[0], BACKGROUND);
-        r.texture = 0.3;
+        r.shading.texture = 0.3;
         let tex = r.render(&m, &cam);
         let distinct: std::collections::BTreeSet<u32> = tex.iter().map(|v| v.to_bits()).collect();
         let plain: std::collections::BTreeSet<u32> = img.iter().map(|v| v.to_bits()).collect();
         assert!(distinct.len() > plain.len());
+    }
+
+    #[test]
+    fn smooth_shading_keeps_box_edges_and_rounds_spheres() {
+        let (mut cube, mut ball) = (Mesh::default(), Mesh::default());
+        cube.cuboid([0.0; 3], [0.25; 3], IDENTITY, 1.0);
+        ball.ellipsoid([0.0; 3], [0.4; 3], IDENTITY, 1.0);
+        let cam = Camera::orbit(0.3, 0.4, 2.4);
+        let render = |m: &Mesh, smooth: bool| {
+            let mut r = Renderer::new(64, 64, 40.0);
+            r.shading.smooth = smooth;
+            r.render(m, &cam)
+        };
+        let levels = |img: &[f32]| img.iter().map(|v| v.to_bits()).collect::<std::collections::BTreeSet<u32>>().len();
+        // Neighbouring object pixels with the very same value: most of them when flat.
+        let equal_neighbours = |img: &[f32]| img.windows(2).filter(|w| w[0] != BACKGROUND && w[1] != BACKGROUND && w[0] == w[1]).count();
+        // A box has three visible faces (plus background) either way; a sphere turns smooth.
+        assert_eq!(render(&cube, true), render(&cube, false));
+        assert_eq!(levels(&render(&cube, true)), 4);
+        let (flat, smooth) = (equal_neighbours(&render(&ball, false)), equal_neighbours(&render(&ball, true)));
+        assert!(flat > 5 * smooth, "{flat} vs {smooth}");
+    }
+
+    #[test]
+    fn two_sided_faces_render_a_mesh_with_flipped_winding_whole() {
+        let mut m = Mesh::default();
+        m.cuboid([0.0; 3], [0.25; 3], IDENTITY, 1.0);
+        let mut flipped = m.clone();
+        for t in &mut flipped.parts[0].triangles {
+            t.swap(1, 2);
+        }
+        let cam = Camera::orbit(0.3, 0.4, 2.4);
+        let mut r = Renderer::new(64, 64, 40.0);
+        let object = |img: &[f32]| img.iter().filter(|&&v| v != BACKGROUND).count();
+        let want = object(&r.render(&m, &cam));
+        let one_sided = r.render(&flipped, &cam);
+        // One-sided, the flipped box shows its far faces from inside, shaded wrongly.
+        assert!(one_sided.iter().zip(&r.render(&m, &cam)).filter(|(x, y)| x != y).count() > want / 4);
+        r.shading.two_sided = true;
+        let (a, b) = (r.render(&flipped, &cam), r.render(&m, &cam));
+        assert!(want > 300);
+        assert_eq!(object(&a), want);
+        // Only pixels on the silhouette, where a back face ties with a front one, may differ.
+        assert!(a.iter().zip(&b).filter(|(x, y)| x != y).count() < want / 50);
     }
 }
