@@ -150,6 +150,14 @@ pub enum Noise {
     Noisy,
 }
 
+/// The up axis of a mesh file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum UpAxis {
+    X,
+    Y,
+    Z,
+}
+
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     /// Output: an .mcap file (one recording), or a directory (with --preset).
@@ -168,15 +176,23 @@ pub struct SimulateArgs {
     /// 512x512 scan has millions of events: as SynthEVox3D's float64 events.npz that is ~30 bytes each.
     #[arg(long, value_enum, default_value = "mcap")]
     pub format: DataFormat,
-    /// Category of a single recording.
+    /// Category of a single recording (with --mesh: the category it is filed under).
     #[arg(long, value_enum, default_value = "chair")]
     pub category: crate::sim::Category,
+    /// Scan this mesh file (OBJ, STL, PLY, OFF) instead of a procedural object: normalised like
+    /// ShapeNet (centred, largest extent 1, y up), faces drawn two-sided.
+    #[arg(long)]
+    pub mesh: Option<PathBuf>,
+    /// Which axis of the mesh file points up.
+    #[arg(long, value_enum, default_value = "y")]
+    pub up: UpAxis,
     /// Seed: fixes every object, pose jitter and the sensor's mismatch and noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Sensor width and height, pixels.
-    #[arg(long, default_value_t = 512)]
-    pub size: u32,
+    /// Sensor width and height, pixels (default: drawn per sample with random appearance, else
+    /// 512). Given, it fixes the sensor in either mode.
+    #[arg(long)]
+    pub size: Option<u32>,
     /// Full revolutions (0.5 s each) per recording.
     #[arg(long, default_value_t = 1)]
     pub revolutions: u32,

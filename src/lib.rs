@@ -30,4 +30,5 @@ pub mod shm;
 pub mod sim;
 pub mod source;
 pub mod stage;
+pub mod viz;
 pub mod commands;

@@ -23,6 +23,13 @@ pub fn evk4_raw() -> PathBuf {
     p
 }
 
+/// A real mesh from a registry package's test data (tests/setup.sh extracts them).
+pub fn test_mesh(name: &str) -> PathBuf {
+    let p = repo().join("target/testdata/meshes").join(name);
+    assert!(p.exists(), "{} missing: run tests/setup.sh", p.display());
+    p
+}
+
 /// Runs a Python peer script from tests/py; panics with its stderr if it fails.
 pub fn py(script: &str, args: &[&dyn AsRef<std::ffi::OsStr>]) -> String {
     let mut c = Command::new(python());

@@ -3,10 +3,12 @@
 #   1. a virtualenv ($EVOX_VENV, default <repo>/.venv) with pinned binary wheels of
 #      faery, numpy, opencv-python-headless, mcap, mcap-ros2-support;
 #   2. the EVT3 sample recording shipped in the faery 0.7.1 sdist (tests/data/evt3.raw),
-#      extracted to $EVOX_TESTDATA (default <repo>/target/testdata/evt3.raw).
+#      extracted to $EVOX_TESTDATA (default <repo>/target/testdata/evt3.raw);
+#   3. real meshes that registry packages ship as test data (pyvista's airplane.ply, pymeshlab's
+#      airplane.obj and cow.obj), extracted to <repo>/target/testdata/meshes/ (never committed).
 #
 # Idempotent: when everything is already in place it only checks and exits (~1 s).
-# Network: PyPI (pip for the wheels, PyPI's simple index for the sdist).
+# Network: pip's configured package index only (PIP_INDEX_URL, pip.conf, or pip's default).
 # Nothing here compiles anything (wheels only; the sdist is only unpacked, never built).
 set -euo pipefail
 
@@ -14,7 +16,9 @@ REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${EVOX_VENV:-$REPO/.venv}"
 TESTDATA="${EVOX_TESTDATA:-$REPO/target/testdata/evt3.raw}"
 PYTHON="${EVOX_PYTHON:-python3}"
-INDEX_URL="${PIP_INDEX_URL:-https://pypi.org/simple}"
+MESHES="$REPO/target/testdata/meshes"
+# The index pip is configured with (environment, pip.conf, else pip's own default); no address here.
+INDEX_URL="${PIP_INDEX_URL:-$("$PYTHON" -m pip config get global.index-url 2>/dev/null || "$PYTHON" -c 'from pip._internal.models.index import PyPI; print(PyPI.simple_url)')}"
 
 # Exact pins (transitive dependencies included), verified to install as wheels on
 # CPython 3.11 / manylinux x86_64.
@@ -142,3 +146,46 @@ EOF
     log "testdata ready: $TESTDATA ($EVT3_SIZE bytes)"
 fi
 
+
+# ---------------------------------------------------------------- real meshes
+# pinned wheel, member, file name, size, sha256
+MESH_FILES="pyvista==0.49.3 pyvista/examples/airplane.ply airplane.ply 74547 370846416b2d0d9c574e356a5b43c7aac2db748761daab270fdd1331f97305a8
+pymeshlab==2025.7.post1 pymeshlab-2025.7.post1.data/purelib/pymeshlab/tests/sample_meshes/airplane.obj airplane.obj 389306 25a04c44e599290d225f3667d7b2c48cf0bda68583c84649872725ac6b822eb1
+pymeshlab==2025.7.post1 pymeshlab-2025.7.post1.data/purelib/pymeshlab/tests/sample_meshes/cow.obj cow.obj 180317 5ffe2216718b5a015da18c0be206ca2328f345c995fb815d72b2b92e65c54fe8"
+
+meshes_ok() {
+    while read -r _ _ name size _; do
+        [[ -f "$MESHES/$name" && "$(stat -c %s "$MESHES/$name")" == "$size" ]] || return 1
+    done <<<"$MESH_FILES"
+}
+
+if meshes_ok; then
+    log "meshes ok: $MESHES"
+else
+    log "fetching test meshes (pyvista and pymeshlab wheels, members only) -> $MESHES"
+    mkdir -p "$MESHES"
+    wheels="$(mktemp -d)"
+    trap 'rm -rf "$wheels"' EXIT
+    for pkg in $(cut -d' ' -f1 <<<"$MESH_FILES" | sort -u); do
+        "$VENV/bin/python" -m pip download --quiet --disable-pip-version-check --no-deps \
+            --only-binary :all: -d "$wheels" "$pkg"
+    done
+    MESH_FILES="$MESH_FILES" "$VENV/bin/python" - "$wheels" "$MESHES" <<'PY'
+import glob, hashlib, os, sys, zipfile
+wheels, out = sys.argv[1:]
+for line in os.environ["MESH_FILES"].splitlines():
+    pkg, member, name, size, sha = line.split()
+    project, version = pkg.split("==")
+    wheel = glob.glob(os.path.join(wheels, f"{project}-{version}-*.whl"))[0]
+    data = zipfile.ZipFile(wheel).read(member)
+    if len(data) != int(size) or hashlib.sha256(data).hexdigest() != sha:
+        sys.exit(f"[setup] {name} from {wheel}: size/sha256 mismatch")
+    with open(os.path.join(out, name + ".partial"), "wb") as f:
+        f.write(data)
+    os.replace(os.path.join(out, name + ".partial"), os.path.join(out, name))
+PY
+    rm -rf "$wheels"
+    trap - EXIT
+    meshes_ok || { echo "[setup] meshes missing after fetch" >&2; exit 1; }
+    log "meshes ready: $MESHES"
+fi

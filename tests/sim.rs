@@ -33,16 +33,21 @@ fn same_seed_gives_byte_identical_files_and_the_loader_reads_them_back() {
     simulate_set(&b);
     let fa = files(&a);
     assert_eq!(fa, files(&b));
-    // 13 test samples x (events.npz, model_normalized.npz, scan.mcap) + the split file.
-    assert_eq!(fa.len(), 13 * 3 + 1, "{fa:?}");
+    // 13 test samples x (events.npz, model_normalized.npz, scan.mcap) + the split file + the
+    // dataset's description (evox_dataset.toml).
+    assert_eq!(fa.len(), 13 * 3 + 2, "{fa:?}");
     for f in &fa {
         assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{} differs", f.display());
     }
 
     let ds = Dataset::open(&a).unwrap();
-    assert_eq!(ds.entries.len(), 130);
-    assert_eq!(ds.split(Split::Train).count(), 104);
-    assert_eq!(ds.split(Split::Val).count(), 13);
+    // Only the rows of the objects written (the test split of 10 per category).
+    assert_eq!(ds.entries.len(), 13);
+    assert_eq!(ds.split(Split::Train).count(), 0);
+    let info: toml::Value = toml::from_str(&std::fs::read_to_string(a.join("evox_dataset.toml")).unwrap()).unwrap();
+    assert_eq!(info["appearance"]["sensors"].to_string(), "[[32, 32, 1.0]]", "--size fixes the sensor");
+    assert_eq!(info["appearance"]["threshold"].to_string(), "[0.15, 0.35]");
+    assert!(info["ground_truth"].as_str().unwrap().contains("binvox"), "{info}");
     let test: Vec<_> = ds.split(Split::Test).cloned().collect();
     assert_eq!(test.len(), 13);
     let cats: std::collections::BTreeSet<_> = test.iter().map(|e| e.category().unwrap()).collect();
@@ -141,4 +146,39 @@ fn real_mesh_files_load_normalise_and_voxelise_like_primitives() {
     std::fs::write(&bad, "OFF\n3 1 0\n0 0 0\n1 0 0\n").unwrap();
     assert!(mesh::load(&bad).unwrap_err().to_string().contains("bad.off"));
     assert!(mesh::load(&dir.path().join("x.fbx")).is_err());
+}
+
+#[test]
+fn real_meshes_scan_into_recordings_that_eval_reads_as_a_folder() {
+    // pymeshlab's airplane and cow (OBJ) and pyvista's airplane (PLY), two-sided, as recordings
+    // with ground truth; then `evox eval` on the folder reports each file.
+    let dir = tmp();
+    let recs = dir.path().join("recs");
+    std::fs::create_dir_all(&recs).unwrap();
+    for (file, up, category) in [("airplane.obj", "y", "airplane"), ("cow.obj", "y", "chair"), ("airplane.ply", "z", "airplane")] {
+        let stem = file.replace('.', "_");
+        let out = recs.join(format!("{stem}.mcap"));
+        let o = evox(&[&"simulate", &"--mesh", &test_mesh(file), &"--up", &up, &"--category", &category, &"--size", &"96", &"--noise", &"clean", &"--out", &out]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let rec = evox::dataset::read_recording(&out).unwrap();
+        let gt = rec.ground_truth.unwrap();
+        let occupied = gt.iter().filter(|&&v| v == 1).count();
+        assert!(occupied > 300, "{file}: {occupied} voxels");
+        assert!(rec.events.len() > 20_000, "{file}: {} events", rec.events.len());
+        // The recorded truth is the loaded mesh's grid (same normalisation, same rule).
+        let mut m = mesh::load(&test_mesh(file)).unwrap();
+        if up == "z" {
+            m = m.rotated(evox::sim::mesh::rotation(0, -std::f64::consts::FRAC_PI_2));
+            m.normalise();
+        }
+        assert_eq!(m.voxelize(32), gt, "{file}");
+    }
+    let report = dir.path().join("r.json");
+    let o = evox(&[&"eval", &"--data", &recs, &"--report", &report]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["samples"], 3);
+    assert_eq!(r["threshold_source"], "model", "no val split: the model's stored p*");
+    let per: Vec<&String> = r["per_category"].as_object().unwrap().keys().collect();
+    assert_eq!(per, ["airplane_obj", "airplane_ply", "cow_obj"]);
 }

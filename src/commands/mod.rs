@@ -14,7 +14,7 @@ mod train;
 
 pub use bench::bench;
 pub use convert::convert;
-pub use eval::{eval, threshold_plot};
+pub use eval::eval;
 pub use frames::{contact_sheet, frames};
 pub use info::{McapInfo, info};
 pub use listen::listen;

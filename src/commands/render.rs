@@ -1,4 +1,4 @@
-use super::CommandError;
+use super::{CommandError, progress_bar};
 use crate::cli::RenderArgs;
 use crate::dataset::{Dataset, Split, events_to_packets, read_recording};
 use crate::model::data::{Sample, framing_config, load_split};
@@ -59,7 +59,9 @@ pub fn render(a: RenderArgs) -> Result<(), CommandError> {
         first.append(&mut rest);
         first.truncate(a.count);
         ds_one.entries = first;
-        let (loaded, errors): (Vec<Sample>, _) = load_split(&ds_one, split, &spec, None, 2, &|| {});
+        let pb = progress_bar(Some(ds_one.entries.len() as u64), "loading");
+        let (loaded, errors): (Vec<Sample>, _) = load_split(&ds_one, split, &spec, None, 2, &|| pb.inc(1));
+        pb.finish_and_clear();
         for e in errors {
             tracing::warn!("{e}");
         }
@@ -72,13 +74,16 @@ pub fn render(a: RenderArgs) -> Result<(), CommandError> {
         scans.iter().take(a.count).map(|s| Ok((format!("{stem}_scan{}", s.seq), scan_input(s, &spec)?, truth.clone()))).collect::<Result<_, crate::model::ModelError>>().map_err(anyhow::Error::from)?
     };
     let p = model.manifest.threshold.miou;
+    let pb = progress_bar(Some(samples.len() as u64), "rendering");
     for (name, input, truth) in &samples {
+        pb.inc(1);
         let prob = model.probabilities(input);
         let pred: Vec<u8> = prob.iter().map(|&v| u8::from(v >= p)).collect();
         let path = a.out.join(format!("{name}.png"));
         comparison(&pred, truth).save(&path).with_context(|| format!("writing {}", path.display()))?;
         let c = Confusion::of(&prob, truth, p);
-        eprintln!("{}: IoU {:.3}, F-Score {:.3} at p*={p:.2}", path.display(), c.iou(), c.fscore());
+        pb.println(format!("{}: IoU {:.3}, F-Score {:.3} at p*={p:.2}", path.display(), c.iou(), c.fscore()));
     }
+    pb.finish_and_clear();
     Ok(())
 }

@@ -1,5 +1,5 @@
 use super::{CommandError, contact_sheet, progress_bar};
-use crate::cli::{DataFormat, Noise, Preset, SimulateArgs};
+use crate::cli::{DataFormat, Noise, Preset, SimulateArgs, UpAxis};
 use crate::codec::Event;
 use crate::config::Config;
 use crate::dataset::{self, Entry, GRID, Split};
@@ -22,19 +22,33 @@ struct Job {
     model_id: String,
     split: Split,
     seed: u64,
+    /// A user's mesh instead of the category's procedural object.
+    mesh: Option<Mesh>,
 }
 
 impl Job {
     fn new(category: Category, index: usize, per_category: usize, seed: u64) -> Self {
         let k = (Category::ALL.iter().position(|&c| c == category).expect("listed") * 1_000_000 + index) as u64;
-        Self { category, model_id: format!("evox{seed}_{index:04}"), split: Split::of_index(index, per_category), seed: Rng::derive(seed, k).next_u64() }
+        Self { category, model_id: format!("evox{seed}_{index:04}"), split: Split::of_index(index, per_category), seed: Rng::derive(seed, k).next_u64(), mesh: None }
     }
+}
+
+/// A mesh file turned so that `up` becomes +y, normalised again.
+fn user_mesh(path: &Path, up: UpAxis) -> Result<Mesh, CommandError> {
+    let mut m = crate::sim::mesh::load(path).map_err(|e| CommandError::Usage(e.to_string()))?;
+    m = match up {
+        UpAxis::Y => m,
+        UpAxis::Z => m.rotated(crate::sim::mesh::rotation(0, -std::f64::consts::FRAC_PI_2)),
+        UpAxis::X => m.rotated(crate::sim::mesh::rotation(2, std::f64::consts::FRAC_PI_2)),
+    };
+    m.normalise();
+    Ok(m)
 }
 
 fn sim_config(a: &SimulateArgs) -> SimConfig {
     SimConfig {
-        width: a.size,
-        height: a.size,
+        width: a.size.unwrap_or(512),
+        height: a.size.unwrap_or(512),
         revolutions: a.revolutions,
         events: match a.noise {
             Noise::Clean => EventConfig::CLEAN,
@@ -72,7 +86,7 @@ struct Simulated {
 /// are drawn from their own sub-stream of the job's seed.
 fn prepare(job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> (Mesh, SimConfig, Rng) {
     let mut rng = Rng::new(job.seed);
-    let mut mesh = job.category.generate(&mut rng);
+    let mut mesh = job.mesh.clone().unwrap_or_else(|| job.category.generate(&mut rng));
     let cfg = match appearance {
         Some(a) => a.draw(base, &mut mesh, &mut Rng::derive(job.seed, 0xA99E)),
         None => base.clone(),
@@ -138,6 +152,7 @@ fn write_mcap(path: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appe
         ("textured_background", cfg.shading.textured_background.to_string()),
         ("albedo", mesh.parts.iter().map(|p| format!("{:.3}", p.albedo)).collect::<Vec<_>>().join(",")),
         ("ground_truth_rule", "surface + filled interior (binvox-like)".to_string()),
+        ("mesh", if job.mesh.is_some() { job.model_id.clone() } else { "procedural".to_string() }),
     ] {
         meta.insert(k.to_string(), v);
     }
@@ -155,11 +170,19 @@ fn write_synthevox(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&
 }
 
 pub fn simulate(a: SimulateArgs) -> Result<(), CommandError> {
-    if a.size == 0 || a.size > 2048 || a.revolutions == 0 {
+    if a.size.is_some_and(|s| s == 0 || s > 2048) || a.revolutions == 0 {
         return Err(CommandError::Usage("--size must be in 1..=2048 and --revolutions > 0".into()));
     }
-    let cfg = sim_config(&a);
-    let appearance = appearance(&a)?;
+    if a.mesh.is_some() && (a.preset.is_some() || a.per_category.is_some()) {
+        return Err(CommandError::Usage("--mesh makes one recording: leave out --preset and --per-category".into()));
+    }
+    let mut cfg = sim_config(&a);
+    // Users' meshes often have inconsistent winding.
+    cfg.shading.two_sided = a.mesh.is_some();
+    let mut appearance = appearance(&a)?;
+    if let (Some(app), Some(size)) = (&mut appearance, a.size) {
+        app.sensors = vec![(size, size, 1.0)];
+    }
     match a.preset {
         None if a.per_category.is_none() => single(&a, &cfg, appearance.as_ref()),
         _ => generate(&a, &cfg, appearance.as_ref(), a.preset.unwrap_or(Preset::Tiny)),
@@ -167,7 +190,12 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CommandError> {
 }
 
 fn single(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>) -> Result<(), CommandError> {
-    let job = Job { category: a.category, model_id: format!("evox{}_0000", a.seed), split: Split::Test, seed: a.seed };
+    let mesh = a.mesh.as_deref().map(|p| user_mesh(p, a.up)).transpose()?;
+    let model_id = match &a.mesh {
+        Some(p) => p.file_stem().map_or_else(|| "mesh".into(), |s| s.to_string_lossy().into_owned()),
+        None => format!("evox{}_0000", a.seed),
+    };
+    let job = Job { category: a.category, model_id, split: Split::Test, seed: a.seed, mesh };
     let pb = progress_bar(None, "simulating");
     let (occupancy, n) = write_mcap(&a.out, &job, cfg, appearance).with_context(|| format!("writing {}", a.out.display()))?;
     pb.finish_and_clear();

@@ -163,17 +163,48 @@ pub fn read_voxels(path: &Path) -> Result<Vec<u8>> {
     Ok(grid)
 }
 
-/// A dataset in the SynthEVox3D layout.
+/// How a dataset's samples are laid out on disk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// `<root>/<synset>/<model_id>/...` with split files (module doc).
+    SynthEvox3d,
+    /// A folder of `.mcap` recordings with ground truth (e.g. from `evox simulate --mesh`): every
+    /// file is a test sample named by its file stem.
+    Recordings,
+}
+
+/// A dataset in the SynthEVox3D layout, or a folder of recordings.
 #[derive(Debug, Clone)]
 pub struct Dataset {
     pub root: PathBuf,
     pub entries: Vec<Entry>,
+    pub layout: Layout,
 }
 
 impl Dataset {
-    /// Reads every `data_split/*_data_split.csv` under `root` (header optional).
+    /// Reads every `data_split/*_data_split.csv` under `root` (header optional); a folder without
+    /// `data_split/` that holds `.mcap` files opens as [`Layout::Recordings`].
     pub fn open(root: &Path) -> Result<Self> {
         let dir = root.join("data_split");
+        if !dir.exists() && root.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(root)
+                .map_err(io(root))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+                .collect();
+            files.sort();
+            if !files.is_empty() {
+                let entries = files
+                    .iter()
+                    .map(|f| Entry {
+                        synset: f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+                        model_id: f.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+                        split: Split::Test,
+                    })
+                    .collect();
+                return Ok(Self { root: root.into(), entries, layout: Layout::Recordings });
+            }
+        }
         let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
             .map_err(io(&dir))?
             .filter_map(|e| e.ok().map(|e| e.path()))
@@ -195,24 +226,51 @@ impl Dataset {
                     return Err(format(&f, format!("line {}: expected synset,model_id,split", n + 1)));
                 };
                 let split = Split::parse(split).ok_or_else(|| format(&f, format!("line {}: unknown split {split:?}", n + 1)))?;
+                for id in [synset, model_id] {
+                    let mut parts = Path::new(id).components();
+                    if !matches!((parts.next(), parts.next()), (Some(std::path::Component::Normal(_)), None)) {
+                        return Err(format(&f, format!("line {}: {id:?} is not a name inside the dataset root", n + 1)));
+                    }
+                }
                 entries.push(Entry { synset: synset.into(), model_id: model_id.into(), split });
             }
         }
-        Ok(Self { root: root.into(), entries })
+        Ok(Self { root: root.into(), entries, layout: Layout::SynthEvox3d })
     }
 
     pub fn split(&self, split: Split) -> impl Iterator<Item = &Entry> {
         self.entries.iter().filter(move |e| e.split == split)
     }
 
+    /// A sample's folder (its recording file in [`Layout::Recordings`]). Ids are names inside the
+    /// root, never paths out of it.
     pub fn sample_dir(&self, e: &Entry) -> PathBuf {
-        self.root.join(&e.synset).join(&e.model_id)
+        match self.layout {
+            Layout::SynthEvox3d => self.root.join(&e.synset).join(&e.model_id),
+            Layout::Recordings => self.root.join(&e.model_id),
+        }
+    }
+
+    /// The files a sample is read from (those that exist).
+    pub fn sample_files(&self, e: &Entry) -> Vec<PathBuf> {
+        let dir = self.sample_dir(e);
+        match self.layout {
+            Layout::Recordings => vec![dir],
+            Layout::SynthEvox3d => ["events.npz", "model_normalized.npz", "scan.mcap"].iter().map(|f| dir.join(f)).filter(|p| p.exists()).collect(),
+        }
     }
 
     /// A sample's events, sensor size (from the MCAP, else SynthEVox3D's 512x512) and ground
     /// truth, read once: `events.npz` + `model_normalized.npz` where present, else `scan.mcap`.
     pub fn recording(&self, e: &Entry) -> Result<Recording> {
         let dir = self.sample_dir(e);
+        if self.layout == Layout::Recordings {
+            let rec = read_recording(&dir)?;
+            if rec.ground_truth.is_none() {
+                return Err(format(&dir, "no /evox/ground_truth message"));
+            }
+            return Ok(rec);
+        }
         let npz = dir.join("events.npz");
         if npz.exists() {
             let ground_truth = Some(read_voxels(&dir.join("model_normalized.npz"))?);

@@ -97,10 +97,9 @@ pub fn cache_path(ds: &Dataset, split: Split, spec: &InputSpec, limit: Option<us
     for e in ds.split(split).take(limit.unwrap_or(usize::MAX)) {
         h.write(e.synset.as_bytes());
         h.write(e.model_id.as_bytes());
-        let dir = ds.sample_dir(e);
-        for f in ["scan.mcap", "events.npz", "model_normalized.npz"] {
-            if let Ok(m) = std::fs::metadata(dir.join(f)) {
-                h.write(f.as_bytes());
+        for f in ds.sample_files(e) {
+            if let Ok(m) = std::fs::metadata(&f) {
+                h.write(f.to_string_lossy().as_bytes());
                 h.write(&m.len().to_le_bytes());
                 let t = m.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos());
                 h.write(&t.to_le_bytes());

@@ -171,7 +171,11 @@ impl Mesh {
 
     /// The mesh turned by `quarter_turns` x 90 degrees about +y (right-handed: +z towards +x).
     pub fn turned_about_y(&self, quarter_turns: i32) -> Self {
-        let r = rotation(1, f64::from(quarter_turns) * std::f64::consts::FRAC_PI_2);
+        self.rotated(rotation(1, f64::from(quarter_turns) * std::f64::consts::FRAC_PI_2))
+    }
+
+    /// The mesh rotated by `r` about the origin.
+    pub fn rotated(&self, r: Rot) -> Self {
         let mut m = self.clone();
         for v in m.parts.iter_mut().flat_map(|p| p.triangles.iter_mut().flatten()) {
             *v = apply(&r, *v);
