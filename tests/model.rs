@@ -119,3 +119,47 @@ fn bad_model_and_train_config_are_named_errors() {
     assert!(stderr(&o).contains("model.bpk"), "{}", stderr(&o));
 }
 
+
+#[test]
+fn the_input_cache_is_read_back_and_keyed_by_spec_and_data() {
+    use evox::dataset::{Dataset, Split};
+    use evox::model::data::{cache_path, load_split_cached};
+    let dir = tmp();
+    let data = dir.path().join("data");
+    small_dataset(&data);
+    let ds = Dataset::open(&data).unwrap();
+    let spec = evox::model::ModelConfig::cpu().input;
+    let (built, errors) = load_split_cached(&ds, Split::Train, &spec, None, 2, &|| {});
+    assert!(errors.is_empty(), "{errors:?}");
+    assert_eq!(built.len(), 8);
+    let path = cache_path(&ds, Split::Train, &spec, None);
+    assert!(path.exists(), "{}", path.display());
+    // The second load reads the file: a value changed in it comes back.
+    let mut bytes = std::fs::read(&path).unwrap();
+    let first_value = 16 + 8; // magic + count, then the first sample's length
+    bytes[first_value..first_value + 4].copy_from_slice(&1234.5f32.to_le_bytes());
+    std::fs::write(&path, &bytes).unwrap();
+    let (cached, _) = load_split_cached(&ds, Split::Train, &spec, None, 2, &|| {});
+    assert_eq!(cached[0].input[0], 1234.5);
+    assert_eq!(cached[1..].iter().map(|s| &s.input).collect::<Vec<_>>(), built[1..].iter().map(|s| &s.input).collect::<Vec<_>>());
+    assert_eq!(cached.iter().map(|s| &s.target).collect::<Vec<_>>(), built.iter().map(|s| &s.target).collect::<Vec<_>>());
+    // Another spec, or a sample file that changed, has another cache file.
+    let other = evox::model::InputSpec { time_pool: 4, ..spec.clone() };
+    assert_ne!(cache_path(&ds, Split::Train, &other, None), path);
+    let e = ds.split(Split::Train).next().unwrap();
+    let file = ds.sample_files(e)[0].clone();
+    let text = std::fs::read(&file).unwrap();
+    std::fs::write(&file, [text.as_slice(), b"\0"].concat()).unwrap();
+    assert_ne!(cache_path(&ds, Split::Train, &spec, None), path);
+    // A truncated cache is not trusted: it is rebuilt from the samples.
+    std::fs::write(&file, &text).unwrap();
+    let (_, errors) = load_split_cached(&ds, Split::Train, &spec, None, 2, &|| {});
+    assert!(errors.is_empty(), "{errors:?}");
+    let now = cache_path(&ds, Split::Train, &spec, None);
+    let whole = std::fs::read(&now).unwrap();
+    std::fs::write(&now, &whole[..100]).unwrap();
+    let (rebuilt, errors) = load_split_cached(&ds, Split::Train, &spec, None, 2, &|| {});
+    assert_eq!(std::fs::read(&now).unwrap(), whole, "rewritten whole");
+    assert!(errors.is_empty(), "{errors:?}");
+    assert_eq!(rebuilt.iter().map(|s| &s.input).collect::<Vec<_>>(), built.iter().map(|s| &s.input).collect::<Vec<_>>());
+}

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Generalisation of a model (default models/evox-tiny) beyond its training set, as issue 10 asks:
+#   1. a fresh seed (objects never seen), training appearance ranges, every sensor size;
+#   2. the same objects at 256x256, 512x512 and 1280x720;
+#   3. the same objects with one appearance setting outside the training ranges at a time
+#      (config/appearance/heldout-*.toml);
+#   4. real meshes (tests/setup.sh fetches them) through `evox simulate --mesh`.
+# p* is the model's stored one (none of these sets has a val split); nothing here is tuned on.
+# Sets go to data/eval/, reports to MODEL/generalisation/, the table to stdout.
+#   bash models/generalisation.sh [MODEL]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+MODEL=${1:-models/evox-tiny}
+EVOX=${EVOX:-target/release/evox}
+SEED=918273
+OUT=$MODEL/generalisation
+mkdir -p "$OUT" data/eval
+set_of() {   # name, extra simulate flags...
+    local name=$1; shift
+    if [ ! -f "data/eval/$name/data_split/tiny_data_split.csv" ]; then
+        "$EVOX" simulate --preset tiny --per-category 30 --split test --seed $SEED --jobs 2 --out "data/eval/$name" "$@"
+    fi
+    "$EVOX" eval --model "$MODEL" --data "data/eval/$name" --report "$OUT/$name.json" > /dev/null
+}
+set_of fresh-seed
+set_of size-256 --size 256
+set_of size-512 --size 512
+set_of size-1280x720 --appearance config/appearance/sensor-1280x720.toml
+for h in config/appearance/heldout-*.toml; do
+    set_of "$(basename "$h" .toml)" --appearance "$h"
+done
+if [ -d target/testdata/meshes ]; then
+    mkdir -p data/eval/meshes
+    for spec in airplane.obj:y:airplane cow.obj:y:chair airplane.ply:z:airplane; do
+        IFS=: read -r file up cat <<<"$spec"
+        out="data/eval/meshes/${file/./_}.mcap"
+        [ -f "$out" ] || "$EVOX" simulate --mesh "target/testdata/meshes/$file" --up "$up" --category "$cat" --size 256 --out "$out"
+    done
+    "$EVOX" eval --model "$MODEL" --data data/eval/meshes --report "$OUT/meshes.json" > /dev/null
+fi
+echo "| set | samples | mIoU | F-Score |"
+echo "|---|---:|---:|---:|"
+for r in "$OUT"/*.json; do
+    python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print(f"| {sys.argv[2]} | {r[\"samples\"]} | {r[\"miou\"]:.4f} | {r[\"fscore\"]:.4f} |")' "$r" "$(basename "$r" .json)"
+done
