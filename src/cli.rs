@@ -73,8 +73,8 @@ pub struct EvalArgs {
     #[arg(long)]
     pub data: PathBuf,
     /// Split reported (p* is chosen on val unless this is val or there is none).
-    #[arg(long, default_value = "test")]
-    pub split: String,
+    #[arg(long, value_enum, default_value = "test")]
+    pub split: crate::dataset::Split,
     /// JSON report; a Markdown table (.md) and a threshold plot (.png) are written beside it.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -97,8 +97,9 @@ pub struct RenderArgs {
     /// A dataset root (renders `--count` samples of `--split`) or an MCAP recording with ground truth.
     #[arg(long, default_value = crate::config::DEFAULT_RECORDING)]
     pub input: PathBuf,
-    #[arg(long, default_value = "test")]
-    pub split: String,
+    /// Split drawn from when --input is a dataset folder.
+    #[arg(long, value_enum, default_value = "test")]
+    pub split: crate::dataset::Split,
     #[arg(long, default_value_t = 13)]
     pub count: usize,
     /// Output directory.

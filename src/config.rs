@@ -255,6 +255,32 @@ impl Config {
     pub fn window_ns(&self) -> u64 {
         self.frame.window_us * 1000
     }
+
+    /// The framing chain's settings.
+    pub fn framing(&self) -> crate::framing::FramingConfig {
+        crate::framing::FramingConfig {
+            window_ns: self.window_ns(),
+            mode: self.frame.mode,
+            representation: self.frame.representation,
+            out_size: self.frame.out_size(),
+            fit: self.frame.fit,
+            scan_frames: self.scan.frames,
+            partial: self.scan.partial,
+        }
+    }
+
+    /// Makes the frame and scan settings those a model reads (`framing`, from
+    /// `InputSpec::framing`), then validates the whole config again. What happens to a partial
+    /// scan at the end of a stream stays the node's setting.
+    pub fn adopt_framing(&mut self, framing: &crate::framing::FramingConfig) -> Result<(), ConfigError> {
+        self.frame.window_us = framing.window_ns / 1000;
+        self.frame.mode = framing.mode;
+        self.frame.representation = framing.representation;
+        self.frame.size = framing.out_size.map_or([0, 0], |(w, h)| [w as u32, h as u32]);
+        self.frame.fit = framing.fit;
+        self.scan.frames = framing.scan_frames;
+        self.validate()
+    }
 }
 
 #[cfg(test)]

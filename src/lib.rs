@@ -20,6 +20,7 @@ pub mod codec;
 pub mod config;
 pub mod dataset;
 pub mod frame;
+pub mod framing;
 pub mod model;
 pub mod msgs;
 pub mod pipeline;

@@ -10,10 +10,11 @@
 //! request) closes the channels one after the other; every stage flushes and the report is returned.
 
 use crate::config::{Config, OverloadPolicy};
-use crate::frame::{FrameRenderer, Framer, FramerReport};
+use crate::frame::FramerReport;
+use crate::framing::Framing;
 use crate::model::reconstruct::{NodeOutput, ReconstructReport, Reconstructor};
 use crate::publish::Sink;
-use crate::scan::{Leftover, ScanAssembler, ScanOutput, ScanStage};
+use crate::scan::Leftover;
 use crate::source::{EventSource, SourceReport};
 use crate::stage::Stage;
 use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
@@ -170,32 +171,6 @@ impl fmt::Display for RunReport {
     }
 }
 
-/// The node's framing stages (framer -> renderer -> scans) in the calling thread, over `packets`:
-/// the same code the threaded pipeline runs, for datasets and training.
-pub fn scans_offline(cfg: &Config, packets: impl IntoIterator<Item = crate::source::SourcePacket>) -> (Vec<crate::scan::Scan>, FramerReport) {
-    let mut framer = Framer::new(cfg.window_ns(), cfg.scan.frames as u64);
-    let mut renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size()).with_fit(cfg.frame.fit);
-    let mut scans = ScanStage::new(ScanAssembler::new(cfg.scan.frames, cfg.window_ns(), cfg.scan.partial), false);
-    let (mut windows, mut frames, mut outputs) = (Vec::new(), Vec::new(), Vec::new());
-    let mut drain = |windows: &mut Vec<_>, outputs: &mut Vec<ScanOutput>, scans: &mut ScanStage| {
-        for w in windows.drain(..) {
-            renderer.process(w, &mut frames);
-            for f in frames.drain(..) {
-                scans.process(f, outputs);
-            }
-        }
-    };
-    for p in packets {
-        framer.process(p, &mut windows);
-        drain(&mut windows, &mut outputs, &mut scans);
-    }
-    framer.finish(&mut windows);
-    drain(&mut windows, &mut outputs, &mut scans);
-    scans.finish(&mut outputs);
-    let out = outputs.into_iter().filter_map(|o| if let ScanOutput::Scan(s) = o { Some(s) } else { None }).collect();
-    (out, framer.report())
-}
-
 /// Called once per packet the source delivers (progress display).
 pub type Progress<'a> = &'a (dyn Fn() + Sync);
 
@@ -208,9 +183,7 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
     let (f_tx, f_rx, f_drop) = edge(cap, policy);
     let (o_tx, o_rx, o_drop) = edge(cap, OverloadPolicy::Block);
     let (v_tx, v_rx, _) = edge::<NodeOutput>(cap, OverloadPolicy::Block);
-    let framer = Framer::new(cfg.window_ns(), cfg.scan.frames as u64);
-    let renderer = FrameRenderer::new(cfg.frame.mode, cfg.frame.representation, cfg.frame.out_size()).with_fit(cfg.frame.fit);
-    let scans = ScanStage::new(ScanAssembler::new(cfg.scan.frames, cfg.window_ns(), cfg.scan.partial), sink.wants_frames());
+    let Framing { framer, renderer, scans } = Framing::new(&cfg.framing(), sink.wants_frames());
     let started = Instant::now();
     let mut report = std::thread::scope(|s| {
         let src = s.spawn(move || {

@@ -66,6 +66,16 @@ fn train_resume_eval_serve_and_render() {
     let first_best = sweep.iter().find(|p| p["miou"].as_f64().unwrap() == top).unwrap();
     assert_eq!(first_best["threshold"], r["threshold"], "p* is the first argmax of the val sweep");
     assert!(report.with_extension("md").exists() && report.with_extension("png").exists());
+    // A val sample listed but missing: p* falls back to the model's stored one, with a message.
+    let csv = data.join("data_split/tiny_data_split.csv");
+    let listed = std::fs::read_to_string(&csv).unwrap();
+    std::fs::write(&csv, format!("{listed}02691156,not_there,val\n")).unwrap();
+    let o = evox(&[&"eval", &"--model", &model, &"--data", &data, &"--report", &report]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not_there") && stderr(&o).contains("stored"), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["threshold_source"], "model");
+    std::fs::write(&csv, listed).unwrap();
 
     // Serving: voxels of a recording with ground truth, read back by the independent Python reader.
     let sample = std::fs::read_dir(data.join("02691156")).unwrap().next().unwrap().unwrap().path().join("scan.mcap");

@@ -69,7 +69,7 @@ fn same_seed_gives_byte_identical_files_and_the_loader_reads_them_back() {
         y.sort();
         assert_eq!(x, y, "{}", e.model_id);
         // Through the node's own framing code: one 0.5 s scan.
-        let (scans, report) = evox::pipeline::scans_offline(&cfg, events_to_packets(&rec.events, 32, 32));
+        let (scans, report) = evox::framing::scans_offline(&cfg.framing(), events_to_packets(&rec.events, 32, 32));
         assert_eq!(scans.len(), 1, "{}", e.model_id);
         assert_eq!(report.decode.events, rec.events.len() as u64);
     }
@@ -181,4 +181,15 @@ fn real_meshes_scan_into_recordings_that_eval_reads_as_a_folder() {
     assert_eq!(r["threshold_source"], "model", "no val split: the model's stored p*");
     let per: Vec<&String> = r["per_category"].as_object().unwrap().keys().collect();
     assert_eq!(per, ["airplane_obj", "airplane_ply", "cow_obj"]);
+}
+
+#[test]
+fn a_dataset_request_with_no_objects_is_refused() {
+    // 3 per category split 80/10/10 has no test object: exit 2 and nothing written.
+    let dir = tmp();
+    let out = dir.path().join("none");
+    let o = evox(&[&"simulate", &"--preset", &"tiny", &"--per-category", &"3", &"--split", &"test", &"--out", &out]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no test objects"), "{}", stderr(&o));
+    assert!(!out.exists());
 }

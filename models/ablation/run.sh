@@ -3,7 +3,8 @@
 # (config/train/ablation-*.toml), p* chosen on val, reported on test. Resumable: a row whose
 # model.bpk exists is not retrained; an interrupted row continues from its checkpoint.
 #   bash models/ablation/run.sh [DATA]            (DATA defaults to data/tiny)
-# Two rows run at a time, one thread each (faster on 2 cores than one row on two threads).
+# Two rows run at a time, one thread each (faster on 2 cores than one row on two threads: burn-flex
+# keeps about 1.4 of 2 cores busy with one training run).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 DATA=${1:-data/tiny}
@@ -18,9 +19,10 @@ row() {
         RAYON_NUM_THREADS=1 "$EVOX" eval --model "$dir" --data "$DATA" --workers 1 --report "$dir/eval.json" > /dev/null
     fi
 }
-( row ef-pos-e2v; row ef-pos-eca; row sobel-any-eca ) > models/ablation/stream-a.log 2>&1 &
+# The method's row and the baseline's first: they make the headline comparison.
+( row sobel-pos-eca; row sobel-pos-e2v; row sobel-any-eca ) > models/ablation/stream-a.log 2>&1 &
 a=$!
-( row sobel-pos-e2v; row sobel-pos-eca ) > models/ablation/stream-b.log 2>&1 &
+( row ef-pos-e2v; row ef-pos-eca ) > models/ablation/stream-b.log 2>&1 &
 b=$!
 wait $a $b
 for r in ef-pos-e2v ef-pos-eca sobel-pos-e2v sobel-pos-eca sobel-any-eca; do

@@ -5,7 +5,6 @@ use super::CommandError;
 use crate::cli::{BenchArgs, LiveTransport};
 use crate::config::Config;
 use crate::dataset::{events_to_packets, read_recording};
-use crate::model::data::framing_config;
 use crate::model::reconstruct::{Reconstruction, Reconstructor};
 use crate::model::{Model, scan_input};
 use crate::publish::listen::monotonic_ns;
@@ -167,7 +166,7 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     let load = load_started.elapsed();
     let spec = model.manifest.model.input.clone();
     let rec = read_recording(&a.input).map_err(anyhow::Error::from)?;
-    let (scans, _) = crate::pipeline::scans_offline(&framing_config(&spec), events_to_packets(&rec.events, rec.sensor.0, rec.sensor.1));
+    let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, rec.sensor.0, rec.sensor.1));
     if scans.is_empty() {
         return Err(CommandError::Usage(format!("{}: no complete scan", a.input.display())));
     }
@@ -188,8 +187,7 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     let runs = a.scans.div_ceil(scans.len()).max(1);
     let mut cfg = Config::default();
     cfg.source.inputs = vec![a.input.clone()];
-    cfg.frame = framing_config(&spec).frame;
-    cfg.scan.frames = spec.frames;
+    cfg.adopt_framing(&spec.framing()).map_err(|e| CommandError::Usage(e.to_string()))?;
     let mut wall = Duration::ZERO;
     for _ in 0..runs {
         let m = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;

@@ -1,13 +1,13 @@
 use super::{CommandError, progress_bar};
 use crate::cli::EvalArgs;
-use crate::dataset::{Dataset, Split};
+use crate::dataset::Dataset;
 use crate::model::eval::{EvalReport, EvalRequest, evaluate};
 use crate::model::{Manifest, Model};
 use anyhow::Context;
 use std::path::Path;
 
 pub fn eval(a: EvalArgs) -> Result<(), CommandError> {
-    let split = Split::parse(&a.split).ok_or_else(|| CommandError::Usage(format!("--split {}: expected train, val or test", a.split)))?;
+    let split = a.split;
     let model = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;
     let data = Dataset::open(&a.data).map_err(anyhow::Error::from)?;
     let pb = progress_bar(None, "samples");

@@ -1,7 +1,7 @@
 use super::{CommandError, progress_bar};
 use crate::cli::RenderArgs;
-use crate::dataset::{Dataset, Split, events_to_packets, read_recording};
-use crate::model::data::{Sample, framing_config, load_split};
+use crate::dataset::{Dataset, events_to_packets, read_recording};
+use crate::model::data::{Sample, load_split};
 use crate::model::metrics::Confusion;
 use crate::model::{GRID, Model, scan_input};
 use anyhow::Context;
@@ -50,7 +50,7 @@ pub fn render(a: RenderArgs) -> Result<(), CommandError> {
     let spec = model.manifest.model.input.clone();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let samples: Vec<(String, Vec<f32>, Vec<u8>)> = if a.input.is_dir() {
-        let split = Split::parse(&a.split).ok_or_else(|| CommandError::Usage(format!("--split {}: expected train, val or test", a.split)))?;
+        let split = a.split;
         let ds = Dataset::open(&a.input).map_err(anyhow::Error::from)?;
         // One sample per category first, then more, up to --count.
         let mut ds_one = ds.clone();
@@ -69,7 +69,7 @@ pub fn render(a: RenderArgs) -> Result<(), CommandError> {
     } else {
         let rec = read_recording(&a.input).map_err(anyhow::Error::from)?;
         let truth = rec.ground_truth.clone().ok_or_else(|| CommandError::Usage(format!("{}: no ground truth to compare with", a.input.display())))?;
-        let (scans, _) = crate::pipeline::scans_offline(&framing_config(&spec), events_to_packets(&rec.events, rec.sensor.0, rec.sensor.1));
+        let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, rec.sensor.0, rec.sensor.1));
         let stem = a.input.file_stem().map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned());
         scans.iter().take(a.count).map(|s| Ok((format!("{stem}_scan{}", s.seq), scan_input(s, &spec)?, truth.clone()))).collect::<Result<_, crate::model::ModelError>>().map_err(anyhow::Error::from)?
     };

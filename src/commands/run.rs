@@ -65,11 +65,7 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
     }
     let model = Model::load(&cfg.model.path, cfg.model.backend).map_err(|e| CommandError::Usage(format!("{e} (model.path; --no-model runs without reconstruction)")))?;
     let spec = &model.manifest.model.input;
-    cfg.frame.mode = spec.mode;
-    cfg.frame.representation = spec.representation;
-    cfg.frame.size = [spec.size as u32; 2];
-    cfg.frame.fit = crate::frame::Fit::Crop;
-    cfg.scan.frames = spec.frames;
+    cfg.adopt_framing(&spec.framing()).map_err(|e| CommandError::Usage(format!("{}: {e}", cfg.model.path.display())))?;
     tracing::info!(
         "model {} (p* = {:.2}): frames {:?} {:?} {}x{}, scans of {} frames",
         model.label(),

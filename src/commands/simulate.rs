@@ -336,7 +336,7 @@ fn preview(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearan
     gray.save(&p).with_context(|| format!("writing {}", p.display()))?;
     let mut node = Config::default();
     node.frame.size = [0, 0];
-    let (scans, _) = crate::pipeline::scans_offline(&node, dataset::events_to_packets(&events, cfg.width, cfg.height));
+    let (scans, _) = crate::framing::scans_offline(&node.framing(), dataset::events_to_packets(&events, cfg.width, cfg.height));
     if let Some(scan) = scans.first() {
         contact_sheet(scan, &dir.join(format!("{stem}_sobel_pos.png")))?;
     }

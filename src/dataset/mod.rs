@@ -1,6 +1,6 @@
 //! Datasets: the SynthEVox3D layout (written by `evox simulate`, or the real SynthEVox3D-Tiny) and
 //! MCAP recordings with ground truth. Samples become scans through the node's own framing code
-//! ([`crate::pipeline::scans_offline`]), so training and serving share one implementation of
+//! ([`crate::framing`]), so training and serving share one implementation of
 //! windows, modes and Sobel.
 //!
 //! Layout:

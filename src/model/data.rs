@@ -1,12 +1,10 @@
-//! Training and evaluation data: dataset samples through the node's own framing code (framer ->
-//! renderer -> scan, `pipeline::scans_offline`) into network inputs, on worker threads; a cache of
+//! Training and evaluation data: dataset samples through the node's own framing chain
+//! ([`crate::framing`], from [`InputSpec::framing`]) into network inputs, on worker threads; a cache of
 //! those inputs per dataset and input spec, so an epoch costs only the network; and the exact
 //! quarter-turn augmentation.
 
 use super::{InputSpec, ModelError, scan_input};
-use crate::config::Config;
 use crate::dataset::{Dataset, Entry, Split, events_to_packets};
-use crate::scan::PartialScan;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -29,24 +27,11 @@ impl Sample {
     }
 }
 
-/// The node config that frames events the way `spec` wants them.
-pub fn framing_config(spec: &InputSpec) -> Config {
-    let mut cfg = Config::default();
-    cfg.frame.mode = spec.mode;
-    cfg.frame.representation = spec.representation;
-    cfg.frame.size = [spec.size as u32, spec.size as u32];
-    cfg.frame.fit = crate::frame::Fit::Crop;
-    cfg.scan.frames = spec.frames;
-    cfg.scan.partial = PartialScan::Drop;
-    cfg
-}
-
 /// Reads one sample: its first scan as network input, and its ground truth.
 pub fn load_sample(ds: &Dataset, e: &Entry, spec: &InputSpec) -> anyhow::Result<Sample> {
     let rec = ds.recording(e)?;
-    let cfg = framing_config(spec);
     let (w, h) = rec.sensor;
-    let (scans, _) = crate::pipeline::scans_offline(&cfg, events_to_packets(&rec.events, w, h));
+    let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, w, h));
     let scan = scans.first().ok_or_else(|| anyhow::anyhow!("{}: no complete {}-frame scan", ds.sample_dir(e).display(), spec.frames))?;
     let input = scan_input(scan, spec).map_err(|e: ModelError| anyhow::anyhow!(e))?;
     Ok(Sample { entry: e.clone(), input, target: rec.ground_truth.expect("recording() checks it") })

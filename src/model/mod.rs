@@ -15,8 +15,9 @@ pub mod reconstruct;
 pub mod resnet;
 pub mod train;
 
-use crate::frame::{FrameMode, Representation};
-use crate::scan::Scan;
+use crate::frame::{Fit, FrameMode, Representation};
+use crate::framing::FramingConfig;
+use crate::scan::{PartialScan, Scan};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 pub use decoder::RowMap;
@@ -41,9 +42,30 @@ pub struct InputSpec {
     pub frames: usize,
     /// Consecutive frames averaged into one network frame (1 = none).
     pub time_pool: usize,
+    /// Window length, microseconds (the paper: 5 ms; absent in older model.toml).
+    #[serde(default = "paper_window_us")]
+    pub window_us: u64,
+}
+
+fn paper_window_us() -> u64 {
+    5_000
 }
 
 impl InputSpec {
+    /// How the node must frame events for this input: the one place the spec becomes framing
+    /// settings (a sensor of another aspect ratio is centre-cropped, as in training).
+    pub fn framing(&self) -> FramingConfig {
+        FramingConfig {
+            window_ns: self.window_us * 1000,
+            mode: self.mode,
+            representation: self.representation,
+            out_size: Some((self.size, self.size)),
+            fit: Fit::Crop,
+            scan_frames: self.frames,
+            partial: PartialScan::Drop,
+        }
+    }
+
     pub fn channels(&self) -> usize {
         self.mode.channels()
     }
@@ -104,7 +126,7 @@ impl ModelConfig {
     pub fn paper() -> Self {
         Self {
             name: "paper".into(),
-            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 256, frames: 100, time_pool: 1 },
+            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 256, frames: 100, time_pool: 1, window_us: 5_000 },
             depth: 152,
             stem_width: 64,
             stem_kernel: [7, 7, 7],
@@ -122,7 +144,7 @@ impl ModelConfig {
     pub fn cpu() -> Self {
         Self {
             name: "cpu".into(),
-            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 64, frames: 100, time_pool: 5 },
+            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 64, frames: 100, time_pool: 5, window_us: 5_000 },
             depth: 10,
             stem_width: 12,
             stem_kernel: [3, 5, 5],
@@ -169,6 +191,7 @@ impl ModelConfig {
 
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |m: String| Err(ModelError::Config(m));
+        self.input.framing().validate().map_err(|e| ModelError::Config(format!("input: {e}")))?;
         if resnet::stage_blocks(self.depth).is_none() {
             return bad(format!("depth = {}: expected 10, 18, 34, 50, 101 or 152", self.depth));
         }

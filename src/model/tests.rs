@@ -110,7 +110,7 @@ fn sweep_covers_the_paper_range_and_picks_the_argmax() {
 
 #[test]
 fn scan_input_averages_consecutive_frames() {
-    let spec = InputSpec { mode: crate::frame::FrameMode::Pos, representation: crate::frame::Representation::Sobel, size: 2, frames: 4, time_pool: 2 };
+    let spec = InputSpec { mode: crate::frame::FrameMode::Pos, representation: crate::frame::Representation::Sobel, size: 2, frames: 4, time_pool: 2, window_us: 5_000 };
     let data: Vec<f32> = (0..16).map(|v| v as f32).collect(); // frame t holds 4t..4t+3
     let scan = Scan { seq: 0, start_ns: 0, end_ns: 1, frames: 4, channels: 1, height: 2, width: 2, events: 0, padded: 0, data };
     assert_eq!(scan_input(&scan, &spec).unwrap(), vec![2.0, 3.0, 4.0, 5.0, 10.0, 11.0, 12.0, 13.0]);
@@ -168,7 +168,7 @@ fn saved_and_loaded_weights_give_identical_logits() {
 
 #[test]
 fn a_quarter_turn_shifts_the_frames_and_turns_the_label() {
-    let spec = InputSpec { mode: crate::frame::FrameMode::Sep, representation: crate::frame::Representation::Sobel, size: 2, frames: 8, time_pool: 1 };
+    let spec = InputSpec { mode: crate::frame::FrameMode::Sep, representation: crate::frame::Representation::Sobel, size: 2, frames: 8, time_pool: 1, window_us: 5_000 };
     assert!(data::quarter_turns_divide(&spec));
     let input: Vec<f32> = (0..spec.len()).map(|v| v as f32).collect();
     let target: Vec<u8> = (0..VOXELS).map(|i| u8::from(i % 7 == 0 || i / 1024 < 3)).collect();

@@ -1,0 +1,123 @@
+//! The framing chain, framer (decode + windows) -> renderer (mode, Sobel, resize) -> scan
+//! assembly, built from one validated [`FramingConfig`]. The node's threads, datasets, training,
+//! evaluation and the benchmarks all build it here, so every path frames events the same way.
+
+use crate::frame::{Fit, FrameMode, FrameRenderer, Framer, FramerReport, Representation};
+use crate::scan::{PartialScan, Scan, ScanAssembler, ScanOutput, ScanStage};
+use crate::source::SourcePacket;
+use crate::stage::Stage;
+
+/// Everything the three framing stages are built from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FramingConfig {
+    /// Window length (the paper: 5 ms).
+    pub window_ns: u64,
+    pub mode: FrameMode,
+    pub representation: Representation,
+    /// Output (width, height); None keeps the sensor size.
+    pub out_size: Option<(usize, usize)>,
+    pub fit: Fit,
+    /// Frames per scan (the paper: 100).
+    pub scan_frames: usize,
+    pub partial: PartialScan,
+}
+
+/// A framing setting out of range; each names the value and its bounds.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum FramingError {
+    #[error("window of {0} ns: must be 1 µs ..= 10 s")]
+    Window(u64),
+    #[error("output size {0}x{1}: both must be in 1..=8192")]
+    Size(usize, usize),
+    #[error("{0} frames per scan: must be in 1..=10000")]
+    ScanFrames(usize),
+}
+
+impl FramingConfig {
+    pub fn validate(&self) -> Result<(), FramingError> {
+        if !(1_000..=10_000_000_000).contains(&self.window_ns) {
+            return Err(FramingError::Window(self.window_ns));
+        }
+        if let Some((w, h)) = self.out_size
+            && (!(1..=8192).contains(&w) || !(1..=8192).contains(&h))
+        {
+            return Err(FramingError::Size(w, h));
+        }
+        if !(1..=10_000).contains(&self.scan_frames) {
+            return Err(FramingError::ScanFrames(self.scan_frames));
+        }
+        Ok(())
+    }
+}
+
+/// The three framing stages of one event stream.
+pub struct Framing {
+    pub framer: Framer,
+    pub renderer: FrameRenderer,
+    pub scans: ScanStage,
+}
+
+impl Framing {
+    /// From a config that passed [`FramingConfig::validate`] (`Config::validate` and
+    /// `ModelConfig::validate` both check it). `forward_frames`: also pass every frame downstream
+    /// (for sinks that record frames).
+    pub fn new(cfg: &FramingConfig, forward_frames: bool) -> Self {
+        Self {
+            framer: Framer::new(cfg.window_ns, cfg.scan_frames as u64),
+            renderer: FrameRenderer::new(cfg.mode, cfg.representation, cfg.out_size).with_fit(cfg.fit),
+            scans: ScanStage::new(ScanAssembler::new(cfg.scan_frames, cfg.window_ns, cfg.partial), forward_frames),
+        }
+    }
+
+    /// Runs the chain in the calling thread over `packets`: the same stages the threaded pipeline
+    /// runs, for datasets, training and benchmarks. Returns the complete scans.
+    pub fn offline(mut self, packets: impl IntoIterator<Item = SourcePacket>) -> (Vec<Scan>, FramerReport) {
+        let (mut windows, mut frames, mut outputs) = (Vec::new(), Vec::new(), Vec::new());
+        let Self { framer, renderer, scans } = &mut self;
+        let mut drain = |windows: &mut Vec<_>, outputs: &mut Vec<ScanOutput>| {
+            for w in windows.drain(..) {
+                renderer.process(w, &mut frames);
+                for f in frames.drain(..) {
+                    scans.process(f, outputs);
+                }
+            }
+        };
+        for p in packets {
+            framer.process(p, &mut windows);
+            drain(&mut windows, &mut outputs);
+        }
+        framer.finish(&mut windows);
+        drain(&mut windows, &mut outputs);
+        scans.finish(&mut outputs);
+        let out = outputs.into_iter().filter_map(|o| if let ScanOutput::Scan(s) = o { Some(s) } else { None }).collect();
+        (out, self.framer.report())
+    }
+}
+
+/// [`Framing::offline`] for a config.
+pub fn scans_offline(cfg: &FramingConfig, packets: impl IntoIterator<Item = SourcePacket>) -> (Vec<Scan>, FramerReport) {
+    Framing::new(cfg, false).offline(packets)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn out_of_range_settings_are_refused_by_name() {
+        let ok = FramingConfig {
+            window_ns: 5_000_000,
+            mode: FrameMode::Pos,
+            representation: Representation::Sobel,
+            out_size: Some((64, 64)),
+            fit: Fit::Crop,
+            scan_frames: 100,
+            partial: PartialScan::Drop,
+        };
+        assert_eq!(ok.validate(), Ok(()));
+        assert_eq!(FramingConfig { scan_frames: 0, ..ok.clone() }.validate(), Err(FramingError::ScanFrames(0)));
+        assert_eq!(FramingConfig { out_size: Some((0, 64)), ..ok.clone() }.validate(), Err(FramingError::Size(0, 64)));
+        assert_eq!(FramingConfig { window_ns: 10, ..ok }.validate(), Err(FramingError::Window(10)));
+    }
+}
