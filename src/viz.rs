@@ -1,7 +1,10 @@
-//! Pictures people would rather look at than numbers: the threshold sweep as a plot (plotters,
-//! DejaVu Sans embedded so it draws the same text on every machine).
+//! Pictures people would rather look at than numbers: contact sheets of a scan's frames, voxel
+//! grids (prediction against ground truth), and the threshold sweep as a plot (plotters, DejaVu
+//! Sans embedded so it draws the same text on every machine).
 
+use crate::model::GRID;
 use crate::model::metrics::SweepPoint;
+use crate::scan::Scan;
 use plotters::prelude::*;
 use std::sync::Once;
 
@@ -70,6 +73,88 @@ fn draw(root: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>, points: &
     }
     chart.configure_series_labels().position(SeriesLabelPosition::LowerRight).label_font(("sans-serif", 15)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
     Ok(())
+}
+
+/// An oblique view of a voxel grid: each voxel `colour` gives a small square, nearer ones brighter.
+pub fn voxel_image(n: usize, colour: impl Fn(usize) -> Option<[u8; 3]>) -> image::RgbImage {
+    let s = 8usize;
+    let size = (n * s + n * s / 2 + 8) as u32;
+    let mut img = image::RgbImage::from_pixel(size, size, image::Rgb([30, 30, 30]));
+    // Painter's order: far (large z) first; x right, y up, z towards the viewer and down-left.
+    for z in (0..n).rev() {
+        for y in 0..n {
+            for x in 0..n {
+                let Some(c) = colour((x * n + y) * n + z) else { continue };
+                let shade = 0.45 + 0.55 * (1.0 - z as f64 / n as f64);
+                let c = c.map(|v| (f64::from(v) * shade) as u8);
+                let (px, py) = (4 + x * s + (n - 1 - z) * s / 2, 4 + (n - 1 - y) * s + z * s / 2);
+                for dy in 0..s {
+                    for dx in 0..s {
+                        let v = if dx == 0 || dy == 0 { c.map(|v| v / 2) } else { c };
+                        img.put_pixel((px + dx) as u32, (py + dy) as u32, image::Rgb(v));
+                    }
+                }
+            }
+        }
+    }
+    img
+}
+
+/// Prediction (true positives green, false positives red) beside the ground truth (grey).
+pub fn comparison(pred: &[u8], truth: &[u8]) -> image::RgbImage {
+    let left = voxel_image(GRID, |i| match (pred[i] != 0, truth[i] != 0) {
+        (true, true) => Some([60, 200, 60]),
+        (true, false) => Some([220, 50, 50]),
+        _ => None,
+    });
+    let right = voxel_image(GRID, |i| (truth[i] != 0).then_some([200, 200, 200]));
+    let mut img = image::RgbImage::new(left.width() * 2, left.height());
+    image::imageops::replace(&mut img, &left, 0, 0);
+    image::imageops::replace(&mut img, &right, i64::from(left.width()), 0);
+    img
+}
+
+/// A grid of a scan's frames (10 per row): grey for one channel (-1..1 mapped to 0..1 for
+/// `last`), red = ON / blue = OFF for two.
+pub fn contact_sheet(scan: &Scan) -> image::RgbImage {
+    let (w, h) = (scan.width, scan.height);
+    let step = w.div_ceil(160).max(1);
+    let (tw, th) = (w.div_ceil(step), h.div_ceil(step));
+    let cols = 10.min(scan.frames);
+    let rows = scan.frames.div_ceil(cols);
+    let pad = 2;
+    let mut img = image::RgbImage::from_pixel(((tw + pad) * cols) as u32, ((th + pad) * rows) as u32, image::Rgb([40, 40, 40]));
+    let signed = scan.data.iter().any(|&v| v < 0.0);
+    for t in 0..scan.frames {
+        let f = scan.frame(t);
+        let (ox, oy) = ((t % cols) * (tw + pad), (t / cols) * (th + pad));
+        for ty in 0..th {
+            for tx in 0..tw {
+                // Max over the tile's block, so thin edges survive the downscale.
+                let val = |c: usize| {
+                    let mut m = 0.0f32;
+                    for y in ty * step..((ty + 1) * step).min(h) {
+                        for x in tx * step..((tx + 1) * step).min(w) {
+                            let v = f[c * w * h + y * w + x];
+                            if v.abs() > m.abs() || (!signed && v > m) {
+                                m = v;
+                            }
+                        }
+                    }
+                    if signed { (m + 1.0) / 2.0 } else { m }
+                };
+                let px = if scan.channels == 2 {
+                    let (on, off) = (val(0), val(1));
+                    image::Rgb([(on * 255.0) as u8, 0, (off * 255.0) as u8])
+                } else {
+                    let g = (val(0).clamp(0.0, 1.0) * 255.0) as u8;
+                    image::Rgb([g, g, g])
+                };
+                img.put_pixel((ox + tx) as u32, (oy + ty) as u32, px);
+            }
+        }
+    }
+    img
 }
 
 #[cfg(test)]

@@ -6,7 +6,6 @@ use crate::publish::{Sink, SinkError};
 use crate::scan::{PartialScan, Scan};
 use crate::source::McapSource;
 use anyhow::Context;
-use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::sync::atomic::AtomicBool;
 
@@ -71,52 +70,8 @@ pub fn frames(a: FramesArgs) -> Result<(), CommandError> {
     if let Some(dir) = &a.png {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let path = dir.join(format!("scan{:04}_{:?}{}.png", a.scan, a.mode, if a.plain { "_plain" } else { "_sobel" }).to_lowercase());
-        contact_sheet(&scan, &path)?;
+        crate::viz::contact_sheet(&scan).save(&path).with_context(|| format!("writing {}", path.display()))?;
         eprintln!("contact sheet -> {}", path.display());
     }
-    Ok(())
-}
-
-/// A grid of a scan's frames (10 per row) as PNG: grey for one channel (-1..1 mapped to 0..1 for
-/// `last`), red = ON / blue = OFF for two.
-pub fn contact_sheet(scan: &Scan, path: &Path) -> Result<(), CommandError> {
-    let (w, h) = (scan.width, scan.height);
-    let step = w.div_ceil(160).max(1);
-    let (tw, th) = (w.div_ceil(step), h.div_ceil(step));
-    let cols = 10.min(scan.frames);
-    let rows = scan.frames.div_ceil(cols);
-    let pad = 2;
-    let mut img = image::RgbImage::from_pixel(((tw + pad) * cols) as u32, ((th + pad) * rows) as u32, image::Rgb([40, 40, 40]));
-    let signed = scan.data.iter().any(|&v| v < 0.0);
-    for t in 0..scan.frames {
-        let f = scan.frame(t);
-        let (ox, oy) = ((t % cols) * (tw + pad), (t / cols) * (th + pad));
-        for ty in 0..th {
-            for tx in 0..tw {
-                // Max over the tile's block, so thin edges survive the downscale.
-                let val = |c: usize| {
-                    let mut m = 0.0f32;
-                    for y in ty * step..((ty + 1) * step).min(h) {
-                        for x in tx * step..((tx + 1) * step).min(w) {
-                            let v = f[c * w * h + y * w + x];
-                            if v.abs() > m.abs() || (!signed && v > m) {
-                                m = v;
-                            }
-                        }
-                    }
-                    if signed { (m + 1.0) / 2.0 } else { m }
-                };
-                let px = if scan.channels == 2 {
-                    let (on, off) = (val(0), val(1));
-                    image::Rgb([(on * 255.0) as u8, 0, (off * 255.0) as u8])
-                } else {
-                    let g = (val(0).clamp(0.0, 1.0) * 255.0) as u8;
-                    image::Rgb([g, g, g])
-                };
-                img.put_pixel((ox + tx) as u32, (oy + ty) as u32, px);
-            }
-        }
-    }
-    img.save(path).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }

@@ -3,47 +3,9 @@ use crate::cli::RenderArgs;
 use crate::dataset::{Dataset, events_to_packets, read_recording};
 use crate::model::data::{Sample, load_split};
 use crate::model::metrics::Confusion;
-use crate::model::{GRID, Model, scan_input};
+use crate::model::{Model, scan_input};
+use crate::viz::comparison;
 use anyhow::Context;
-
-/// An oblique view of a voxel grid: each voxel `colour` gives a small square, nearer ones brighter.
-pub fn voxel_image(n: usize, colour: impl Fn(usize) -> Option<[u8; 3]>) -> image::RgbImage {
-    let s = 8usize;
-    let size = (n * s + n * s / 2 + 8) as u32;
-    let mut img = image::RgbImage::from_pixel(size, size, image::Rgb([30, 30, 30]));
-    // Painter's order: far (large z) first; x right, y up, z towards the viewer and down-left.
-    for z in (0..n).rev() {
-        for y in 0..n {
-            for x in 0..n {
-                let Some(c) = colour((x * n + y) * n + z) else { continue };
-                let shade = 0.45 + 0.55 * (1.0 - z as f64 / n as f64);
-                let c = c.map(|v| (f64::from(v) * shade) as u8);
-                let (px, py) = (4 + x * s + (n - 1 - z) * s / 2, 4 + (n - 1 - y) * s + z * s / 2);
-                for dy in 0..s {
-                    for dx in 0..s {
-                        let v = if dx == 0 || dy == 0 { c.map(|v| v / 2) } else { c };
-                        img.put_pixel((px + dx) as u32, (py + dy) as u32, image::Rgb(v));
-                    }
-                }
-            }
-        }
-    }
-    img
-}
-
-/// Prediction (true positives green, false positives red) beside the ground truth (grey).
-pub fn comparison(pred: &[u8], truth: &[u8]) -> image::RgbImage {
-    let left = voxel_image(GRID, |i| match (pred[i] != 0, truth[i] != 0) {
-        (true, true) => Some([60, 200, 60]),
-        (true, false) => Some([220, 50, 50]),
-        _ => None,
-    });
-    let right = voxel_image(GRID, |i| (truth[i] != 0).then_some([200, 200, 200]));
-    let mut img = image::RgbImage::new(left.width() * 2, left.height());
-    image::imageops::replace(&mut img, &left, 0, 0);
-    image::imageops::replace(&mut img, &right, i64::from(left.width()), 0);
-    img
-}
 
 pub fn render(a: RenderArgs) -> Result<(), CommandError> {
     let model = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;

@@ -1,4 +1,4 @@
-use super::{CommandError, contact_sheet, progress_bar};
+use super::{CommandError, progress_bar};
 use crate::cli::{DataFormat, Noise, Preset, SimulateArgs, UpAxis};
 use crate::codec::Event;
 use crate::config::Config;
@@ -338,10 +338,11 @@ fn preview(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearan
     node.frame.size = [0, 0];
     let (scans, _) = crate::framing::scans_offline(&node.framing(), dataset::events_to_packets(&events, cfg.width, cfg.height));
     if let Some(scan) = scans.first() {
-        contact_sheet(scan, &dir.join(format!("{stem}_sobel_pos.png")))?;
+        let p = dir.join(format!("{stem}_sobel_pos.png"));
+        crate::viz::contact_sheet(scan).save(&p).with_context(|| format!("writing {}", p.display()))?;
     }
     let p = dir.join(format!("{stem}_voxels.png"));
-    super::render::voxel_image(GRID, |i| (occupancy[i] != 0).then_some([200, 200, 200])).save(&p).with_context(|| format!("writing {}", p.display()))?;
+    crate::viz::voxel_image(GRID, |i| (occupancy[i] != 0).then_some([200, 200, 200])).save(&p).with_context(|| format!("writing {}", p.display()))?;
     eprintln!("preview: {}/{stem}_{{view,sobel_pos,voxels}}.png", dir.display());
     Ok(())
 }
