@@ -34,6 +34,8 @@ pub enum CommandError {
     Usage(String),
     #[error(transparent)]
     Config(#[from] crate::config::ConfigError),
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
     #[error("{0:#}")]
     Runtime(#[from] anyhow::Error),
 }
@@ -94,7 +96,7 @@ pub fn dispatch(cmd: Command) -> ExitCode {
             eprintln!("evox: {e}");
             match e {
                 CommandError::Usage(_) | CommandError::Config(_) => ExitCode::from(2),
-                CommandError::Runtime(_) => ExitCode::from(1),
+                CommandError::Runtime(_) | CommandError::Model(_) => ExitCode::from(1),
             }
         }
     }

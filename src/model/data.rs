@@ -28,12 +28,12 @@ impl Sample {
 }
 
 /// Reads one sample: its first scan as network input, and its ground truth.
-pub fn load_sample(ds: &Dataset, e: &Entry, spec: &InputSpec) -> anyhow::Result<Sample> {
+pub fn load_sample(ds: &Dataset, e: &Entry, spec: &InputSpec) -> Result<Sample, ModelError> {
     let rec = ds.recording(e)?;
     let (w, h) = rec.sensor;
     let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, w, h));
-    let scan = scans.first().ok_or_else(|| anyhow::anyhow!("{}: no complete {}-frame scan", ds.sample_dir(e).display(), spec.frames))?;
-    let input = scan_input(scan, spec).map_err(|e: ModelError| anyhow::anyhow!(e))?;
+    let scan = scans.first().ok_or_else(|| ModelError::NoScan { path: ds.sample_dir(e), frames: spec.frames })?;
+    let input = scan_input(scan, spec)?;
     Ok(Sample { entry: e.clone(), input, target: rec.ground_truth.expect("recording() checks it") })
 }
 
@@ -49,7 +49,7 @@ pub fn load_split(
 ) -> (Vec<Sample>, Vec<String>) {
     let entries: Vec<&Entry> = ds.split(split).take(limit.unwrap_or(usize::MAX)).collect();
     let next = AtomicUsize::new(0);
-    let slots: Vec<Mutex<Option<anyhow::Result<Sample>>>> = entries.iter().map(|_| Mutex::new(None)).collect();
+    let slots: Vec<Mutex<Option<Result<Sample, ModelError>>>> = entries.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|s| {
         for _ in 0..workers.max(1) {
             s.spawn(|| {
@@ -66,7 +66,7 @@ pub fn load_split(
     for slot in slots {
         match slot.into_inner().expect("slot").expect("every slot filled") {
             Ok(s) => samples.push(s),
-            Err(e) => errors.push(format!("{e:#}")),
+            Err(e) => errors.push(e.to_string()),
         }
     }
     (samples, errors)
@@ -216,4 +216,17 @@ pub fn turn_sample(input: &[f32], target: &[u8], spec: &InputSpec, k: usize) -> 
 /// Whether a quarter turn is a whole number of network frames.
 pub fn quarter_turns_divide(spec: &InputSpec) -> bool {
     spec.depth().is_multiple_of(4) && spec.frames.is_multiple_of(4)
+}
+
+/// [`load_split_cached`] as one result: every sample, or an error naming each that failed; an
+/// empty split is an error too.
+pub fn load_split_all(ds: &Dataset, split: Split, spec: &InputSpec, limit: Option<usize>, workers: usize, tick: &(dyn Fn() + Sync)) -> Result<Vec<Sample>, ModelError> {
+    let (samples, errors) = load_split_cached(ds, split, spec, limit, workers, tick);
+    if !errors.is_empty() {
+        return Err(ModelError::Samples { split: split.as_str(), errors });
+    }
+    if samples.is_empty() {
+        return Err(ModelError::NoSamples { data: ds.root.clone(), split: split.as_str() });
+    }
+    Ok(samples)
 }

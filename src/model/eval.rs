@@ -2,7 +2,7 @@
 //! by F-Score (or the model's stored p* when the data has no validation split), then mIoU and voxel
 //! F-Score on the test split, overall and per category.
 
-use super::data::{Sample, load_split_cached};
+use super::data::{Sample, load_split_all};
 use super::metrics::{Confusion, SweepPoint, best};
 use super::train::{predict, sweep_samples};
 use super::Model;
@@ -51,20 +51,16 @@ pub struct EvalRequest<'a> {
     pub tick: &'a (dyn Fn() + Sync),
 }
 
-fn load(model: &Model, req: &EvalRequest, split: Split) -> anyhow::Result<Vec<Sample>> {
-    let (samples, errors) = load_split_cached(req.data, split, &model.manifest.model.input, req.limit, req.workers, req.tick);
-    if !errors.is_empty() {
-        anyhow::bail!("{} {} samples could not be read:\n  {}", errors.len(), split.as_str(), errors.join("\n  "));
-    }
-    Ok(samples)
+fn load(model: &Model, req: &EvalRequest, split: Split) -> super::Result<Vec<Sample>> {
+    load_split_all(req.data, split, &model.manifest.model.input, req.limit, req.workers, req.tick)
 }
 
-pub fn evaluate(model: &Model, req: &EvalRequest) -> anyhow::Result<EvalReport> {
+pub fn evaluate(model: &Model, req: &EvalRequest) -> super::Result<EvalReport> {
     let cfg = &model.manifest.model;
     let has_val = req.split != Split::Val && req.data.split(Split::Val).next().is_some();
     let val = if has_val {
         load(model, req, Split::Val)
-            .inspect_err(|e| tracing::warn!("{}: the val split cannot be read, so p* is the model's stored one: {e:#}", req.data.root.display()))
+            .inspect_err(|e| tracing::warn!("{}: the val split cannot be read, so p* is the model's stored one: {e}", req.data.root.display()))
             .ok()
     } else {
         None
@@ -78,9 +74,6 @@ pub fn evaluate(model: &Model, req: &EvalRequest) -> anyhow::Result<EvalReport> 
         _ => (Vec::new(), (model.manifest.threshold.miou, model.manifest.threshold.fscore), "model"),
     };
     let samples = load(model, req, req.split)?;
-    if samples.is_empty() {
-        anyhow::bail!("{}: no {} samples", req.data.root.display(), req.split.as_str());
-    }
     let probs = predict(&model.net, cfg, &samples, req.batch, &model.device);
     let mut per: BTreeMap<String, (f64, f64, usize)> = BTreeMap::new();
     let (mut iou, mut f) = (0.0, 0.0);

@@ -119,7 +119,20 @@ pub enum ModelError {
     File { path: PathBuf, reason: String },
     #[error("scan {seq}: {reason}")]
     Input { seq: u64, reason: String },
+    #[error(transparent)]
+    Dataset(#[from] crate::dataset::DatasetError),
+    /// A sample whose recording has no complete scan.
+    #[error("{path}: no complete {frames}-frame scan")]
+    NoScan { path: PathBuf, frames: usize },
+    /// Samples of a split that could not be read, each named with its reason.
+    #[error("{} {split} samples could not be read:\n  {}", .errors.len(), .errors.join("\n  "))]
+    Samples { split: &'static str, errors: Vec<String> },
+    #[error("{data}: no {split} samples")]
+    NoSamples { data: PathBuf, split: &'static str },
 }
+
+/// What model operations return.
+pub type Result<T, E = ModelError> = std::result::Result<T, E>;
 
 impl ModelConfig {
     /// As published: ECA ResNet-152 on 100 frames of 256x256.

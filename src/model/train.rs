@@ -6,7 +6,7 @@
 //! ([`super::data::turn_sample`]). Nothing else is label-consistent without camera geometry (a
 //! horizontal flip plus time reversal mirrors the object but swaps event polarity).
 
-use super::data::{Sample, load_split_cached, quarter_turns_divide, turn_sample};
+use super::data::{Sample, load_split_all, quarter_turns_divide, turn_sample};
 use super::loss::FocalLoss;
 use super::metrics::{best, sweep, sweep_thresholds};
 use super::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, load_weights, probabilities, save_weights};
@@ -238,20 +238,13 @@ pub fn sweep_samples(samples: &[Sample], probs: &[Vec<f32>]) -> Vec<super::metri
 }
 
 /// Trains (or, with `resume`, continues) the model of `cfg` into `cfg.out`.
-pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Sync)) -> anyhow::Result<TrainSummary> {
+pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Sync)) -> super::Result<TrainSummary> {
     cfg.validate()?;
     let model_cfg = cfg.model_config()?;
     let ds = Dataset::open(&cfg.data)?;
-    let load = |split| -> anyhow::Result<Vec<Sample>> {
+    let load = |split| {
         report(TrainEvent::Loading { split, total: ds.split(split).take(cfg.limit().unwrap_or(usize::MAX)).count() });
-        let (samples, errors) = load_split_cached(&ds, split, &model_cfg.input, cfg.limit(), cfg.workers, &|| report(TrainEvent::Loaded));
-        if !errors.is_empty() {
-            anyhow::bail!("{} {} samples could not be read:\n  {}", errors.len(), split.as_str(), errors.join("\n  "));
-        }
-        if samples.is_empty() {
-            anyhow::bail!("{}: no {} samples", cfg.data.display(), split.as_str());
-        }
-        Ok(samples)
+        load_split_all(&ds, split, &model_cfg.input, cfg.limit(), cfg.workers, &|| report(TrainEvent::Loaded))
     };
     let train_set = load(Split::Train)?;
     let val_set = load(Split::Val)?;
@@ -337,7 +330,7 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
         }
         optim.save(ckpt.join("optim.bpk")).map_err(|e| super::file_err(&ckpt.join("optim.bpk"), e))?;
         write_metrics(&metrics_path, &metrics)?;
-        std::fs::write(&state_path, toml::to_string(&state)?).map_err(io_err(&state_path))?;
+        std::fs::write(&state_path, toml::to_string(&state).map_err(|e| super::file_err(&state_path, e))?).map_err(io_err(&state_path))?;
         report(TrainEvent::EpochDone(m));
     }
 
