@@ -134,16 +134,6 @@ pub enum Preset {
     Tiny,
 }
 
-/// What `evox simulate --preset` writes per sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum DataFormat {
-    /// events.npz + model_normalized.npz (the SynthEVox3D layout).
-    Synthevox,
-    /// scan.mcap: EVT3 EventPackets + ground truth + metadata.
-    Mcap,
-    Both,
-}
-
 /// Sensor noise presets (v2e's).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Noise {
@@ -176,7 +166,7 @@ pub struct SimulateArgs {
     /// Per-sample files of a dataset. `mcap` (EVT3, ~3 bytes an event) is the default because a
     /// 512x512 scan has millions of events: as SynthEVox3D's float64 events.npz that is ~30 bytes each.
     #[arg(long, value_enum, default_value = "mcap")]
-    pub format: DataFormat,
+    pub format: crate::sim::generate::DataFormat,
     /// Category of a single recording (with --mesh: the category it is filed under).
     #[arg(long, value_enum, default_value = "chair")]
     pub category: crate::sim::Category,

@@ -4,7 +4,8 @@
 //! - [`shapes`]: procedural objects of the 13 SynthEVox3D categories;
 //! - [`mesh`]: primitives, normalisation, voxelisation (the ground truth), real mesh files;
 //! - [`render`]: rasteriser and camera;
-//! - [`events`]: the per-pixel event model with noise.
+//! - [`events`]: the per-pixel event model with noise;
+//! - [`generate`]: recordings and whole datasets written from jobs, on a pool of threads.
 //!
 //! A scan: the camera orbits the object once in `revolution_s` (0.5 s) from a fixed start azimuth
 //! and elevation, each jittered per sample by up to `jitter_deg`, so time in the scan stays tied to
@@ -16,6 +17,7 @@
 //! one renderer's look.
 
 pub mod events;
+pub mod generate;
 pub mod mesh;
 pub mod render;
 pub mod shapes;

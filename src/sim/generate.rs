@@ -1,0 +1,269 @@
+//! Recordings and datasets from the simulator: one object per [`Job`], written as an MCAP
+//! recording (EVT3 packets, ground truth, everything drawn as metadata) or in the SynthEVox3D
+//! layout, a whole dataset on a pool of threads.
+
+use super::mesh::Mesh;
+use super::{Appearance, Category, Orbit, Rng, SimConfig, simulate as run_sim};
+use crate::codec::Event;
+use crate::dataset::{self, DatasetError, Entry, GRID, Split};
+use crate::msgs::VoxelGrid;
+use crate::publish::mcap::EventPacketRecorder;
+use crate::publish::{McapWriter, SinkError};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Why a recording or a dataset could not be written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum GenerateError {
+    #[error("{path}: {source}")]
+    Write { path: PathBuf, source: SinkError },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    /// The request selects no object at all.
+    #[error("{per_category} per category has no {split} objects (the split is 80/10/10 per category; ask for at least 10 per category)")]
+    NoObjects { per_category: usize, split: &'static str },
+    #[error("{} of {total} objects failed:\n  {}", .failures.len(), .failures.join("\n  "))]
+    Failed { total: usize, failures: Vec<String> },
+}
+
+pub type Result<T, E = GenerateError> = std::result::Result<T, E>;
+
+/// What a dataset sample is written as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DataFormat {
+    /// events.npz + model_normalized.npz (the SynthEVox3D layout).
+    Synthevox,
+    /// scan.mcap: EVT3 EventPackets + ground truth + metadata.
+    Mcap,
+    Both,
+}
+
+/// One object to simulate.
+#[derive(Debug, Clone)]
+pub struct Job {
+    pub category: Category,
+    pub model_id: String,
+    pub split: Split,
+    pub seed: u64,
+    /// A user's mesh instead of the category's procedural object.
+    pub mesh: Option<Mesh>,
+}
+
+impl Job {
+    /// Object `index` of `per_category` procedural ones of `category` in the dataset of `seed`.
+    pub fn procedural(category: Category, index: usize, per_category: usize, seed: u64) -> Self {
+        let k = (Category::ALL.iter().position(|&c| c == category).expect("listed") * 1_000_000 + index) as u64;
+        Self { category, model_id: format!("evox{seed}_{index:04}"), split: Split::of_index(index, per_category), seed: Rng::derive(seed, k).next_u64(), mesh: None }
+    }
+}
+
+fn ground_truth(occupancy: &[u8], seq: u64, start_ns: u64, end_ns: u64) -> VoxelGrid {
+    VoxelGrid::cube("object", seq, (start_ns, end_ns), GRID, 0.5, occupancy.to_vec(), Vec::new(), "ground-truth")
+}
+
+/// One simulated object: its mesh, ground truth, the settings drawn for it and the pose used.
+pub struct Simulated {
+    pub mesh: Mesh,
+    pub occupancy: Vec<u8>,
+    pub cfg: SimConfig,
+    pub orbit: Orbit,
+}
+
+/// A job's object and settings before its scan. With `appearance`, the sample's look and sensor
+/// are drawn from their own sub-stream of the job's seed.
+pub fn prepare(job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> (Mesh, SimConfig, Rng) {
+    let mut rng = Rng::new(job.seed);
+    let mut mesh = job.mesh.clone().unwrap_or_else(|| job.category.generate(&mut rng));
+    let cfg = match appearance {
+        Some(a) => a.draw(base, &mut mesh, &mut Rng::derive(job.seed, 0xA99E)),
+        None => base.clone(),
+    };
+    (mesh, cfg, rng)
+}
+
+/// Simulates a prepared job; events go to `emit` step by step.
+pub fn run_job((mesh, cfg, mut rng): (Mesh, SimConfig, Rng), emit: impl FnMut(&[Event])) -> Simulated {
+    let occupancy = mesh.voxelize(GRID);
+    let orbit = run_sim(&mesh, &cfg, &mut rng, emit);
+    Simulated { mesh, occupancy, cfg, orbit }
+}
+
+/// Writes one recording: EVT3 EventPackets (1 ms) on /event_camera/events, the ground truth on
+/// /evox/ground_truth at the end of every revolution, object and camera as metadata.
+pub fn write_mcap(path: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<(Vec<u8>, u64)> {
+    let err = |source| GenerateError::Write { path: path.into(), source };
+    let mut w = McapWriter::create(path).map_err(err)?;
+    let prepared = prepare(job, base, appearance);
+    let cfg = &prepared.1.clone();
+    let mut rec = EventPacketRecorder::new(&mut w, "/event_camera/events", cfg.width, cfg.height, 1_000_000, "event_camera").map_err(err)?;
+    let gt = w.channel::<VoxelGrid>("/evox/ground_truth").map_err(err)?;
+    let mut n = 0u64;
+    let mut result = Ok(());
+    let Simulated { occupancy, orbit, mesh, .. } = run_job(prepared, |events| {
+        n += events.len() as u64;
+        if result.is_ok() {
+            result = rec.push(&mut w, events);
+        }
+    });
+    result.map_err(err)?;
+    rec.flush(&mut w).map_err(err)?;
+    let rev_ns = (cfg.revolution_s * 1e9) as u64;
+    for r in 0..u64::from(cfg.revolutions) {
+        w.write(gt, (r + 1) * rev_ns, &ground_truth(&occupancy, r, r * rev_ns, (r + 1) * rev_ns)).map_err(err)?;
+    }
+    let mut meta = BTreeMap::new();
+    for (k, v) in [
+        ("category", job.category.name().to_string()),
+        ("synset", job.category.synset().to_string()),
+        ("model_id", job.model_id.clone()),
+        ("seed", job.seed.to_string()),
+        ("width", cfg.width.to_string()),
+        ("height", cfg.height.to_string()),
+        ("revolution_s", cfg.revolution_s.to_string()),
+        ("azimuth_deg", format!("{:.4}", orbit.azimuth_deg)),
+        ("elevation_deg", format!("{:.4}", orbit.elevation_deg)),
+        ("distance", cfg.distance.to_string()),
+        ("fov_deg", cfg.fov_deg.to_string()),
+        ("render_hz", cfg.render_hz.to_string()),
+        ("threshold", cfg.events.threshold.to_string()),
+        ("threshold_sigma", cfg.events.threshold_sigma.to_string()),
+        ("shot_noise_hz", cfg.events.shot_hz.to_string()),
+        ("leak_hz", cfg.events.leak_hz.to_string()),
+        ("refractory_us", (cfg.events.refractory_ns as f64 / 1e3).to_string()),
+        ("appearance", if appearance.is_some() { "random" } else { "fixed" }.to_string()),
+        ("light_camera_frame", format!("{:.4},{:.4},{:.4}", cfg.shading.light[0], cfg.shading.light[1], cfg.shading.light[2])),
+        ("light_intensity", format!("{:.4}", cfg.shading.intensity)),
+        ("ambient", format!("{:.4}", cfg.shading.ambient)),
+        ("shading", if cfg.shading.smooth { "smooth" } else { "flat" }.to_string()),
+        ("texture", format!("{:.4}", cfg.shading.texture)),
+        ("background", format!("{:.4}", cfg.shading.background)),
+        ("textured_background", cfg.shading.textured_background.to_string()),
+        ("albedo", mesh.parts.iter().map(|p| format!("{:.3}", p.albedo)).collect::<Vec<_>>().join(",")),
+        ("ground_truth_rule", "surface + filled interior (binvox-like)".to_string()),
+        ("mesh", if job.mesh.is_some() { job.model_id.clone() } else { "procedural".to_string() }),
+    ] {
+        meta.insert(k.to_string(), v);
+    }
+    w.metadata("evox.simulation", meta).map_err(err)?;
+    w.finish().map_err(err)?;
+    Ok((occupancy, n))
+}
+
+pub fn write_synthevox(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<u64> {
+    let mut events = Vec::new();
+    let sim = run_job(prepare(job, base, appearance), |e| events.extend_from_slice(e));
+    dataset::write_events(&dir.join("events.npz"), &events)?;
+    dataset::write_voxels(&dir.join("model_normalized.npz"), &sim.occupancy, GRID)?;
+    Ok(events.len() as u64)
+}
+
+/// `evox_dataset.toml` beside the split file: how the set was made, ranges included.
+#[derive(serde::Serialize)]
+struct DatasetInfo<'a> {
+    generator: String,
+    seed: u64,
+    per_category: usize,
+    ground_truth: &'static str,
+    revolution_s: f64,
+    start_azimuth_deg: f64,
+    jitter_deg: f64,
+    fov_deg: f64,
+    appearance: Option<&'a Appearance>,
+}
+
+/// A dataset to write: `per_category` procedural objects of every category (only `split`'s when
+/// given), into `out` in the SynthEVox3D layout.
+pub struct DatasetRequest<'a> {
+    pub out: &'a Path,
+    pub seed: u64,
+    pub per_category: usize,
+    pub split: Option<Split>,
+    pub format: DataFormat,
+    pub base: &'a SimConfig,
+    pub appearance: Option<&'a Appearance>,
+    pub threads: usize,
+}
+
+/// What [`generate_dataset`] wrote.
+#[derive(Debug, Clone)]
+pub struct DatasetSummary {
+    pub objects: usize,
+    pub events: u64,
+    pub seconds: f64,
+    /// The first object written (for previews).
+    pub first: Job,
+}
+
+/// Writes the dataset of `req`; `tick` is called once per object. The split file gets the rows
+/// of the objects written now, beside rows of other objects already there (a test split made
+/// after the train split adds to the file); `evox_dataset.toml` records how the set was made.
+pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Result<DatasetSummary> {
+    let all: Vec<Job> = Category::ALL.iter().flat_map(|&c| (0..req.per_category).map(move |i| Job::procedural(c, i, req.per_category, req.seed))).collect();
+    let jobs: Vec<&Job> = all.iter().filter(|j| req.split.is_none_or(|s| s == j.split)).collect();
+    let Some(first) = jobs.first() else {
+        return Err(GenerateError::NoObjects { per_category: req.per_category, split: req.split.map_or("", Split::as_str) });
+    };
+    std::fs::create_dir_all(req.out).map_err(|source| GenerateError::Io { path: req.out.into(), source })?;
+    let mut entries: Vec<Entry> = dataset::Dataset::open(req.out).map(|d| d.entries).unwrap_or_default();
+    entries.retain(|e| !jobs.iter().any(|j| j.model_id == e.model_id && j.category.synset() == e.synset));
+    entries.extend(jobs.iter().map(|j| Entry { synset: j.category.synset().into(), model_id: j.model_id.clone(), split: j.split }));
+    dataset::write_split(req.out, "tiny", &entries)?;
+    let info = DatasetInfo {
+        generator: format!("evox {} simulate", env!("CARGO_PKG_VERSION")),
+        seed: req.seed,
+        per_category: req.per_category,
+        ground_truth: "32^3, surface voxels + filled interior (binvox-like)",
+        revolution_s: req.base.revolution_s,
+        start_azimuth_deg: req.base.azimuth_deg,
+        jitter_deg: req.base.jitter_deg,
+        fov_deg: req.base.fov_deg,
+        appearance: req.appearance,
+    };
+    let info_path = req.out.join("evox_dataset.toml");
+    let text = toml::to_string_pretty(&info).expect("dataset info serialises");
+    std::fs::write(&info_path, text).map_err(|source| GenerateError::Io { path: info_path.clone(), source })?;
+    let next = AtomicUsize::new(0);
+    let events = AtomicUsize::new(0);
+    let started = std::time::Instant::now();
+    let failures: Vec<String> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..req.threads.max(1))
+            .map(|_| {
+                s.spawn(|| {
+                    let mut failed = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(job) = jobs.get(k) else { break };
+                        let dir = req.out.join(job.category.synset()).join(&job.model_id);
+                        let r = std::fs::create_dir_all(&dir).map_err(|source| GenerateError::Io { path: dir.clone(), source }).and_then(|()| {
+                            let mut n = 0;
+                            if matches!(req.format, DataFormat::Synthevox | DataFormat::Both) {
+                                n = write_synthevox(&dir, job, req.base, req.appearance)?;
+                            }
+                            if matches!(req.format, DataFormat::Mcap | DataFormat::Both) {
+                                n = write_mcap(&dir.join("scan.mcap"), job, req.base, req.appearance)?.1;
+                            }
+                            Ok(n)
+                        });
+                        match r {
+                            Ok(n) => {
+                                events.fetch_add(n as usize, Ordering::Relaxed);
+                            }
+                            Err(e) => failed.push(e.to_string()),
+                        }
+                        tick();
+                    }
+                    failed
+                })
+            })
+            .collect();
+        workers.into_iter().flat_map(|w| w.join().expect("worker panicked")).collect()
+    });
+    if !failures.is_empty() {
+        return Err(GenerateError::Failed { total: jobs.len(), failures });
+    }
+    Ok(DatasetSummary { objects: jobs.len(), events: events.load(Ordering::Relaxed) as u64, seconds: started.elapsed().as_secs_f64(), first: (*first).clone() })
+}
