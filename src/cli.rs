@@ -60,6 +60,7 @@ pub struct TrainArgs {
     /// Continue from the checkpoint in the model directory.
     #[arg(long)]
     pub resume: bool,
+    /// burn backend (default: the config's, flex).
     #[arg(long, value_enum)]
     pub backend: Option<BackendKind>,
 }
@@ -69,7 +70,7 @@ pub struct EvalArgs {
     /// Model directory.
     #[arg(long, default_value = crate::config::DEFAULT_MODEL)]
     pub model: PathBuf,
-    /// Dataset root (SynthEVox3D layout).
+    /// Dataset root (SynthEVox3D layout), or a folder of recordings with ground truth.
     #[arg(long)]
     pub data: PathBuf,
     /// Split reported (p* is chosen on val unless this is val or there is none).
@@ -84,14 +85,17 @@ pub struct EvalArgs {
     /// At most this many samples per split.
     #[arg(long)]
     pub limit: Option<usize>,
+    /// Threads that load and frame samples.
     #[arg(long, default_value_t = 2)]
     pub workers: usize,
+    /// burn backend: flex (fast pure-Rust CPU) or ndarray.
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendKind,
 }
 
 #[derive(Debug, Args)]
 pub struct RenderArgs {
+    /// Trained model directory (model.toml + model.bpk).
     #[arg(long, default_value = crate::config::DEFAULT_MODEL)]
     pub model: PathBuf,
     /// A dataset root (renders `--count` samples of `--split`) or an MCAP recording with ground truth.
@@ -100,17 +104,20 @@ pub struct RenderArgs {
     /// Split drawn from when --input is a dataset folder.
     #[arg(long, value_enum, default_value = "test")]
     pub split: crate::dataset::Split,
+    /// Samples (or scans of a recording) to render.
     #[arg(long, default_value_t = 13)]
     pub count: usize,
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
+    /// burn backend: flex (fast pure-Rust CPU) or ndarray.
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendKind,
 }
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
+    /// Trained model directory (model.toml + model.bpk).
     #[arg(long, default_value = crate::config::DEFAULT_MODEL)]
     pub model: PathBuf,
     /// Recording replayed through the whole node for the end-to-end figures.
@@ -119,6 +126,7 @@ pub struct BenchArgs {
     /// Scans timed through the model alone.
     #[arg(long, default_value_t = 30)]
     pub scans: usize,
+    /// burn backend: flex (fast pure-Rust CPU) or ndarray.
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendKind,
     /// Grids timed per live transport (iceoryx2, ROS 2) into `evox listen` in another process;
@@ -187,6 +195,7 @@ pub struct SimulateArgs {
     /// Full revolutions (0.5 s each) per recording.
     #[arg(long, default_value_t = 1)]
     pub revolutions: u32,
+    /// Sensor noise preset (with fixed appearance): v2e's noisy rates, or none.
     #[arg(long, value_enum, default_value = "noisy")]
     pub noise: Noise,
     /// Surface checker texture contrast (0 = plain surfaces); with `--appearance fixed`.
@@ -272,6 +281,7 @@ pub struct ReplayArgs {
     /// Recording to publish.
     #[arg(default_value = crate::config::DEFAULT_RECORDING)]
     pub input: PathBuf,
+    /// Transport to publish the recording's event packets on.
     #[arg(long, value_enum)]
     pub to: LiveTransport,
     /// Multiple of recorded time (0 = as fast as possible).
@@ -290,6 +300,7 @@ pub struct ReplayArgs {
 
 #[derive(Debug, Args)]
 pub struct ListenArgs {
+    /// Transport to subscribe to.
     #[arg(long, value_enum)]
     pub from: LiveTransport,
     /// Node config for the [ros2] / [shm] settings.
@@ -310,6 +321,7 @@ pub struct ListenArgs {
 pub struct FramesArgs {
     /// Input MCAP recording.
     pub input: PathBuf,
+    /// Event frame mode: pos, neg, last, any or sep.
     #[arg(long, value_enum, default_value = "pos")]
     pub mode: FrameMode,
     /// Plain event frames instead of Sobel Event Frames.
