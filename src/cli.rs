@@ -18,7 +18,8 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Run the node: replay MCAP event recordings through frames and scans.
+    /// Run the node: event packets (an MCAP recording, ROS 2 or shared memory) -> Sobel event
+    /// frames -> 0.5 s scans -> voxel grids from the model, published to the configured sinks.
     Run(RunArgs),
     /// Write one scan's event frames as .npy (and optionally a PNG contact sheet).
     Frames(FramesArgs),

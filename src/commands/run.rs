@@ -107,7 +107,14 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
         Transport::Shm => (Box::new(ShmSource::new(&cfg.shm.events_service, idle)?), None),
     };
     let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
+    let mut outputs: Vec<String> = Vec::new();
     for kind in &cfg.output.sinks {
+        outputs.push(match kind {
+            SinkKind::Mcap if cfg.output.path.as_os_str().is_empty() => continue,
+            SinkKind::Mcap => format!("MCAP {}", cfg.output.path.display()),
+            SinkKind::Ros2 => format!("ROS 2 {} and {} (domain {})", cfg.ros2.voxels_topic, cfg.ros2.points_topic, cfg.ros2.domain().map_or_else(|e| e.to_string(), |d| d.to_string())),
+            SinkKind::Shm => format!("iceoryx2 service {}", cfg.shm.voxels_service),
+        });
         match kind {
             SinkKind::Mcap if cfg.output.path.as_os_str().is_empty() => {}
             SinkKind::Mcap => sinks.push(Box::new(McapSink::create(&cfg.output.path, cfg.output.frames, &cfg.output.frame_id).context("creating output")?)),
@@ -130,6 +137,11 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
     let report = crate::pipeline::run(&cfg, source, reconstructor, sink, &stop, &|| pb.inc(1));
     pb.finish_and_clear();
     eprint!("{report}");
+    if outputs.is_empty() {
+        eprintln!("  output            none: the voxel grids were not kept (--output OUT.mcap writes them, --sink ros2,shm publishes them)");
+    } else {
+        eprintln!("  output            {}", outputs.join("; "));
+    }
     if report.clean() {
         Ok(())
     } else {
