@@ -16,7 +16,7 @@ pub type Svc = ipc_threadsafe::Service;
 
 pub const VOXELS_SERVICE: &str = "evox/voxels";
 pub const EVENTS_SERVICE: &str = "evox/events";
-pub const VOXELS: usize = 32 * 32 * 32;
+pub use crate::msgs::VOXELS;
 
 /// One scan's voxels. Same order as evox_msgs/msg/VoxelGrid: index = (x*32 + y)*32 + z.
 /// 163,880 bytes, alignment 8, no padding.

@@ -18,8 +18,7 @@ use crate::sim::Category;
 use std::io::{Read, Seek, Write};
 use std::path::{Path, PathBuf};
 
-/// Ground-truth grid edge, as SynthEVox3D.
-pub const GRID: usize = 32;
+pub use crate::msgs::GRID;
 
 /// Which part of the data a sample belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, clap::ValueEnum, serde::Serialize, serde::Deserialize)]

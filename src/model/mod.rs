@@ -26,9 +26,7 @@ use resnet::{Encoder, EncoderSpec};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// Edge of the voxel grid the decoder produces.
-pub const GRID: usize = 32;
-pub const VOXELS: usize = GRID * GRID * GRID;
+pub use crate::msgs::{GRID, VOXELS};
 
 /// What the network reads: which frames, at what size, pooled how.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -99,6 +99,12 @@ pub struct Point {
     pub z: f64,
 }
 
+/// Edge of the voxel grid on the data's way: SynthEVox3D's ground truth, the decoder's output,
+/// VoxelGrid and the shared-memory VoxelFrame32 are all 32^3, index (x * 32 + y) * 32 + z.
+pub const GRID: usize = 32;
+/// Voxels in one grid.
+pub const VOXELS: usize = GRID * GRID * GRID;
+
 /// evox_msgs/msg/VoxelGrid
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct VoxelGrid {
