@@ -133,13 +133,14 @@ fn bad_model_and_train_config_are_named_errors() {
 #[test]
 fn the_input_cache_is_read_back_and_keyed_by_spec_and_data() {
     use evox::dataset::{Dataset, Split};
-    use evox::model::data::{cache_path, load_split_cached};
+    use evox::model::data::{SplitLoad, cache_path};
     let dir = tmp();
     let data = dir.path().join("data");
     small_dataset(&data);
     let ds = Dataset::open(&data).unwrap();
     let spec = evox::model::ModelConfig::cpu().input;
-    let (built, errors) = load_split_cached(&ds, Split::Train, &spec, None, 2, &|| {});
+    let load = SplitLoad { ds: &ds, split: Split::Train, spec: &spec, limit: None, workers: 2 };
+    let (built, errors) = load.cached(&|| {});
     assert!(errors.is_empty(), "{errors:?}");
     assert_eq!(built.len(), 8);
     let path = cache_path(&ds, Split::Train, &spec, None);
@@ -149,7 +150,7 @@ fn the_input_cache_is_read_back_and_keyed_by_spec_and_data() {
     let first_value = 16 + 8; // magic + count, then the first sample's length
     bytes[first_value..first_value + 4].copy_from_slice(&1234.5f32.to_le_bytes());
     std::fs::write(&path, &bytes).unwrap();
-    let (cached, _) = load_split_cached(&ds, Split::Train, &spec, None, 2, &|| {});
+    let (cached, _) = load.cached(&|| {});
     assert_eq!(cached[0].input[0], 1234.5);
     assert_eq!(cached[1..].iter().map(|s| &s.input).collect::<Vec<_>>(), built[1..].iter().map(|s| &s.input).collect::<Vec<_>>());
     assert_eq!(cached.iter().map(|s| &s.target).collect::<Vec<_>>(), built.iter().map(|s| &s.target).collect::<Vec<_>>());
@@ -163,12 +164,12 @@ fn the_input_cache_is_read_back_and_keyed_by_spec_and_data() {
     assert_ne!(cache_path(&ds, Split::Train, &spec, None), path);
     // A truncated cache is not trusted: it is rebuilt from the samples.
     std::fs::write(&file, &text).unwrap();
-    let (_, errors) = load_split_cached(&ds, Split::Train, &spec, None, 2, &|| {});
+    let (_, errors) = load.cached(&|| {});
     assert!(errors.is_empty(), "{errors:?}");
     let now = cache_path(&ds, Split::Train, &spec, None);
     let whole = std::fs::read(&now).unwrap();
     std::fs::write(&now, &whole[..100]).unwrap();
-    let (rebuilt, errors) = load_split_cached(&ds, Split::Train, &spec, None, 2, &|| {});
+    let (rebuilt, errors) = load.cached(&|| {});
     assert_eq!(std::fs::read(&now).unwrap(), whole, "rewritten whole");
     assert!(errors.is_empty(), "{errors:?}");
     assert_eq!(rebuilt.iter().map(|s| &s.input).collect::<Vec<_>>(), built.iter().map(|s| &s.input).collect::<Vec<_>>());

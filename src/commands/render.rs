@@ -1,7 +1,7 @@
 use super::{CommandError, progress_bar};
 use crate::cli::RenderArgs;
 use crate::dataset::{Dataset, events_to_packets, read_recording};
-use crate::model::data::{Sample, load_split};
+use crate::model::data::{Sample, SplitLoad};
 use crate::model::metrics::Confusion;
 use crate::model::{Model, scan_input};
 use crate::viz::comparison;
@@ -22,7 +22,7 @@ pub fn render(a: RenderArgs) -> Result<(), CommandError> {
         first.truncate(a.count);
         ds_one.entries = first;
         let pb = progress_bar(Some(ds_one.entries.len() as u64), "loading");
-        let (loaded, errors): (Vec<Sample>, _) = load_split(&ds_one, split, &spec, None, 2, &|| pb.inc(1));
+        let (loaded, errors): (Vec<Sample>, _) = SplitLoad { ds: &ds_one, split, spec: &spec, limit: None, workers: 2 }.uncached(&|| pb.inc(1));
         pb.finish_and_clear();
         for e in errors {
             tracing::warn!("{e}");

@@ -37,17 +37,69 @@ pub fn load_sample(ds: &Dataset, e: &Entry, spec: &InputSpec) -> Result<Sample, 
     Ok(Sample { entry: e.clone(), input, target: rec.ground_truth.expect("recording() checks it") })
 }
 
-/// Loads `split` (at most `limit` samples) on `workers` threads, in split order; `tick` is called
-/// once per sample. Unreadable samples are returned as errors naming them, never skipped silently.
-pub fn load_split(
-    ds: &Dataset,
-    split: Split,
-    spec: &InputSpec,
-    limit: Option<usize>,
-    workers: usize,
-    tick: &(dyn Fn() + Sync),
-) -> (Vec<Sample>, Vec<String>) {
-    let entries: Vec<&Entry> = ds.split(split).take(limit.unwrap_or(usize::MAX)).collect();
+/// Which samples to load: `split` of `ds` (at most `limit`), as `spec` frames them, on `workers`
+/// threads.
+#[derive(Clone, Copy)]
+pub struct SplitLoad<'a> {
+    pub ds: &'a Dataset,
+    pub split: Split,
+    pub spec: &'a InputSpec,
+    pub limit: Option<usize>,
+    pub workers: usize,
+}
+
+impl SplitLoad<'_> {
+    fn entries(&self) -> Vec<&Entry> {
+        self.ds.split(self.split).take(self.limit.unwrap_or(usize::MAX)).collect()
+    }
+
+    /// Through the node's framing, in split order; `tick` is called once per sample. Unreadable
+    /// samples are returned as errors naming them, never skipped silently.
+    pub fn uncached(&self, tick: &(dyn Fn() + Sync)) -> (Vec<Sample>, Vec<String>) {
+        load_split(self.ds, &self.entries(), self.spec, self.workers, tick)
+    }
+
+    /// As [`Self::uncached`], through the cache: read when it exists for this dataset and spec,
+    /// else built and written (best effort: a read-only dataset is loaded every time, with a
+    /// warning).
+    pub fn cached(&self, tick: &(dyn Fn() + Sync)) -> (Vec<Sample>, Vec<String>) {
+        let path = cache_path(self.ds, self.split, self.spec, self.limit);
+        let entries = self.entries();
+        match read_cache(&path, &entries, self.spec) {
+            Ok(samples) => {
+                tracing::info!("{}: {} {} samples from the input cache", path.display(), samples.len(), self.split.as_str());
+                for _ in &samples {
+                    tick();
+                }
+                return (samples, Vec::new());
+            }
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => tracing::warn!("{}: {e}; rebuilding it", path.display()),
+            Err(_) => {}
+        }
+        let (samples, errors) = load_split(self.ds, &entries, self.spec, self.workers, tick);
+        if errors.is_empty()
+            && let Err(e) = write_cache(&path, &samples)
+        {
+            tracing::warn!("{}: input cache not written ({e}); the next run loads the samples again", path.display());
+        }
+        (samples, errors)
+    }
+
+    /// [`Self::cached`] as one result: every sample, or an error naming each that failed; an
+    /// empty split is an error too.
+    pub fn all(&self, tick: &(dyn Fn() + Sync)) -> Result<Vec<Sample>, ModelError> {
+        let (samples, errors) = self.cached(tick);
+        if !errors.is_empty() {
+            return Err(ModelError::Samples { split: self.split.as_str(), errors });
+        }
+        if samples.is_empty() {
+            return Err(ModelError::NoSamples { data: self.ds.root.clone(), split: self.split.as_str() });
+        }
+        Ok(samples)
+    }
+}
+
+fn load_split(ds: &Dataset, entries: &[&Entry], spec: &InputSpec, workers: usize, tick: &(dyn Fn() + Sync)) -> (Vec<Sample>, Vec<String>) {
     let next = AtomicUsize::new(0);
     let slots: Vec<Mutex<Option<Result<Sample, ModelError>>>> = entries.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|s| {
@@ -110,38 +162,6 @@ impl Fnv {
         }
         self.0 = (self.0 ^ 0xff).wrapping_mul(0x0100_0000_01b3); // field separator
     }
-}
-
-/// [`load_split`] through the cache: read when it exists for this dataset and spec, else built
-/// and written (best effort: a read-only dataset is loaded every time, with a warning).
-pub fn load_split_cached(
-    ds: &Dataset,
-    split: Split,
-    spec: &InputSpec,
-    limit: Option<usize>,
-    workers: usize,
-    tick: &(dyn Fn() + Sync),
-) -> (Vec<Sample>, Vec<String>) {
-    let path = cache_path(ds, split, spec, limit);
-    let entries: Vec<&Entry> = ds.split(split).take(limit.unwrap_or(usize::MAX)).collect();
-    match read_cache(&path, &entries, spec) {
-        Ok(samples) => {
-            tracing::info!("{}: {} {} samples from the input cache", path.display(), samples.len(), split.as_str());
-            for _ in &samples {
-                tick();
-            }
-            return (samples, Vec::new());
-        }
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => tracing::warn!("{}: {e}; rebuilding it", path.display()),
-        Err(_) => {}
-    }
-    let (samples, errors) = load_split(ds, split, spec, limit, workers, tick);
-    if errors.is_empty()
-        && let Err(e) = write_cache(&path, &samples)
-    {
-        tracing::warn!("{}: input cache not written ({e}); the next run loads the samples again", path.display());
-    }
-    (samples, errors)
 }
 
 const CACHE_MAGIC: &[u8; 8] = b"EVXCACH1";
@@ -216,17 +236,4 @@ pub fn turn_sample(input: &[f32], target: &[u8], spec: &InputSpec, k: usize) -> 
 /// Whether a quarter turn is a whole number of network frames.
 pub fn quarter_turns_divide(spec: &InputSpec) -> bool {
     spec.depth().is_multiple_of(4) && spec.frames.is_multiple_of(4)
-}
-
-/// [`load_split_cached`] as one result: every sample, or an error naming each that failed; an
-/// empty split is an error too.
-pub fn load_split_all(ds: &Dataset, split: Split, spec: &InputSpec, limit: Option<usize>, workers: usize, tick: &(dyn Fn() + Sync)) -> Result<Vec<Sample>, ModelError> {
-    let (samples, errors) = load_split_cached(ds, split, spec, limit, workers, tick);
-    if !errors.is_empty() {
-        return Err(ModelError::Samples { split: split.as_str(), errors });
-    }
-    if samples.is_empty() {
-        return Err(ModelError::NoSamples { data: ds.root.clone(), split: split.as_str() });
-    }
-    Ok(samples)
 }

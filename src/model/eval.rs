@@ -2,7 +2,7 @@
 //! by F-Score (or the model's stored p* when the data has no validation split), then mIoU and voxel
 //! F-Score on the test split, overall and per category.
 
-use super::data::{Sample, load_split_all};
+use super::data::{Sample, SplitLoad};
 use super::metrics::{Confusion, SweepPoint, best};
 use super::train::{predict, sweep_samples};
 use super::Model;
@@ -52,7 +52,7 @@ pub struct EvalRequest<'a> {
 }
 
 fn load(model: &Model, req: &EvalRequest, split: Split) -> super::Result<Vec<Sample>> {
-    load_split_all(req.data, split, &model.manifest.model.input, req.limit, req.workers, req.tick)
+    SplitLoad { ds: req.data, split, spec: &model.manifest.model.input, limit: req.limit, workers: req.workers }.all(req.tick)
 }
 
 pub fn evaluate(model: &Model, req: &EvalRequest) -> super::Result<EvalReport> {

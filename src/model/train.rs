@@ -6,7 +6,7 @@
 //! ([`super::data::turn_sample`]). Nothing else is label-consistent without camera geometry (a
 //! horizontal flip plus time reversal mirrors the object but swaps event polarity).
 
-use super::data::{Sample, load_split_all, quarter_turns_divide, turn_sample};
+use super::data::{Sample, SplitLoad, quarter_turns_divide, turn_sample};
 use super::loss::FocalLoss;
 use super::metrics::{best, sweep, sweep_thresholds};
 use super::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, load_weights, probabilities, save_weights};
@@ -244,7 +244,7 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
     let ds = Dataset::open(&cfg.data)?;
     let load = |split| {
         report(TrainEvent::Loading { split, total: ds.split(split).take(cfg.limit().unwrap_or(usize::MAX)).count() });
-        load_split_all(&ds, split, &model_cfg.input, cfg.limit(), cfg.workers, &|| report(TrainEvent::Loaded))
+        SplitLoad { ds: &ds, split, spec: &model_cfg.input, limit: cfg.limit(), workers: cfg.workers }.all(&|| report(TrainEvent::Loaded))
     };
     let train_set = load(Split::Train)?;
     let val_set = load(Split::Val)?;
