@@ -396,6 +396,33 @@ mod tests {
     }
 
     #[test]
+    fn split_rows_that_point_outside_the_root_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let ok = Entry { synset: "02691156".into(), model_id: "a".into(), split: Split::Test };
+        for bad in ["../../etc", "/abs", "a/b", ".."] {
+            write_split(dir.path(), "tiny", &[ok.clone(), Entry { model_id: bad.into(), ..ok.clone() }]).unwrap();
+            let e = Dataset::open(dir.path()).unwrap_err().to_string();
+            assert!(e.contains("line 3") && e.contains("not a name inside the dataset root"), "{bad}: {e}");
+        }
+        write_split(dir.path(), "tiny", &[ok.clone()]).unwrap();
+        assert_eq!(Dataset::open(dir.path()).unwrap().entries, vec![ok]);
+    }
+
+    #[test]
+    fn a_folder_of_recordings_opens_as_test_samples_named_by_file() {
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["b.mcap", "a.mcap", "notes.txt"] {
+            std::fs::write(dir.path().join(f), b"").unwrap();
+        }
+        let ds = Dataset::open(dir.path()).unwrap();
+        assert_eq!(ds.layout, Layout::Recordings);
+        assert_eq!(ds.entries.iter().map(|e| (e.synset.as_str(), e.model_id.as_str(), e.split)).collect::<Vec<_>>(), [("a", "a.mcap", Split::Test), ("b", "b.mcap", Split::Test)]);
+        assert_eq!(ds.sample_files(&ds.entries[0]), vec![dir.path().join("a.mcap")]);
+        // An empty file is no recording: the error names it.
+        assert!(ds.recording(&ds.entries[0]).unwrap_err().to_string().contains("a.mcap"));
+    }
+
+    #[test]
     fn npz_round_trip_and_units() {
         let dir = tempfile::tempdir().unwrap();
         let evs = vec![Event { t: 1_000, x: 3, y: 4, p: true }, Event { t: 499_999_000, x: 511, y: 0, p: false }];
