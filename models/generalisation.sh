@@ -40,6 +40,9 @@ if [ -d target/testdata/meshes ]; then
 fi
 echo "| set | samples | mIoU | F-Score |"
 echo "|---|---:|---:|---:|"
-for r in "$OUT"/*.json; do
-    python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print(f"| {sys.argv[2]} | {r[\"samples\"]} | {r[\"miou\"]:.4f} | {r[\"fscore\"]:.4f} |")' "$r" "$(basename "$r" .json)"
-done
+python3 - "$OUT"/*.json <<'PY'
+import json, os, sys
+for path in sys.argv[1:]:
+    r = json.load(open(path))
+    print(f"| {os.path.basename(path)[:-5]} | {r['samples']} | {r['miou']:.4f} | {r['fscore']:.4f} |")
+PY

@@ -25,6 +25,9 @@ a=$!
 ( row ef-pos-e2v; row ef-pos-eca ) > models/ablation/stream-b.log 2>&1 &
 b=$!
 wait $a $b
-for r in ef-pos-e2v ef-pos-eca sobel-pos-e2v sobel-pos-eca sobel-any-eca; do
-    python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print(f"| {sys.argv[2]} | {r[\"threshold\"]:.2f} | {r[\"miou\"]:.4f} | {r[\"fscore\"]:.4f} |")' "models/ablation/$r/eval.json" "$r"
-done
+python3 - models/ablation/{ef-pos-e2v,ef-pos-eca,sobel-pos-e2v,sobel-pos-eca,sobel-any-eca}/eval.json <<'PY'
+import json, os, sys
+for path in sys.argv[1:]:
+    r = json.load(open(path))
+    print(f"| {os.path.basename(os.path.dirname(path))} | {r['threshold']:.2f} | {r['miou']:.4f} | {r['fscore']:.4f} |")
+PY
