@@ -133,7 +133,7 @@ fn bad_model_and_train_config_are_named_errors() {
 #[test]
 fn the_input_cache_is_read_back_and_keyed_by_spec_and_data() {
     use evox::dataset::{Dataset, Split};
-    use evox::model::data::{SplitLoad, cache_path};
+    use evox::model::data::SplitLoad;
     let dir = tmp();
     let data = dir.path().join("data");
     small_dataset(&data);
@@ -143,7 +143,7 @@ fn the_input_cache_is_read_back_and_keyed_by_spec_and_data() {
     let (built, errors) = load.cached(&|| {});
     assert!(errors.is_empty(), "{errors:?}");
     assert_eq!(built.len(), 8);
-    let path = cache_path(&ds, Split::Train, &spec, None);
+    let path = load.cache_path();
     assert!(path.exists(), "{}", path.display());
     // The second load reads the file: a value changed in it comes back.
     let mut bytes = std::fs::read(&path).unwrap();
@@ -156,17 +156,17 @@ fn the_input_cache_is_read_back_and_keyed_by_spec_and_data() {
     assert_eq!(cached.iter().map(|s| &s.target).collect::<Vec<_>>(), built.iter().map(|s| &s.target).collect::<Vec<_>>());
     // Another spec, or a sample file that changed, has another cache file.
     let other = evox::model::InputSpec { time_pool: 4, ..spec.clone() };
-    assert_ne!(cache_path(&ds, Split::Train, &other, None), path);
+    assert_ne!(SplitLoad { spec: &other, ..load }.cache_path(), path);
     let e = ds.split(Split::Train).next().unwrap();
     let file = ds.sample_files(e)[0].clone();
     let text = std::fs::read(&file).unwrap();
     std::fs::write(&file, [text.as_slice(), b"\0"].concat()).unwrap();
-    assert_ne!(cache_path(&ds, Split::Train, &spec, None), path);
+    assert_ne!(load.cache_path(), path);
     // A truncated cache is not trusted: it is rebuilt from the samples.
     std::fs::write(&file, &text).unwrap();
     let (_, errors) = load.cached(&|| {});
     assert!(errors.is_empty(), "{errors:?}");
-    let now = cache_path(&ds, Split::Train, &spec, None);
+    let now = load.cache_path();
     let whole = std::fs::read(&now).unwrap();
     std::fs::write(&now, &whole[..100]).unwrap();
     let (rebuilt, errors) = load.cached(&|| {});

@@ -92,8 +92,7 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>, 
     }
     let threads = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let req = DatasetRequest { out: &a.out, seed: a.seed, per_category, split: a.split, format: a.format, base: cfg, appearance, threads };
-    let total = Category::ALL.len() * per_category;
-    let pb = progress_bar(Some(a.split.map_or(total as u64, |s| (0..per_category).filter(|&i| Split::of_index(i, per_category) == s).count() as u64 * Category::ALL.len() as u64)), "objects");
+    let pb = progress_bar(Some(req.jobs().len() as u64), "objects");
     let summary = match generate_dataset(&req, &|| pb.inc(1)) {
         Ok(s) => s,
         Err(e @ GenerateError::NoObjects { .. }) => return Err(CommandError::Usage(e.to_string())),

@@ -59,12 +59,38 @@ impl SplitLoad<'_> {
         load_split(self.ds, &self.entries(), self.spec, self.workers, tick)
     }
 
+    /// Where these inputs are cached: `<root>/.evox-cache/<split>-<key>.bin`, `key` a hash of the
+    /// cache format, the input spec, and every sample's name and file sizes and times, so a changed
+    /// spec or dataset gets a new file.
+    pub fn cache_path(&self) -> PathBuf {
+        self.cache_path_of(&self.entries())
+    }
+
+    fn cache_path_of(&self, entries: &[&Entry]) -> PathBuf {
+        let mut h = Fnv::default();
+        h.write(b"evox input cache v1");
+        h.write(toml::to_string(self.spec).expect("spec serialises").as_bytes());
+        for e in entries {
+            h.write(e.synset.as_bytes());
+            h.write(e.model_id.as_bytes());
+            for f in self.ds.sample_files(e) {
+                if let Ok(m) = std::fs::metadata(&f) {
+                    h.write(f.to_string_lossy().as_bytes());
+                    h.write(&m.len().to_le_bytes());
+                    let t = m.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos());
+                    h.write(&t.to_le_bytes());
+                }
+            }
+        }
+        self.ds.root.join(".evox-cache").join(format!("{}-{:016x}.bin", self.split.as_str(), h.0))
+    }
+
     /// As [`Self::uncached`], through the cache: read when it exists for this dataset and spec,
     /// else built and written (best effort: a read-only dataset is loaded every time, with a
     /// warning).
     pub fn cached(&self, tick: &(dyn Fn() + Sync)) -> (Vec<Sample>, Vec<String>) {
-        let path = cache_path(self.ds, self.split, self.spec, self.limit);
         let entries = self.entries();
+        let path = self.cache_path_of(&entries);
         match read_cache(&path, &entries, self.spec) {
             Ok(samples) => {
                 tracing::info!("{}: {} {} samples from the input cache", path.display(), samples.len(), self.split.as_str());
@@ -122,28 +148,6 @@ fn load_split(ds: &Dataset, entries: &[&Entry], spec: &InputSpec, workers: usize
         }
     }
     (samples, errors)
-}
-
-/// Where the inputs of one split are cached: `<root>/.evox-cache/<split>-<key>.bin`, `key` a hash
-/// of the cache format, the input spec, and every sample's name and file sizes and times, so a
-/// changed spec or dataset gets a new file.
-pub fn cache_path(ds: &Dataset, split: Split, spec: &InputSpec, limit: Option<usize>) -> PathBuf {
-    let mut h = Fnv::default();
-    h.write(b"evox input cache v1");
-    h.write(toml::to_string(spec).expect("spec serialises").as_bytes());
-    for e in ds.split(split).take(limit.unwrap_or(usize::MAX)) {
-        h.write(e.synset.as_bytes());
-        h.write(e.model_id.as_bytes());
-        for f in ds.sample_files(e) {
-            if let Ok(m) = std::fs::metadata(&f) {
-                h.write(f.to_string_lossy().as_bytes());
-                h.write(&m.len().to_le_bytes());
-                let t = m.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos());
-                h.write(&t.to_le_bytes());
-            }
-        }
-    }
-    ds.root.join(".evox-cache").join(format!("{}-{:016x}.bin", split.as_str(), h.0))
 }
 
 /// FNV-1a, 64 bit: a hash that stays the same across Rust versions and machines.
@@ -233,7 +237,8 @@ pub fn turn_sample(input: &[f32], target: &[u8], spec: &InputSpec, k: usize) -> 
     (out, crate::sim::mesh::turn_grid_about_y(target, super::GRID, -((k % 4) as i32)))
 }
 
-/// Whether a quarter turn is a whole number of network frames.
+/// Whether a quarter turn is a whole number of network frames (then it is a whole number of
+/// frames too: the spec's frames are a multiple of its time pool).
 pub fn quarter_turns_divide(spec: &InputSpec) -> bool {
-    spec.depth().is_multiple_of(4) && spec.frames.is_multiple_of(4)
+    spec.depth().is_multiple_of(4)
 }

@@ -188,6 +188,17 @@ pub struct DatasetRequest<'a> {
     pub threads: usize,
 }
 
+impl DatasetRequest<'_> {
+    /// The objects this request writes, in order.
+    pub fn jobs(&self) -> Vec<Job> {
+        Category::ALL
+            .iter()
+            .flat_map(|&c| (0..self.per_category).map(move |i| Job::procedural(c, i, self.per_category, self.seed)))
+            .filter(|j| self.split.is_none_or(|s| s == j.split))
+            .collect()
+    }
+}
+
 /// What [`generate_dataset`] wrote.
 #[derive(Debug, Clone)]
 pub struct DatasetSummary {
@@ -202,8 +213,7 @@ pub struct DatasetSummary {
 /// of the objects written now, beside rows of other objects already there (a test split made
 /// after the train split adds to the file); `evox_dataset.toml` records how the set was made.
 pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Result<DatasetSummary> {
-    let all: Vec<Job> = Category::ALL.iter().flat_map(|&c| (0..req.per_category).map(move |i| Job::procedural(c, i, req.per_category, req.seed))).collect();
-    let jobs: Vec<&Job> = all.iter().filter(|j| req.split.is_none_or(|s| s == j.split)).collect();
+    let jobs = req.jobs();
     let Some(first) = jobs.first() else {
         return Err(GenerateError::NoObjects { per_category: req.per_category, split: req.split.map_or("", Split::as_str) });
     };
@@ -265,5 +275,5 @@ pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Resul
     if !failures.is_empty() {
         return Err(GenerateError::Failed { total: jobs.len(), failures });
     }
-    Ok(DatasetSummary { objects: jobs.len(), events: events.load(Ordering::Relaxed) as u64, seconds: started.elapsed().as_secs_f64(), first: (*first).clone() })
+    Ok(DatasetSummary { objects: jobs.len(), events: events.load(Ordering::Relaxed) as u64, seconds: started.elapsed().as_secs_f64(), first: first.clone() })
 }
