@@ -1,8 +1,9 @@
-//! Command-line flags. Parsing only: every command's logic lives in [`crate::commands`].
+//! Command-line flags. Parsing only: every command's logic lives in the `commands` module.
 
 use crate::config::OverloadPolicy;
 use crate::frame::FrameMode;
 use crate::model::BackendKind;
+use crate::transport::Transport;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -175,7 +176,7 @@ pub struct SimulateArgs {
     /// Per-sample files of a dataset. `mcap` (EVT3, ~3 bytes an event) is the default because a
     /// 512x512 scan has millions of events: as SynthEVox3D's float64 events.npz that is ~30 bytes each.
     #[arg(long, value_enum, default_value = "mcap")]
-    pub format: crate::sim::generate::DataFormat,
+    pub format: crate::dataset::generate::DataFormat,
     /// Category of a single recording (with --mesh: the category it is filed under).
     #[arg(long, value_enum, default_value = "chair")]
     pub category: crate::sim::Category,
@@ -259,22 +260,21 @@ pub struct RunArgs {
     pub backend: Option<BackendKind>,
     /// Where event packets come from (default: source.transport, mcap).
     #[arg(long, value_enum)]
-    pub source: Option<crate::config::Transport>,
+    pub source: Option<Transport>,
     /// Where voxels go, comma-separated: mcap,ros2,shm (default: output.sinks, mcap).
     #[arg(long, value_enum, value_delimiter = ',')]
-    pub sink: Vec<crate::config::SinkKind>,
+    pub sink: Vec<Transport>,
     /// Live sources: end after this many seconds without a packet (0 = run until Ctrl-C).
     #[arg(long)]
     pub idle_timeout: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-/// A live transport: the topics of `[ros2]` or the services of `[shm]`.
-pub enum LiveTransport {
-    /// ROS 2 over DDS (ros2.events_topic, ros2.voxels_topic).
-    Ros2,
-    /// iceoryx2 shared memory (shm.events_service, shm.voxels_service).
-    Shm,
+/// A live transport (`ros2`: the topics of `[ros2]`; `shm`: the services of `[shm]`), for `--to`
+/// and `--from`.
+fn live_transport() -> impl clap::builder::TypedValueParser<Value = Transport> {
+    use clap::ValueEnum;
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(["ros2", "shm"]).map(|s: String| Transport::from_str(&s, false).expect("a possible value"))
 }
 
 #[derive(Debug, Args)]
@@ -283,8 +283,8 @@ pub struct ReplayArgs {
     #[arg(default_value = crate::config::DEFAULT_RECORDING)]
     pub input: PathBuf,
     /// Transport to publish the recording's event packets on.
-    #[arg(long, value_enum)]
-    pub to: LiveTransport,
+    #[arg(long, value_parser = live_transport())]
+    pub to: Transport,
     /// Multiple of recorded time (0 = as fast as possible).
     #[arg(long, default_value_t = 1.0)]
     pub rate: f64,
@@ -302,8 +302,8 @@ pub struct ReplayArgs {
 #[derive(Debug, Args)]
 pub struct ListenArgs {
     /// Transport to subscribe to.
-    #[arg(long, value_enum)]
-    pub from: LiveTransport,
+    #[arg(long, value_parser = live_transport())]
+    pub from: Transport,
     /// Node config for the [ros2] / [shm] settings.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -371,12 +371,4 @@ pub struct ConvertArgs {
     /// frame_id of the packets' headers.
     #[arg(long, default_value = "event_camera")]
     pub frame_id: String,
-}
-
-/// Parses the process arguments and runs the command. Exit codes: 0 ok, 1 runtime failure,
-/// 2 bad flags or config.
-pub fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
-    crate::commands::init_logging(&cli.log);
-    crate::commands::dispatch(cli.command)
 }

@@ -4,6 +4,10 @@
 
 use crate::frame::{FrameMode, Representation};
 use crate::scan::PartialScan;
+pub use crate::publish::OutputConfig;
+pub use crate::shm::ShmConfig;
+pub use crate::source::{DEFAULT_RECORDING, SourceConfig};
+pub use crate::transport::Transport;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -30,30 +34,6 @@ pub enum OverloadPolicy {
     DropOldest,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SourceConfig {
-    /// mcap, ros2 or shm.
-    pub transport: Transport,
-    /// Live sources (ros2, shm): end the stream after this many seconds without a packet, once
-    /// one has come; 0 = run until stopped.
-    pub idle_timeout_s: f64,
-    /// MCAP recordings to replay, in order.
-    pub inputs: Vec<PathBuf>,
-    /// Only this topic; empty = the first channel with an event schema.
-    pub topic: String,
-    /// Replay speed as a multiple of recorded time; 0 = as fast as possible.
-    pub rate: f64,
-}
-
-impl Default for SourceConfig {
-    fn default() -> Self {
-        Self { transport: Transport::Mcap, idle_timeout_s: 0.0, inputs: vec![PathBuf::from(DEFAULT_RECORDING)], topic: String::new(), rate: 0.0 }
-    }
-}
-
-/// The recording `evox run` replays when given none.
-pub const DEFAULT_RECORDING: &str = "recordings/default.mcap";
 /// The shipped model `evox run` loads.
 pub const DEFAULT_MODEL: &str = "models/evox-tiny";
 
@@ -126,25 +106,6 @@ impl Default for PipelineConfig {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct OutputConfig {
-    /// Sinks: any of "mcap" (needs `path`), "ros2", "shm".
-    pub sinks: Vec<SinkKind>,
-    /// Output MCAP; empty = none.
-    pub path: PathBuf,
-    /// Also write every frame as sensor_msgs/msg/Image 32FC1 (32FC2 for sep) on /evox/frames.
-    pub frames: bool,
-    /// frame_id of published headers.
-    pub frame_id: String,
-}
-
-impl Default for OutputConfig {
-    fn default() -> Self {
-        Self { sinks: vec![SinkKind::Mcap], path: PathBuf::new(), frames: false, frame_id: "evox".into() }
-    }
-}
-
 /// The whole node configuration.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -157,45 +118,6 @@ pub struct Config {
     pub output: OutputConfig,
     pub ros2: crate::ros2::Ros2Config,
     pub shm: ShmConfig,
-}
-
-/// Where results go.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum SinkKind {
-    /// The output MCAP (`output.path`; nothing is written when it is empty).
-    Mcap,
-    /// ROS 2 topics `ros2.voxels_topic` and `ros2.points_topic`.
-    Ros2,
-    /// The iceoryx2 service `shm.voxels_service`.
-    Shm,
-}
-
-/// Where event packets come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Transport {
-    /// MCAP recordings (`source.inputs`).
-    #[default]
-    Mcap,
-    /// A ROS 2 topic (`ros2.events_topic`).
-    Ros2,
-    /// The iceoryx2 service `shm.events_service`.
-    Shm,
-}
-
-/// `[shm]`: iceoryx2 service names.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ShmConfig {
-    pub events_service: String,
-    pub voxels_service: String,
-}
-
-impl Default for ShmConfig {
-    fn default() -> Self {
-        Self { events_service: crate::shm::EVENTS_SERVICE.into(), voxels_service: crate::shm::VOXELS_SERVICE.into() }
-    }
 }
 
 impl Config {

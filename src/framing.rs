@@ -4,7 +4,7 @@
 
 use crate::frame::{Fit, FrameMode, FrameRenderer, Framer, FramerReport, Representation};
 use crate::scan::{PartialScan, Scan, ScanAssembler, ScanOutput, ScanStage};
-use crate::source::SourcePacket;
+use crate::payload::SourcePacket;
 use crate::stage::Stage;
 
 /// Everything the three framing stages are built from.

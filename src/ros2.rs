@@ -7,8 +7,10 @@
 //!   127.0.0.1 only; discovery still works through unicast to the well-known loopback ports.
 //! - QoS: ROS 2's default profile (reliable, volatile, keep last 10) unless configured.
 
-use crate::msgs::EventPacket;
-use anyhow::Context as _;
+use crate::msgs::{EventPacket, RosMessage};
+use ros2_client::error::{CreateError, ReadError};
+use ros2_client::names::NameError;
+use ros2_client::NodeCreateError;
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile};
@@ -16,6 +18,41 @@ use serde::{Deserialize, Serialize};
 use std::borrow::Cow;
 use std::net::Ipv4Addr;
 use std::time::Duration;
+
+/// Why a ROS 2 entity could not be made or used; each variant names the setting, topic or domain.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Ros2Error {
+    #[error("ROS_DOMAIN_ID={value:?} is not a number")]
+    DomainEnv { value: String },
+    #[error("ROS domain id {domain} is out of range (0..=232)")]
+    DomainRange { domain: i64 },
+    #[error("creating the DDS participant on domain {domain}: {source}")]
+    Participant { domain: u16, source: ros2_client::dds::rustdds::dds::CreateError },
+    #[error("creating the ROS 2 context on domain {domain}: {source}")]
+    Context { domain: u16, source: CreateError },
+    #[error("ros2.node_name / ros2.namespace {namespace:?} {name:?}: {source}")]
+    NodeName { namespace: String, name: String, source: NameError },
+    #[error("creating the ROS 2 node {name}: {source}")]
+    Node { name: String, source: NodeCreateError },
+    #[error("{name:?} is not a pkg/msg/Type name")]
+    TypeName { name: String },
+    #[error("topic name {name:?}: {source}")]
+    TopicName { name: String, source: NameError },
+    #[error("ros2.events_type = {value:?}: expected {} or {}", EventPacket::NAME, crate::msgs::DvsEventArray::NAME)]
+    EventsType { value: String },
+    /// Creating the topic, publisher or subscription of `topic`.
+    #[error("ROS 2 {topic}: {source}")]
+    Create { topic: String, source: CreateError },
+    #[error("ROS 2 publish on {topic}: {reason}")]
+    Publish { topic: String, reason: String },
+    #[error("ROS 2 {topic}: {source}")]
+    Read { topic: String, source: ReadError },
+    #[error("ROS 2 {topic}: waiting for messages: {source}")]
+    Poll { topic: String, source: std::io::Error },
+}
+
+pub type Result<T, E = Ros2Error> = std::result::Result<T, E>;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -81,16 +118,18 @@ impl Default for Ros2Config {
 }
 
 impl Ros2Config {
-    pub fn domain(&self) -> anyhow::Result<u16> {
+    pub fn domain(&self) -> Result<u16> {
         let d = if self.domain_id >= 0 {
-            self.domain_id
+            i64::from(self.domain_id)
         } else {
             match std::env::var("ROS_DOMAIN_ID") {
-                Ok(s) if !s.trim().is_empty() => s.trim().parse().with_context(|| format!("ROS_DOMAIN_ID={s:?} is not a number"))?,
+                Ok(s) if !s.trim().is_empty() => s.trim().parse().map_err(|_| Ros2Error::DomainEnv { value: s.clone() })?,
                 _ => 0,
             }
         };
-        anyhow::ensure!((0..=232).contains(&d), "ROS domain id {d} is out of range (0..=232)");
+        if !(0..=232).contains(&d) {
+            return Err(Ros2Error::DomainRange { domain: d });
+        }
         Ok(d as u16)
     }
 
@@ -124,29 +163,35 @@ impl Ros2Config {
 
     /// A participant (loopback-only where asked) and a node named `suffix` appended to the
     /// configured name ("" for the node itself).
-    pub fn node(&self, suffix: &str) -> anyhow::Result<Node> {
+    pub fn node(&self, suffix: &str) -> Result<Node> {
         let domain = self.domain()?;
         let mut b = DomainParticipantBuilder::new(domain);
         if self.loopback_only() {
             b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
         }
-        let dp = b.build().with_context(|| format!("creating the DDS participant on domain {domain}"))?;
-        let ctx = Context::from_domain_participant(dp).context("creating the ROS 2 context")?;
-        let name = NodeName::new(&self.namespace, &format!("{}{suffix}", self.node_name)).map_err(|e| anyhow::anyhow!("ros2.node_name/namespace: {e}"))?;
-        ctx.new_node(name, NodeOptions::new().enable_rosout(false)).context("creating the ROS 2 node")
+        let dp = b.build().map_err(|source| Ros2Error::Participant { domain, source })?;
+        let ctx = Context::from_domain_participant(dp).map_err(|source| Ros2Error::Context { domain, source })?;
+        let base = format!("{}{suffix}", self.node_name);
+        let name = NodeName::new(&self.namespace, &base).map_err(|source| Ros2Error::NodeName { namespace: self.namespace.clone(), name: base.clone(), source })?;
+        ctx.new_node(name, NodeOptions::new().enable_rosout(false)).map_err(|source| Ros2Error::Node { name: base, source })
     }
 }
 
 /// `pkg/msg/Type` -> the ROS 2 type name ros2-client wants.
-pub fn type_name(ros_name: &str) -> anyhow::Result<MessageTypeName> {
+pub fn type_name(ros_name: &str) -> Result<MessageTypeName> {
     match ros_name.split('/').collect::<Vec<_>>()[..] {
         [pkg, "msg", ty] => Ok(MessageTypeName::new(pkg, ty)),
-        _ => anyhow::bail!("{ros_name:?} is not a pkg/msg/Type name"),
+        _ => Err(Ros2Error::TypeName { name: ros_name.into() }),
     }
 }
 
-pub fn topic(name: &str) -> anyhow::Result<Name> {
-    Name::parse(name).map_err(|e| anyhow::anyhow!("topic name {name:?}: {e}"))
+pub fn topic(name: &str) -> Result<Name> {
+    Name::parse(name).map_err(|source| Ros2Error::TopicName { name: name.into(), source })
+}
+
+/// The error of creating `topic`'s topic, publisher or subscription.
+pub fn create_error(topic: &str) -> impl Fn(CreateError) -> Ros2Error + '_ {
+    move |source| Ros2Error::Create { topic: topic.into(), source }
 }
 
 /// An EventPacket that owns its bytes (ros2-client's `take` needs `DeserializeOwned`).

@@ -3,7 +3,8 @@
 //! Scan s holds windows [s*N, (s+1)*N). A complete scan goes downstream at once; what is left at the
 //! end of the stream is reported and, by config, dropped or zero-padded.
 
-use crate::frame::EventFrame;
+pub use crate::payload::{Scan, ScanOutput};
+use crate::payload::EventFrame;
 use serde::{Deserialize, Serialize};
 
 /// What to do with the frames left over at the end of the stream.
@@ -12,32 +13,6 @@ use serde::{Deserialize, Serialize};
 pub enum PartialScan {
     Drop,
     Pad,
-}
-
-/// One scan: frames stacked as [T, C, H, W], row-major.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Scan {
-    /// 0, 1, 2 ... per input stream.
-    pub seq: u64,
-    pub start_ns: u64,
-    pub end_ns: u64,
-    pub frames: usize,
-    pub channels: usize,
-    pub height: usize,
-    pub width: usize,
-    pub events: u64,
-    /// Zero frames standing in for frames that never came: the end of the stream, or frames an
-    /// overload policy dropped (0 for a complete scan).
-    pub padded: usize,
-    pub data: Vec<f32>,
-}
-
-impl Scan {
-    /// Frame `t` as C x H x W values.
-    pub fn frame(&self, t: usize) -> &[f32] {
-        let n = self.channels * self.height * self.width;
-        &self.data[t * n..(t + 1) * n]
-    }
 }
 
 /// What the assembler did with the leftover frames at the end of the stream.
@@ -118,13 +93,6 @@ impl ScanAssembler {
             PartialScan::Pad => (Some(scan), Leftover { frames: filled, padded: true }),
         }
     }
-}
-
-/// What leaves the scan stage: frames (when a sink wants them) and scans, in stream order.
-#[derive(Debug, Clone, PartialEq)]
-pub enum ScanOutput {
-    Frame(EventFrame),
-    Scan(Scan),
 }
 
 /// The scan stage: an assembler that optionally forwards frames too.

@@ -9,8 +9,46 @@
 //! Ports of `ipc::Service` are not `Send`; evox's sources and sinks move between threads, so they
 //! use `ipc_threadsafe::Service`, the same shared-memory layout behind a mutex.
 
-use anyhow::Context as _;
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
+use iceoryx2::service::service_name::ServiceNameError;
+use iceoryx2::port::publisher::PublisherCreateError;
+use iceoryx2::port::subscriber::SubscriberCreateError;
 use iceoryx2::prelude::*;
+use serde::{Deserialize, Serialize};
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+
+/// Why a shared-memory node, service or port could not be made or used; each variant names the
+/// node or service.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ShmError {
+    #[error("iceoryx2 node name {name:?}: {reason}")]
+    NodeName { name: String, reason: String },
+    #[error("creating the iceoryx2 node {name}: {source}")]
+    Node { name: String, source: NodeCreationFailure },
+    #[error("iceoryx2 service name {name:?}: {source}")]
+    ServiceName { name: String, source: ServiceNameError },
+    /// Also what a service created first by another process with other settings gives.
+    #[error("opening or creating the iceoryx2 service {name}: {source} (a process that creates it first must use evox's settings, `evox::shm::qos`)")]
+    Service { name: String, source: PublishSubscribeOpenOrCreateError },
+    #[error("{service}: creating the publisher: {source}")]
+    Publisher { service: String, source: PublisherCreateError },
+    #[error("{service}: creating the subscriber: {source}")]
+    Subscriber { service: String, source: SubscriberCreateError },
+    #[error("{service}: loaning a sample: {source}")]
+    Loan { service: String, source: LoanError },
+    #[error("{service}: sending: {source}")]
+    Send { service: String, source: SendError },
+    #[error("{service}: receiving: {source}")]
+    Receive { service: String, source: ReceiveError },
+    #[error("{service}: encoding {encoding:?} has no shared-memory code (evt3, mono)")]
+    Encoding { service: String, encoding: String },
+    #[error("{service}: scan {scan} is not a 32^3 grid")]
+    NotAGrid { service: String, scan: u64 },
+}
+
+pub type Result<T, E = ShmError> = std::result::Result<T, E>;
 
 pub type Svc = ipc_threadsafe::Service;
 
@@ -97,21 +135,29 @@ pub mod qos {
 
 /// One node per port owner. iceoryx2's own signal handling is off (evox has its own); the
 /// built-in config is used so Rust and Python agree on paths whatever `./config/` holds.
-pub fn node(name: &str) -> anyhow::Result<Node<Svc>> {
-    let node = NodeBuilder::new()
-        .name(&NodeName::new(name).context("iceoryx2 node name")?)
+pub fn node(name: &str) -> Result<Node<Svc>> {
+    let node_name = NodeName::new(name).map_err(|e| ShmError::NodeName { name: name.into(), reason: e.to_string() })?;
+    NodeBuilder::new()
+        .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .config(&Config::default())
         .create::<Svc>()
-        .context("creating the iceoryx2 node")?;
-    Ok(node)
+        .map_err(|source| ShmError::Node { name: name.into(), source })
+}
+
+fn service_name(name: &str) -> Result<ServiceName> {
+    name.try_into().map_err(|source| ShmError::ServiceName { name: name.into(), source })
+}
+
+fn service_error(name: &str) -> impl Fn(PublishSubscribeOpenOrCreateError) -> ShmError + '_ {
+    move |source| ShmError::Service { name: name.into(), source }
 }
 
 pub type VoxelService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, VoxelFrame32, ()>;
 pub type EventService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], EventPacketHeader>;
 
-pub fn voxel_service(node: &Node<Svc>, name: &str) -> anyhow::Result<VoxelService> {
-    node.service_builder(&name.try_into().with_context(|| format!("service name {name:?}"))?)
+pub fn voxel_service(node: &Node<Svc>, name: &str) -> Result<VoxelService> {
+    node.service_builder(&service_name(name)?)
         .publish_subscribe::<VoxelFrame32>()
         .max_publishers(qos::VOX_MAX_PUBLISHERS)
         .max_subscribers(qos::VOX_MAX_SUBSCRIBERS)
@@ -121,11 +167,11 @@ pub fn voxel_service(node: &Node<Svc>, name: &str) -> anyhow::Result<VoxelServic
         .history_size(qos::VOX_HISTORY)
         .enable_safe_overflow(true)
         .open_or_create()
-        .with_context(|| format!("opening or creating the iceoryx2 service {name}"))
+        .map_err(service_error(name))
 }
 
-pub fn event_service(node: &Node<Svc>, name: &str) -> anyhow::Result<EventService> {
-    node.service_builder(&name.try_into().with_context(|| format!("service name {name:?}"))?)
+pub fn event_service(node: &Node<Svc>, name: &str) -> Result<EventService> {
+    node.service_builder(&service_name(name)?)
         .publish_subscribe::<[u8]>()
         .user_header::<EventPacketHeader>()
         .max_publishers(qos::EV_MAX_PUBLISHERS)
@@ -136,5 +182,19 @@ pub fn event_service(node: &Node<Svc>, name: &str) -> anyhow::Result<EventServic
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
-        .with_context(|| format!("opening or creating the iceoryx2 service {name}"))
+        .map_err(service_error(name))
+}
+
+/// `[shm]`: iceoryx2 service names.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShmConfig {
+    pub events_service: String,
+    pub voxels_service: String,
+}
+
+impl Default for ShmConfig {
+    fn default() -> Self {
+        Self { events_service: EVENTS_SERVICE.into(), voxels_service: VOXELS_SERVICE.into() }
+    }
 }

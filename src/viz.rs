@@ -2,7 +2,7 @@
 //! grids (prediction against ground truth), and the threshold sweep as a plot (plotters, DejaVu
 //! Sans embedded so it draws the same text on every machine).
 
-use crate::model::GRID;
+use crate::payload::GRID;
 use crate::model::metrics::SweepPoint;
 use crate::scan::Scan;
 use plotters::prelude::*;

@@ -2,13 +2,14 @@
 //! to a subscriber in another process (`evox listen`), as tables.
 
 use super::CommandError;
-use crate::cli::{BenchArgs, LiveTransport};
-use crate::config::Config;
+use crate::cli::BenchArgs;
+use crate::transport::Transport;
+use crate::config::{Config, OutputConfig};
 use crate::dataset::{events_to_packets, read_recording};
 use crate::model::reconstruct::{Reconstruction, Reconstructor};
 use crate::model::{Model, scan_input};
 use crate::publish::listen::monotonic_ns;
-use crate::publish::{McapSink, Ros2Sink, ShmSink, Sink, SinkError};
+use crate::publish::{McapSink, Sink, SinkError};
 use crate::source::McapSource;
 use anyhow::Context;
 use std::io::BufRead;
@@ -87,15 +88,15 @@ fn cpu_steal() -> Option<(u64, u64)> {
 
 /// `r` handed to the transport's sink -> received by `evox listen` in a child process, for `n`
 /// grids. Both ends read CLOCK_MONOTONIC, so the difference is the hop (serialisation included).
-fn transport_hop(kind: LiveTransport, r: &Reconstruction, n: usize) -> anyhow::Result<Hop> {
+fn transport_hop(kind: Transport, r: &Reconstruction, n: usize) -> anyhow::Result<Hop> {
     let dir = tempfile::tempdir().context("temp dir")?;
     let cfg_path = dir.path().join("bench.toml");
     let service = format!("evox-bench/{}/voxels", std::process::id());
     std::fs::write(&cfg_path, format!("[ros2]\ndomain_id = {BENCH_DOMAIN}\nlocalhost_only = true\n\n[shm]\nvoxels_service = \"{service}\"\n"))?;
     let cfg = Config::load(&cfg_path)?;
     let from = match kind {
-        LiveTransport::Ros2 => "ros2",
-        LiveTransport::Shm => "shm",
+        Transport::Ros2 => "ros2",
+        _ => "shm",
     };
     let mut child = Command::new(std::env::current_exe()?)
         .args(["listen", "--log", "warn", "--busy-poll", "--timeout", "60", "--from", from, "--config"])
@@ -116,10 +117,7 @@ fn transport_hop(kind: LiveTransport, r: &Reconstruction, n: usize) -> anyhow::R
     let result = (|| {
         let hello = rx.recv_timeout(Duration::from_secs(30)).context("evox listen did not start")?;
         anyhow::ensure!(hello["listening"].is_string(), "evox listen said {hello}");
-        let mut sink: Box<dyn Sink> = match kind {
-            LiveTransport::Ros2 => Box::new(Ros2Sink::new(&cfg.ros2, &cfg.output.frame_id)?),
-            LiveTransport::Shm => Box::new(ShmSink::new(&cfg.shm.voxels_service)?),
-        };
+        let (mut sink, _) = crate::publish::open(&OutputConfig { sinks: vec![kind], ..cfg.output.clone() }, &cfg.ros2, &cfg.shm)?;
         let mut r = r.clone();
         // A volatile ROS 2 topic delivers nothing to a reader it has not matched yet: probe first.
         let t = Instant::now();
@@ -160,6 +158,57 @@ fn transport_hop(kind: LiveTransport, r: &Reconstruction, n: usize) -> anyhow::R
     result
 }
 
+/// Everything `evox bench` measured, printed as markdown tables.
+struct Figures {
+    model: String,
+    backend: crate::model::BackendKind,
+    input_shape: [usize; 4],
+    /// Model only, per scan, ms.
+    inference: Vec<f64>,
+    /// Scan complete -> written, whole node, ms.
+    node: Vec<f64>,
+    hops: Vec<(&'static str, Hop)>,
+    load: Duration,
+    scans: usize,
+    input: std::path::PathBuf,
+    wall_per_run: Duration,
+    rss_mib: f64,
+}
+
+/// Model load and the model alone on each of the recording's scans, `n` times.
+fn time_model(a: &BenchArgs, model: &Model, inputs: &[Vec<f32>]) -> Vec<f64> {
+    let _ = model.probabilities(&inputs[0]); // warm-up
+    (0..a.scans.max(1))
+        .map(|i| {
+            let t = Instant::now();
+            std::hint::black_box(model.probabilities(&inputs[i % inputs.len()]));
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect()
+}
+
+/// The whole node, recording -> VoxelGrid in an MCAP, repeated `runs` times: per-scan latencies
+/// (ms) and the wall time of one run.
+fn time_node(a: &BenchArgs, spec: &crate::model::InputSpec, runs: usize, out: &std::path::Path) -> Result<(Vec<f64>, Duration), CommandError> {
+    let latencies = Arc::new(Mutex::new(Vec::new()));
+    let mut cfg = Config::default();
+    cfg.source.inputs = vec![a.input.clone()];
+    cfg.adopt_framing(&spec.framing()).map_err(|e| CommandError::Usage(e.to_string()))?;
+    let mut wall = Duration::ZERO;
+    for _ in 0..runs {
+        let m = Model::load(&a.model, a.backend)?;
+        let sink = TimedSink { inner: McapSink::create(out, false, "evox")?, latencies: latencies.clone() };
+        let t = Instant::now();
+        let report = crate::pipeline::run(&cfg, Box::new(McapSource::new(cfg.source.inputs.clone(), None, 0.0)), Some(Reconstructor::new(m, None)), Box::new(sink), &AtomicBool::new(false), &|| {});
+        wall += t.elapsed();
+        if !report.clean() {
+            return Err(anyhow::anyhow!("bench run failed:\n{report}").into());
+        }
+    }
+    let node = latencies.lock().expect("latencies").iter().map(|d| d.as_secs_f64() * 1e3).collect();
+    Ok((node, wall / runs as u32))
+}
+
 pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     let load_started = Instant::now();
     let model = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;
@@ -170,74 +219,67 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     if scans.is_empty() {
         return Err(CommandError::Usage(format!("{}: no complete scan", a.input.display())));
     }
-    let inputs: Vec<Vec<f32>> = scans.iter().map(|s| scan_input(s, &spec)).collect::<Result<_, _>>().map_err(anyhow::Error::from)?;
-    let _ = model.probabilities(&inputs[0]); // warm-up
-    let mut infer = Vec::with_capacity(a.scans);
-    for i in 0..a.scans.max(1) {
-        let t = Instant::now();
-        let p = model.probabilities(&inputs[i % inputs.len()]);
-        infer.push(t.elapsed().as_secs_f64() * 1e3);
-        std::hint::black_box(p);
-    }
-
-    // The whole node, recording -> VoxelGrid in an MCAP, repeated to get enough scans.
+    let inputs: Vec<Vec<f32>> = scans.iter().map(|s| scan_input(s, &spec)).collect::<Result<_, _>>()?;
+    let inference = time_model(&a, &model, &inputs);
     let dir = tempfile::tempdir().context("temp dir")?;
     let out = dir.path().join("bench.mcap");
-    let latencies = Arc::new(Mutex::new(Vec::new()));
-    let runs = a.scans.div_ceil(scans.len()).max(1);
-    let mut cfg = Config::default();
-    cfg.source.inputs = vec![a.input.clone()];
-    cfg.adopt_framing(&spec.framing()).map_err(|e| CommandError::Usage(e.to_string()))?;
-    let mut wall = Duration::ZERO;
-    for _ in 0..runs {
-        let m = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;
-        let sink = TimedSink { inner: McapSink::create(&out, false, "evox").map_err(anyhow::Error::from)?, latencies: latencies.clone() };
-        let t = Instant::now();
-        let report = crate::pipeline::run(&cfg, Box::new(McapSource::new(cfg.source.inputs.clone(), None, 0.0)), Some(Reconstructor::new(m, None)), Box::new(sink), &AtomicBool::new(false), &|| {});
-        wall += t.elapsed();
-        if !report.clean() {
-            return Err(anyhow::anyhow!("bench run failed:\n{report}").into());
-        }
-    }
-    let e2e: Vec<f64> = latencies.lock().expect("latencies").iter().map(|d| d.as_secs_f64() * 1e3).collect();
-    let rss = run_peak_rss(&a, &out)?;
+    let (node, wall_per_run) = time_node(&a, &spec, a.scans.div_ceil(scans.len()).max(1), &out)?;
+    let rss_mib = run_peak_rss(&a, &out)?;
     let mut hops = Vec::new();
     if a.transport_grids > 0 {
-        let m = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;
-        let r = Reconstructor::new(m, None).reconstruct(&scans[0]).map_err(anyhow::Error::from)?;
+        let r = Reconstructor::new(Model::load(&a.model, a.backend)?, None).reconstruct(&scans[0])?;
         for (kind, name) in [
-            (LiveTransport::Shm, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,880 B; busy-polling subscriber)"),
-            (LiveTransport::Ros2, "ROS 2 loopback `/evox/voxels` (VoxelGrid, reliable; then PointCloud2)"),
+            (Transport::Shm, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,880 B; busy-polling subscriber)"),
+            (Transport::Ros2, "ROS 2 loopback `/evox/voxels` (VoxelGrid, reliable; then PointCloud2)"),
         ] {
             hops.push((name, transport_hop(kind, &r, a.transport_grids)?));
         }
     }
+    let figures = Figures {
+        model: model.label(),
+        backend: a.backend,
+        input_shape: [spec.channels(), spec.depth(), spec.size, spec.size],
+        inference,
+        node,
+        hops,
+        load,
+        scans: scans.len(),
+        input: a.input.clone(),
+        wall_per_run,
+        rss_mib,
+    };
+    super::print_stdout(&figures)
+}
 
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    println!("evox bench: {} on {:?}, {threads} threads, input {}x{}x{}x{}", model.label(), a.backend, spec.channels(), spec.depth(), spec.size, spec.size);
-    println!();
-    println!("| latency (ms) | n | p50 | p99 | max |");
-    println!("|---|---:|---:|---:|---:|");
-    println!("{}", row("reconstruction (model only, per scan)", infer));
-    println!("{}", row("scan complete -> VoxelGrid + PointCloud2 written (whole node)", e2e));
-    if !hops.is_empty() {
-        println!();
-        println!("| voxels handed to the sink -> received by `evox listen` in another process (µs) | n | lost | p50 | p99 | max | CPU steal |");
-        println!("|---|---:|---:|---:|---:|---:|---:|");
-        for (name, mut h) in hops {
-            h.micros.sort_by(f64::total_cmp);
-            let steal = h.steal.map_or("-".into(), |s| format!("{:.1}%", s * 100.0));
-            match h.micros.last() {
-                Some(&max) => println!("| {name} | {} | {} | {:.1} | {:.1} | {max:.1} | {steal} |", h.micros.len(), h.lost, percentile(&h.micros, 0.5), percentile(&h.micros, 0.99)),
-                None => println!("| {name} | 0 | {} | - | - | - | {steal} |", h.lost),
+impl std::fmt::Display for Figures {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let [c, d, h, w] = self.input_shape;
+        writeln!(f, "evox bench: {} on {:?}, {threads} threads, input {c}x{d}x{h}x{w}", self.model, self.backend)?;
+        writeln!(f)?;
+        writeln!(f, "| latency (ms) | n | p50 | p99 | max |")?;
+        writeln!(f, "|---|---:|---:|---:|---:|")?;
+        writeln!(f, "{}", row("reconstruction (model only, per scan)", self.inference.clone()))?;
+        writeln!(f, "{}", row("scan complete -> VoxelGrid + PointCloud2 written (whole node)", self.node.clone()))?;
+        if !self.hops.is_empty() {
+            writeln!(f)?;
+            writeln!(f, "| voxels handed to the sink -> received by `evox listen` in another process (µs) | n | lost | p50 | p99 | max | CPU steal |")?;
+            writeln!(f, "|---|---:|---:|---:|---:|---:|---:|")?;
+            for (name, h) in &self.hops {
+                let mut micros = h.micros.clone();
+                micros.sort_by(f64::total_cmp);
+                let steal = h.steal.map_or("-".into(), |s| format!("{:.1}%", s * 100.0));
+                match micros.last() {
+                    Some(&max) => writeln!(f, "| {name} | {} | {} | {:.1} | {:.1} | {max:.1} | {steal} |", micros.len(), h.lost, percentile(&micros, 0.5), percentile(&micros, 0.99))?,
+                    None => writeln!(f, "| {name} | 0 | {} | - | - | - | {steal} |", h.lost)?,
+                }
             }
         }
+        writeln!(f)?;
+        writeln!(f, "| figure | value |")?;
+        writeln!(f, "|---|---:|")?;
+        writeln!(f, "| model load | {:.0} ms |", self.load.as_secs_f64() * 1e3)?;
+        writeln!(f, "| node wall time per {} scans of {} | {:.2} s |", self.scans, self.input.display(), self.wall_per_run.as_secs_f64())?;
+        writeln!(f, "| peak RSS of `evox run` | {:.0} MiB |", self.rss_mib)
     }
-    println!();
-    println!("| figure | value |");
-    println!("|---|---:|");
-    println!("| model load | {:.0} ms |", load.as_secs_f64() * 1e3);
-    println!("| node wall time per {} scans of {} | {:.2} s |", scans.len(), a.input.display(), wall.as_secs_f64() / runs as f64);
-    println!("| peak RSS of `evox run` | {rss:.0} MiB |");
-    Ok(())
 }

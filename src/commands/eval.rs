@@ -15,7 +15,7 @@ pub fn eval(a: EvalArgs) -> Result<(), CommandError> {
     let req = EvalRequest { data: &data, split, workers: a.workers, limit: a.limit, batch: 4, tick: &tick };
     let report = evaluate(&model, &req)?;
     pb.finish_and_clear();
-    print!("{}", report.markdown());
+    super::print_stdout(&report.markdown())?;
     eprintln!(
         "{} on {} {} samples: mIoU {:.4} at p*={:.2}, F-Score {:.4} at p*={:.2} (p* from {})",
         report.model, report.samples, report.split, report.miou, report.threshold, report.fscore, report.threshold_fscore, report.threshold_source

@@ -1,10 +1,8 @@
 //! `evox listen`: the node's voxels as JSON lines, from another process.
 
 use super::{CommandError, config_or_default, stop_on_signals};
-use crate::cli::{ListenArgs, LiveTransport};
-use crate::publish::listen::{Ros2Listener, ShmListener, VoxelListener};
+use crate::cli::ListenArgs;
 use anyhow::Context;
-use std::io::Write;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
@@ -16,19 +14,15 @@ pub fn listen(a: ListenArgs) -> Result<(), CommandError> {
     if !(a.timeout >= 0.0 && a.timeout.is_finite()) {
         return Err(CommandError::Usage(format!("--timeout {}: must be >= 0 seconds", a.timeout)));
     }
-    let mut listener: Box<dyn VoxelListener> = match a.from {
-        LiveTransport::Ros2 => Box::new(Ros2Listener::new(&cfg.ros2)?),
-        LiveTransport::Shm => Box::new(ShmListener::new(&cfg.shm.voxels_service, a.busy_poll)?),
-    };
+    let mut listener = crate::publish::listen::open(a.from, &cfg.ros2, &cfg.shm, a.busy_poll)?;
     let stop = stop_on_signals()?;
-    let mut out = std::io::stdout().lock();
-    let line = |out: &mut std::io::StdoutLock, v: serde_json::Value| writeln!(out, "{v}").and_then(|()| out.flush()).context("writing to stdout");
-    line(&mut out, serde_json::json!({ "listening": listener.name() }))?;
+    let line = |v: serde_json::Value| super::print_stdout(&format_args!("{v}\n"));
+    line(serde_json::json!({ "listening": listener.name() }))?;
     let (mut got, mut last) = (0u64, Instant::now());
     while !stop.load(Ordering::Relaxed) && (a.count == 0 || got < a.count) {
         match listener.next(Duration::from_millis(100))? {
             Some(g) => {
-                line(&mut out, serde_json::to_value(g).context("grid as JSON")?)?;
+                line(serde_json::to_value(g).context("grid as JSON")?)?;
                 got += 1;
                 last = Instant::now();
             }

@@ -16,7 +16,8 @@ pub use bench::bench;
 pub use convert::convert;
 pub use eval::eval;
 pub use frames::frames;
-pub use info::{McapInfo, info};
+pub use crate::recording::McapInfo;
+pub use info::info;
 pub use listen::listen;
 pub use run::run;
 pub use render::render;
@@ -36,8 +37,32 @@ pub enum CommandError {
     Config(#[from] crate::config::ConfigError),
     #[error(transparent)]
     Model(#[from] crate::model::ModelError),
+    #[error(transparent)]
+    Source(#[from] crate::source::SourceError),
+    #[error(transparent)]
+    Recording(#[from] crate::recording::RecordingError),
+    #[error(transparent)]
+    Sink(#[from] crate::publish::SinkError),
+    #[error(transparent)]
+    Listen(#[from] crate::publish::listen::ListenError),
+    /// The run ended, but its report lists errors.
+    #[error("run finished with errors (see above)")]
+    Unclean,
+    /// stdout was closed by its reader (`evox info x | head`): not a failure, exit 0.
+    #[error("stdout closed")]
+    ClosedPipe,
     #[error("{0:#}")]
     Runtime(#[from] anyhow::Error),
+}
+
+impl CommandError {
+    /// 2 for bad usage or config, 1 for everything that failed at run time.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Usage(_) | Self::Config(_) => 2,
+            _ => 1,
+        }
+    }
 }
 
 /// The config file given, else the built-in defaults.
@@ -75,7 +100,7 @@ pub fn dispatch(cmd: Command) -> ExitCode {
         Command::Run(a) => run(a),
         Command::Frames(a) => frames(a),
         Command::Info(a) => info(a).and_then(|i| {
-            print!("{i}");
+            print_stdout(&i)?;
             match &i.error {
                 Some(e) => Err(CommandError::Runtime(anyhow::anyhow!("{e}"))),
                 None => Ok(()),
@@ -91,14 +116,21 @@ pub fn dispatch(cmd: Command) -> ExitCode {
         Command::Bench(a) => bench(a),
     };
     match r {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) | Err(CommandError::ClosedPipe) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("evox: {e}");
-            match e {
-                CommandError::Usage(_) | CommandError::Config(_) => ExitCode::from(2),
-                CommandError::Runtime(_) | CommandError::Model(_) => ExitCode::from(1),
-            }
+            ExitCode::from(e.exit_code())
         }
+    }
+}
+
+/// Writes a command's result to stdout; a reader that went away ends the command quietly.
+pub(crate) fn print_stdout(text: &impl std::fmt::Display) -> Result<(), CommandError> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match write!(out, "{text}").and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(CommandError::ClosedPipe),
+        r => r.map_err(|e| anyhow::anyhow!("writing to stdout: {e}").into()),
     }
 }
 

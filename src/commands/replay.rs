@@ -1,6 +1,5 @@
 use super::{CommandError, config_or_default, progress_bar, stop_on_signals};
-use crate::cli::{ReplayArgs, LiveTransport};
-use crate::publish::{PacketSink, Ros2PacketSink, ShmPacketSink};
+use crate::cli::ReplayArgs;
 use crate::source::{EventSource, McapSource};
 use std::ops::ControlFlow;
 
@@ -13,10 +12,7 @@ pub fn replay(a: ReplayArgs) -> Result<(), CommandError> {
     if !(a.rate == 0.0 || (1e-3..=1e3).contains(&a.rate)) {
         return Err(CommandError::Usage(format!("--rate {}: must be 0 or in 0.001..=1000", a.rate)));
     }
-    let mut sink: Box<dyn PacketSink> = match a.to {
-        LiveTransport::Ros2 => Box::new(Ros2PacketSink::new(&cfg.ros2, &cfg.output.frame_id)?),
-        LiveTransport::Shm => Box::new(ShmPacketSink::new(&cfg.shm.events_service)?),
-    };
+    let mut sink = crate::publish::open_packets(a.to, &cfg.output, &cfg.ros2, &cfg.shm)?;
     let stop = stop_on_signals()?;
     // Give discovery time: a volatile topic delivers nothing to readers that are not matched yet.
     std::thread::sleep(std::time::Duration::from_secs_f64(a.start_delay));
@@ -43,7 +39,7 @@ pub fn replay(a: ReplayArgs) -> Result<(), CommandError> {
         eprintln!("  input error {e}");
     }
     match error {
-        Some(e) => Err(anyhow::anyhow!("publishing: {e}").into()),
+        Some(e) => Err(e.into()),
         None if !report.input_errors.is_empty() => Err(anyhow::anyhow!("the recording could not be read to its end").into()),
         None => Ok(()),
     }

@@ -4,10 +4,8 @@ use crate::config::Config;
 use crate::frame::Representation;
 use crate::model::reconstruct::Reconstructor;
 use crate::model::Model;
-use crate::config::{SinkKind, Transport};
-use crate::publish::{Fanout, McapSink, NullSink, Ros2Sink, ShmSink, Sink};
-use crate::source::{EventSource, McapSource, Ros2Source, ShmSource};
-use anyhow::Context;
+use crate::source::SourceError;
+use crate::transport::Transport;
 
 /// Resolves the run's configuration: file (or defaults), then flags.
 pub fn resolve_config(a: &RunArgs) -> Result<Config, CommandError> {
@@ -76,7 +74,7 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
         spec.size,
         spec.frames
     );
-    let recorded = cfg.source.transport == crate::config::Transport::Mcap;
+    let recorded = cfg.source.transport == Transport::Mcap;
     let truth = if recorded { cfg.source.inputs.iter().find_map(|p| crate::dataset::read_ground_truth(p).ok().flatten()) } else { None };
     if truth.is_some() {
         tracing::info!("the input carries ground truth: per-scan IoU is logged");
@@ -86,47 +84,13 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
 
 pub fn run(a: RunArgs) -> Result<(), CommandError> {
     let mut cfg = resolve_config(&a)?;
-    if cfg.source.transport == Transport::Mcap {
-        for p in &cfg.source.inputs {
-            if !p.exists() {
-                return Err(CommandError::Usage(format!("input {} does not exist", p.display())));
-            }
-        }
-    }
+    let (source, expected) = crate::source::open(&cfg.source, &cfg.ros2, &cfg.shm).map_err(|e| match e {
+        e @ SourceError::MissingInput { .. } => CommandError::Usage(e.to_string()),
+        e => CommandError::Source(e),
+    })?;
     let stop = stop_on_signals()?;
     let reconstructor = load_reconstructor(&mut cfg)?;
-    let idle = (cfg.source.idle_timeout_s > 0.0).then(|| std::time::Duration::from_secs_f64(cfg.source.idle_timeout_s));
-    let (source, expected): (Box<dyn EventSource>, Option<u64>) = match cfg.source.transport {
-        Transport::Mcap => {
-            let topic = (!cfg.source.topic.is_empty()).then(|| cfg.source.topic.clone());
-            let s = McapSource::new(cfg.source.inputs.clone(), topic, cfg.source.rate);
-            let n = s.expected_messages();
-            (Box::new(s), n)
-        }
-        Transport::Ros2 => (Box::new(Ros2Source::new(&cfg.ros2, idle)?), None),
-        Transport::Shm => (Box::new(ShmSource::new(&cfg.shm.events_service, idle)?), None),
-    };
-    let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
-    let mut outputs: Vec<String> = Vec::new();
-    for kind in &cfg.output.sinks {
-        outputs.push(match kind {
-            SinkKind::Mcap if cfg.output.path.as_os_str().is_empty() => continue,
-            SinkKind::Mcap => format!("MCAP {}", cfg.output.path.display()),
-            SinkKind::Ros2 => format!("ROS 2 {} and {} (domain {})", cfg.ros2.voxels_topic, cfg.ros2.points_topic, cfg.ros2.domain().map_or_else(|e| e.to_string(), |d| d.to_string())),
-            SinkKind::Shm => format!("iceoryx2 service {}", cfg.shm.voxels_service),
-        });
-        match kind {
-            SinkKind::Mcap if cfg.output.path.as_os_str().is_empty() => {}
-            SinkKind::Mcap => sinks.push(Box::new(McapSink::create(&cfg.output.path, cfg.output.frames, &cfg.output.frame_id).context("creating output")?)),
-            SinkKind::Ros2 => sinks.push(Box::new(Ros2Sink::new(&cfg.ros2, &cfg.output.frame_id)?)),
-            SinkKind::Shm => sinks.push(Box::new(ShmSink::new(&cfg.shm.voxels_service)?)),
-        }
-    }
-    let sink: Box<dyn Sink> = match sinks.len() {
-        0 => Box::new(NullSink),
-        1 => sinks.pop().expect("one"),
-        _ => Box::new(Fanout(sinks)),
-    };
+    let (sink, outputs) = crate::publish::open(&cfg.output, &cfg.ros2, &cfg.shm)?;
     if reconstructor.is_none() {
         tracing::info!(
             "no model: frames {:?} {:?}, {} us windows, {:?}; scans of {} frames",
@@ -145,6 +109,6 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
     if report.clean() {
         Ok(())
     } else {
-        Err(anyhow::anyhow!("run finished with errors (see above)").into())
+        Err(CommandError::Unclean)
     }
 }

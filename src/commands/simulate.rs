@@ -2,7 +2,7 @@ use super::{CommandError, progress_bar};
 use crate::cli::{Noise, Preset, SimulateArgs, UpAxis};
 use crate::config::Config;
 use crate::dataset::{self, GRID, Split};
-use crate::sim::generate::{DatasetRequest, GenerateError, Job, Simulated, generate_dataset, prepare, run_job, write_mcap};
+use crate::dataset::generate::{DatasetRequest, GenerateError, Job, Simulated, generate_dataset, prepare, run_job, write_mcap};
 use crate::sim::mesh::Mesh;
 use crate::sim::render::{Camera, Renderer, Shading};
 use crate::sim::{Appearance, Category, EventConfig, SimConfig};

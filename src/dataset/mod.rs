@@ -13,6 +13,8 @@
 //! EVT3 EventPackets on /event_camera/events and the ground truth on /evox/ground_truth
 //! (evox_msgs/msg/VoxelGrid). Either form is read; the .npz files win when both exist.
 
+pub mod generate;
+
 use crate::codec::Event;
 use crate::sim::Category;
 use std::io::{Read, Seek, Write};
@@ -80,6 +82,8 @@ pub enum DatasetError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
+    #[error(transparent)]
+    Recording(#[from] crate::recording::RecordingError),
 }
 
 type Result<T> = std::result::Result<T, DatasetError>;
@@ -298,15 +302,14 @@ pub struct Recording {
 /// Reads a recording's events (first event stream, any encoding evox decodes) and ground truth.
 pub fn read_recording(path: &Path) -> Result<Recording> {
     use crate::codec::{Encoding, EventVec, StreamDecoder};
-    use crate::source::mcap::{EventSchema, message_to_packets};
-    let map = crate::source::mcap::map_file(path).map_err(io(path))?;
-    let stream = mcap::MessageStream::new(&map).map_err(|e| format(path, e.to_string()))?;
+    use crate::recording::{EventSchema, McapFile, message_to_packets};
+    let file = McapFile::open(path)?;
     let mut rec = Recording::default();
     let mut decoder: Option<(String, StreamDecoder)> = None;
     let mut sink = EventVec::new();
-    for m in stream {
-        let m = m.map_err(|e| format(path, e.to_string()))?;
-        let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+    for m in file.messages()? {
+        let m = m?;
+        let schema = m.schema();
         if schema == <crate::msgs::VoxelGrid as crate::msgs::RosMessage>::NAME {
             if rec.ground_truth.is_none() {
                 rec.ground_truth = Some(ground_truth_grid(path, &m.data)?);
@@ -314,7 +317,7 @@ pub fn read_recording(path: &Path) -> Result<Recording> {
             continue;
         }
         let Some(es) = EventSchema::from_name(schema) else { continue };
-        for p in message_to_packets(es, &m.channel.topic, &m.data, m.log_time).map_err(|e| format(path, format!("{}: {e}", m.channel.topic)))? {
+        for p in message_to_packets(es, m.topic(), &m.data, m.log_time).map_err(|e| format(path, format!("{}: {e}", m.topic())))? {
             let enc = Encoding::parse(&p.encoding).map_err(|e| format(path, e.to_string()))?;
             let (topic, d) = decoder.get_or_insert_with(|| (p.stream.clone(), StreamDecoder::new(enc, p.width, p.height)));
             if *topic != p.stream {
@@ -342,11 +345,9 @@ fn ground_truth_grid(path: &Path, cdr: &[u8]) -> Result<Vec<u8>> {
 
 /// The first ground-truth VoxelGrid of a recording, if it has one.
 pub fn read_ground_truth(path: &Path) -> Result<Option<Vec<u8>>> {
-    let map = crate::source::mcap::map_file(path).map_err(io(path))?;
-    let stream = mcap::MessageStream::new(&map).map_err(|e| format(path, e.to_string()))?;
-    for m in stream {
-        let m = m.map_err(|e| format(path, e.to_string()))?;
-        if m.channel.schema.as_ref().is_some_and(|s| s.name == <crate::msgs::VoxelGrid as crate::msgs::RosMessage>::NAME) {
+    for m in crate::recording::McapFile::open(path)?.messages()? {
+        let m = m?;
+        if m.schema() == <crate::msgs::VoxelGrid as crate::msgs::RosMessage>::NAME {
             return ground_truth_grid(path, &m.data).map(Some);
         }
     }
@@ -367,11 +368,11 @@ pub fn write_split(root: &Path, name: &str, entries: &[Entry]) -> Result<()> {
 
 /// Events as `mono` packets (at most `per_packet` events, within 4.29 s of their time base), the
 /// form every decoder path of the node accepts.
-pub fn events_to_packets(events: &[Event], width: u32, height: u32) -> Vec<crate::source::SourcePacket> {
+pub fn events_to_packets(events: &[Event], width: u32, height: u32) -> Vec<crate::payload::SourcePacket> {
     crate::codec::mono::pack(events, 1 << 16)
         .into_iter()
         .enumerate()
-        .map(|(k, (base, payload))| crate::source::SourcePacket {
+        .map(|(k, (base, payload))| crate::payload::SourcePacket {
             stream: "dataset".into(),
             encoding: "mono".into(),
             width,

@@ -4,7 +4,7 @@
 
 use super::{EventWindow, WindowAccumulator};
 use crate::codec::{CodecError, DecodeStats, Encoding, StreamDecoder};
-use crate::source::SourcePacket;
+use crate::payload::SourcePacket;
 use crate::stage::Stage;
 
 /// Packets this stage could not use, by reason. Each is also logged with the packet's identity.

@@ -10,7 +10,8 @@ pub mod window;
 
 pub use framer::{Framer, FramerReport};
 pub use resize::{AreaResizer, Fit};
-pub use window::{EventWindow, WindowAccumulator, WindowState};
+pub use crate::payload::{EventFrame, EventWindow, WindowState};
+pub use window::WindowAccumulator;
 
 use serde::{Deserialize, Serialize};
 use window::{ANY_OFF, ANY_ON, LAST_OFF, LAST_ON};
@@ -58,21 +59,6 @@ impl FrameMode {
 pub enum Representation {
     Plain,
     Sobel,
-}
-
-/// One frame, `channels` planes of `height` x `width` f32, row-major.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EventFrame {
-    pub index: u64,
-    pub start_ns: u64,
-    pub end_ns: u64,
-    pub events: u64,
-    pub channels: usize,
-    pub height: usize,
-    pub width: usize,
-    pub data: Vec<f32>,
-    /// See [`EventWindow::restart`].
-    pub restart: bool,
 }
 
 /// Turns windows into frames: mode, then Sobel (optional), then area resize. Sparse windows are

@@ -10,6 +10,7 @@
 //! as the dense buffer.
 
 use crate::codec::EventSink;
+pub use crate::payload::{EventWindow, WindowState};
 
 pub(crate) const ANY_ON: u8 = 0b0001;
 pub(crate) const ANY_OFF: u8 = 0b0010;
@@ -55,51 +56,6 @@ fn merge4(b: &mut [u8; 4], m: u32, f: u32) -> u32 {
     *b = ((v & ((u32::from(KEEP) * 0x0101_0101) | !m)) | (f & m)).to_le_bytes();
     let nonzero = (v | v >> 1 | v >> 2 | v >> 3) & 0x0101_0101;
     m & 0x0101_0101 & !nonzero
-}
-
-/// One closed window of the stream.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EventWindow {
-    /// k, counted from the stream's first event.
-    pub index: u64,
-    pub start_ns: u64,
-    pub end_ns: u64,
-    pub width: u32,
-    pub height: u32,
-    /// Events accumulated into it.
-    pub events: u64,
-    pub state: WindowState,
-    /// The first window of a restarted stream (its publisher came back): the scan before it ends
-    /// as at the end of a stream.
-    pub restart: bool,
-}
-
-/// The per-pixel state bits of a window.
-#[derive(Debug, Clone, PartialEq)]
-pub enum WindowState {
-    /// No events.
-    Empty,
-    /// The touched pixels (row-major index, in first-touch order) and their state bits.
-    Sparse { pixels: Vec<u32>, states: Vec<u8> },
-    /// Every pixel's state bits, row-major.
-    Dense(Vec<u8>),
-}
-
-impl WindowState {
-    /// The state as a dense buffer of `n` pixels.
-    pub fn to_dense(&self, n: usize) -> Vec<u8> {
-        match self {
-            Self::Empty => vec![0; n],
-            Self::Dense(d) => d.clone(),
-            Self::Sparse { pixels, states } => {
-                let mut d = vec![0; n];
-                for (&p, &s) in pixels.iter().zip(states) {
-                    d[p as usize] = s;
-                }
-                d
-            }
-        }
-    }
 }
 
 /// Silence up to this many windows (60 s of 5 ms windows) is filled with empty windows; a longer

@@ -3,44 +3,9 @@
 
 use super::metrics::Confusion;
 use super::{Model, ModelError, VOXELS, scan_input};
-use crate::frame::EventFrame;
-use crate::scan::{Scan, ScanOutput};
+pub use crate::payload::{NodeOutput, Reconstruction};
+use crate::payload::{Scan, ScanOutput};
 use std::time::{Duration, Instant};
-
-/// One scan's voxels.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Reconstruction {
-    pub scan_seq: u64,
-    pub start_ns: u64,
-    pub end_ns: u64,
-    pub threshold: f32,
-    /// 0/1, 32^3, index (x*32 + y)*32 + z.
-    pub occupancy: Vec<u8>,
-    pub probability: Vec<f32>,
-    pub model: String,
-    /// IoU against the recording's ground truth, when it has one.
-    pub iou: Option<f64>,
-    /// When the complete scan reached this stage (latency measurements start here).
-    pub scan_complete: Instant,
-    pub inference: Duration,
-}
-
-/// What leaves the reconstruction stage, in stream order.
-#[derive(Debug, Clone)]
-pub enum NodeOutput {
-    Frame(EventFrame),
-    Scan(Scan),
-    Voxels(Reconstruction),
-}
-
-impl From<ScanOutput> for NodeOutput {
-    fn from(o: ScanOutput) -> Self {
-        match o {
-            ScanOutput::Frame(f) => Self::Frame(f),
-            ScanOutput::Scan(s) => Self::Scan(s),
-        }
-    }
-}
 
 /// Counters of the reconstruction stage.
 #[derive(Debug, Clone, Default, PartialEq)]

@@ -3,13 +3,27 @@
 //! times the hop with it, so receive times are CLOCK_MONOTONIC, comparable across processes.
 
 use crate::msgs::{RosMessage, VoxelGrid, time_to_ns};
-use crate::ros2::{Ros2Config, topic, type_name};
-use crate::shm::{Svc, VoxelService, node, voxel_service};
+use crate::ros2::{Ros2Config, Ros2Error, create_error, topic, type_name};
+use crate::shm::{ShmError, Svc, VoxelService, node, voxel_service};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::Node as IoxNode;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::{Node, Subscription};
+use crate::transport::Transport;
 use std::time::{Duration, Instant};
+
+/// Why a listener could not subscribe or receive.
+#[derive(Debug, thiserror::Error)]
+pub enum ListenError {
+    #[error(transparent)]
+    Ros2(#[from] Ros2Error),
+    #[error(transparent)]
+    Shm(#[from] ShmError),
+    #[error("{0:?} is not a live transport (ros2, shm)")]
+    NotLive(Transport),
+}
+
+pub type Result<T, E = ListenError> = std::result::Result<T, E>;
 
 /// CLOCK_MONOTONIC in ns: one clock for every process on the machine.
 pub fn monotonic_ns() -> u64 {
@@ -32,7 +46,7 @@ pub struct ReceivedGrid {
 /// A subscriber of voxel grids on one transport.
 pub trait VoxelListener {
     /// The next grid, or `None` after `timeout` without one.
-    fn next(&mut self, timeout: Duration) -> anyhow::Result<Option<ReceivedGrid>>;
+    fn next(&mut self, timeout: Duration) -> Result<Option<ReceivedGrid>>;
     /// The service or topic listened to.
     fn name(&self) -> &str;
 }
@@ -48,19 +62,19 @@ pub struct ShmListener {
 }
 
 impl ShmListener {
-    pub fn new(service: &str, busy: bool) -> anyhow::Result<Self> {
+    pub fn new(service: &str, busy: bool) -> Result<Self> {
         let node = node("evox_listen")?;
         let svc = voxel_service(&node, service)?;
-        let subscriber = svc.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{service}: creating the subscriber: {e:?}"))?;
+        let subscriber = svc.subscriber_builder().create().map_err(|source| ShmError::Subscriber { service: service.into(), source })?;
         Ok(Self { subscriber, service: service.into(), busy, _service: svc, _node: node })
     }
 }
 
 impl VoxelListener for ShmListener {
-    fn next(&mut self, timeout: Duration) -> anyhow::Result<Option<ReceivedGrid>> {
+    fn next(&mut self, timeout: Duration) -> Result<Option<ReceivedGrid>> {
         let t = Instant::now();
         loop {
-            if let Some(sample) = self.subscriber.receive().map_err(|e| anyhow::anyhow!("{}: {e:?}", self.service))? {
+            if let Some(sample) = self.subscriber.receive().map_err(|source| ShmError::Receive { service: self.service.clone(), source })? {
                 let recv_mono_ns = monotonic_ns();
                 let f = sample.payload();
                 let occupied = f.occupancy.iter().filter(|&&v| v != 0).count();
@@ -91,20 +105,21 @@ pub struct Ros2Listener {
 }
 
 impl Ros2Listener {
-    pub fn new(cfg: &Ros2Config) -> anyhow::Result<Self> {
+    pub fn new(cfg: &Ros2Config) -> Result<Self> {
         let mut node = cfg.node("_listen")?;
         let qos = cfg.qos();
-        let create = |e| anyhow::anyhow!("ROS 2 subscription to {}: {e:?}", cfg.voxels_topic);
-        let tp = node.create_topic(&topic(&cfg.voxels_topic)?, type_name(VoxelGrid::NAME)?, &qos).map_err(create)?;
-        let mut sub = node.create_subscription(&tp, Some(qos)).map_err(create)?;
-        let poll = Poll::new()?;
-        poll.registry().register(&mut sub, Token(0), Interest::READABLE)?;
+        let create = create_error(&cfg.voxels_topic);
+        let tp = node.create_topic(&topic(&cfg.voxels_topic)?, type_name(VoxelGrid::NAME)?, &qos).map_err(&create)?;
+        let mut sub = node.create_subscription(&tp, Some(qos)).map_err(&create)?;
+        let poll_error = |source| Ros2Error::Poll { topic: cfg.voxels_topic.clone(), source };
+        let poll = Poll::new().map_err(poll_error)?;
+        poll.registry().register(&mut sub, Token(0), Interest::READABLE).map_err(poll_error)?;
         Ok(Self { sub, poll, events: Events::with_capacity(4), topic: cfg.voxels_topic.clone(), _node: node })
     }
 }
 
 impl VoxelListener for Ros2Listener {
-    fn next(&mut self, timeout: Duration) -> anyhow::Result<Option<ReceivedGrid>> {
+    fn next(&mut self, timeout: Duration) -> Result<Option<ReceivedGrid>> {
         let t = Instant::now();
         loop {
             // Edge-triggered: take before every wait, so nothing already queued is missed.
@@ -115,7 +130,7 @@ impl VoxelListener for Ros2Listener {
                     return Ok(Some(ReceivedGrid { seq: g.scan_seq, scan_end_ns: time_to_ns(&g.scan_end), occupied, recv_mono_ns }));
                 }
                 Ok(None) => {}
-                Err(e) => anyhow::bail!("{}: undecodable VoxelGrid: {e:?}", self.topic),
+                Err(source) => return Err(Ros2Error::Read { topic: self.topic.clone(), source }.into()),
             }
             let left = timeout.saturating_sub(t.elapsed());
             if left.is_zero() {
@@ -124,11 +139,21 @@ impl VoxelListener for Ros2Listener {
             if let Err(e) = self.poll.poll(&mut self.events, Some(left))
                 && e.kind() != std::io::ErrorKind::Interrupted
             {
-                anyhow::bail!("{}: {e}", self.topic);
+                return Err(Ros2Error::Poll { topic: self.topic.clone(), source: e }.into());
             }
         }
     }
     fn name(&self) -> &str {
         &self.topic
     }
+}
+
+/// A subscriber of the node's voxels on `from`: `ros2.voxels_topic` or `shm.voxels_service`
+/// (`busy`: poll shared memory without sleeping).
+pub fn open(from: Transport, ros2: &Ros2Config, shm: &crate::shm::ShmConfig, busy: bool) -> Result<Box<dyn VoxelListener>> {
+    Ok(match from {
+        Transport::Ros2 => Box::new(Ros2Listener::new(ros2)?),
+        Transport::Shm => Box::new(ShmListener::new(&shm.voxels_service, busy)?),
+        Transport::Mcap => return Err(ListenError::NotLive(from)),
+    })
 }

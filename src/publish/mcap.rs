@@ -2,8 +2,8 @@
 //! node's MCAP sink.
 
 use super::{Sink, SinkError};
-use crate::frame::EventFrame;
-use crate::model::reconstruct::Reconstruction;
+use crate::payload::EventFrame;
+use crate::payload::Reconstruction;
 use crate::msgs::{Header, Image, PointCloud2, RosMessage, VoxelGrid, ns_to_time, schema, to_cdr};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -34,7 +34,7 @@ impl McapWriter {
 
     /// Registers `topic` carrying messages of type `T`; returns its channel id.
     pub fn channel<T: RosMessage>(&mut self, topic: &str) -> Result<u16, SinkError> {
-        let text = schema::ros2msg(T::NAME).ok_or_else(|| SinkError::Other(format!("no .msg definition for {}", T::NAME)))?;
+        let text = schema::ros2msg(T::NAME).ok_or(SinkError::NoSchema { name: T::NAME })?;
         let sid = self.inner.add_schema(T::NAME, "ros2msg", text.as_bytes()).map_err(self.err())?;
         self.inner.add_channel(sid, topic, "cdr", &BTreeMap::new()).map_err(self.err())
     }

@@ -11,16 +11,19 @@ pub use self::mcap::{McapSink, McapWriter};
 pub use self::ros2::{Ros2PacketSink, Ros2Sink};
 pub use self::shm::{ShmPacketSink, ShmSink};
 
-use crate::frame::EventFrame;
-use crate::model::reconstruct::Reconstruction;
-use crate::scan::Scan;
+use crate::payload::EventFrame;
+use crate::transport::Transport;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use crate::payload::Reconstruction;
+use crate::payload::Scan;
 
 pub const VOXELS_TOPIC: &str = "/evox/voxels";
 pub const POINTS_TOPIC: &str = "/evox/voxels/points";
 
 /// The VoxelGrid message of a reconstruction.
 pub fn voxel_grid(r: &Reconstruction, frame_id: &str) -> crate::msgs::VoxelGrid {
-    crate::msgs::VoxelGrid::cube(frame_id, r.scan_seq, (r.start_ns, r.end_ns), crate::model::GRID, r.threshold, r.occupancy.clone(), r.probability.clone(), &r.model)
+    crate::msgs::VoxelGrid::cube(frame_id, r.scan_seq, (r.start_ns, r.end_ns), crate::payload::GRID, r.threshold, r.occupancy.clone(), r.probability.clone(), &r.model)
 }
 
 /// Why a sink could not take a result.
@@ -31,8 +34,15 @@ pub enum SinkError {
     Mcap { path: std::path::PathBuf, source: ::mcap::McapError },
     #[error("{path}: {source}")]
     Io { path: std::path::PathBuf, source: std::io::Error },
-    #[error("{0}")]
-    Other(String),
+    #[error(transparent)]
+    Ros2(#[from] crate::ros2::Ros2Error),
+    #[error(transparent)]
+    Shm(#[from] crate::shm::ShmError),
+    /// A message type evox has no .msg definition for, so it cannot be described in an MCAP schema.
+    #[error("no .msg definition for {name}")]
+    NoSchema { name: &'static str },
+    #[error("{0:?} is not a live transport (ros2, shm)")]
+    NotLive(Transport),
 }
 
 /// Something that takes the node's results, in stream order.
@@ -58,7 +68,7 @@ pub trait Sink: Send {
 
 /// Something that takes event packets: what `evox replay` publishes into (ROS 2, iceoryx2).
 pub trait PacketSink: Send {
-    fn packet(&mut self, p: &crate::source::SourcePacket) -> Result<(), SinkError>;
+    fn packet(&mut self, p: &crate::payload::SourcePacket) -> Result<(), SinkError>;
 }
 
 /// Several sinks at once (`--sink mcap,ros2,shm`), each given every item in turn.
@@ -99,4 +109,64 @@ impl Sink for NullSink {
     fn finish(&mut self) -> Result<(), SinkError> {
         Ok(())
     }
+}
+
+/// `[output]`: where results go.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OutputConfig {
+    /// Sinks: any of "mcap" (needs `path`), "ros2", "shm".
+    pub sinks: Vec<Transport>,
+    /// Output MCAP; empty = none.
+    pub path: PathBuf,
+    /// Also write every frame as sensor_msgs/msg/Image 32FC1 (32FC2 for sep) on /evox/frames.
+    pub frames: bool,
+    /// frame_id of published headers.
+    pub frame_id: String,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        Self { sinks: vec![Transport::Mcap], path: PathBuf::new(), frames: false, frame_id: "evox".into() }
+    }
+}
+
+/// The configured sinks as one (a [`Fanout`] when there are several, [`NullSink`] when none), and
+/// a line per sink saying where its output goes. An `mcap` sink without `output.path` is none.
+pub fn open(out: &OutputConfig, ros2: &crate::ros2::Ros2Config, shm: &crate::shm::ShmConfig) -> Result<(Box<dyn Sink>, Vec<String>), SinkError> {
+    let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
+    let mut places = Vec::new();
+    for kind in &out.sinks {
+        match kind {
+            Transport::Mcap if out.path.as_os_str().is_empty() => continue,
+            Transport::Mcap => {
+                sinks.push(Box::new(McapSink::create(&out.path, out.frames, &out.frame_id)?));
+                places.push(format!("MCAP {}", out.path.display()));
+            }
+            Transport::Ros2 => {
+                sinks.push(Box::new(Ros2Sink::new(ros2, &out.frame_id)?));
+                places.push(format!("ROS 2 {} and {} (domain {})", ros2.voxels_topic, ros2.points_topic, ros2.domain()?));
+            }
+            Transport::Shm => {
+                sinks.push(Box::new(ShmSink::new(&shm.voxels_service)?));
+                places.push(format!("iceoryx2 service {}", shm.voxels_service));
+            }
+        }
+    }
+    let sink: Box<dyn Sink> = match sinks.len() {
+        0 => Box::new(NullSink),
+        1 => sinks.pop().expect("one sink"),
+        _ => Box::new(Fanout(sinks)),
+    };
+    Ok((sink, places))
+}
+
+/// A publisher of event packets on `to` (`ros2.events_topic` or `shm.events_service`): what
+/// `evox replay` plays a recording into.
+pub fn open_packets(to: Transport, out: &OutputConfig, ros2: &crate::ros2::Ros2Config, shm: &crate::shm::ShmConfig) -> Result<Box<dyn PacketSink>, SinkError> {
+    Ok(match to {
+        Transport::Ros2 => Box::new(Ros2PacketSink::new(ros2, &out.frame_id)?),
+        Transport::Shm => Box::new(ShmPacketSink::new(&shm.events_service)?),
+        Transport::Mcap => return Err(SinkError::NotLive(to)),
+    })
 }

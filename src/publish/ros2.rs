@@ -3,14 +3,16 @@
 //! sample is then dropped and counted, so a slow subscriber never stalls the node.
 
 use super::{Sink, SinkError, voxel_grid};
-use crate::model::reconstruct::Reconstruction;
+use crate::payload::Reconstruction;
 use crate::msgs::{PointCloud2, RosMessage, VoxelGrid};
-use crate::ros2::{OwnedEventPacket, Ros2Config, topic, type_name};
+use crate::ros2::{OwnedEventPacket, Ros2Config, Ros2Error, create_error, topic, type_name};
 use ros2_client::{Node, Publisher};
 
 pub struct Ros2Sink {
     voxels: Publisher<VoxelGrid>,
     points: Publisher<PointCloud2>,
+    voxels_topic: String,
+    points_topic: String,
     frame_id: String,
     /// Samples dropped because a reliable reader stayed behind.
     pub dropped: u64,
@@ -18,30 +20,26 @@ pub struct Ros2Sink {
     _node: Node,
 }
 
-fn err(what: &str) -> impl Fn(ros2_client::CreateError) -> SinkError + '_ {
-    move |e| SinkError::Other(format!("ROS 2 {what}: {e:?}"))
-}
-
 impl Ros2Sink {
-    pub fn new(cfg: &Ros2Config, frame_id: &str) -> anyhow::Result<Self> {
+    pub fn new(cfg: &Ros2Config, frame_id: &str) -> crate::ros2::Result<Self> {
         let mut node = cfg.node("")?;
         let qos = cfg.qos();
-        let vt = node.create_topic(&topic(&cfg.voxels_topic)?, type_name(VoxelGrid::NAME)?, &qos).map_err(err(&cfg.voxels_topic))?;
-        let pt = node.create_topic(&topic(&cfg.points_topic)?, type_name(PointCloud2::NAME)?, &qos).map_err(err(&cfg.points_topic))?;
-        let voxels = node.create_publisher(&vt, Some(qos.clone())).map_err(err(&cfg.voxels_topic))?;
-        let points = node.create_publisher(&pt, Some(qos)).map_err(err(&cfg.points_topic))?;
-        Ok(Self { voxels, points, frame_id: frame_id.into(), dropped: 0, published: 0, _node: node })
+        let vt = node.create_topic(&topic(&cfg.voxels_topic)?, type_name(VoxelGrid::NAME)?, &qos).map_err(create_error(&cfg.voxels_topic))?;
+        let pt = node.create_topic(&topic(&cfg.points_topic)?, type_name(PointCloud2::NAME)?, &qos).map_err(create_error(&cfg.points_topic))?;
+        let voxels = node.create_publisher(&vt, Some(qos.clone())).map_err(create_error(&cfg.voxels_topic))?;
+        let points = node.create_publisher(&pt, Some(qos)).map_err(create_error(&cfg.points_topic))?;
+        Ok(Self { voxels, points, voxels_topic: cfg.voxels_topic.clone(), points_topic: cfg.points_topic.clone(), frame_id: frame_id.into(), dropped: 0, published: 0, _node: node })
     }
 }
 
-fn publish<M: serde::Serialize + std::fmt::Debug>(p: &Publisher<M>, m: M, dropped: &mut u64) -> Result<(), SinkError> {
+fn publish<M: serde::Serialize>(p: &Publisher<M>, topic: &str, m: M, dropped: &mut u64) -> Result<(), SinkError> {
     match p.publish(m) {
         Ok(()) => Ok(()),
         Err(ros2_client::WriteError::WouldBlock { .. }) => {
             *dropped += 1;
             Ok(())
         }
-        Err(e) => Err(SinkError::Other(format!("ROS 2 publish: {e:?}"))),
+        Err(e) => Err(Ros2Error::Publish { topic: topic.into(), reason: e.to_string() }.into()),
     }
 }
 
@@ -49,8 +47,8 @@ impl Sink for Ros2Sink {
     fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         let grid = voxel_grid(r, &self.frame_id);
         let points = grid.points();
-        publish(&self.voxels, grid, &mut self.dropped)?;
-        publish(&self.points, points, &mut self.dropped)?;
+        publish(&self.voxels, &self.voxels_topic, grid, &mut self.dropped)?;
+        publish(&self.points, &self.points_topic, points, &mut self.dropped)?;
         self.published += 1;
         Ok(())
     }
@@ -65,23 +63,24 @@ impl Sink for Ros2Sink {
 /// Publishes event packets as event_camera_msgs/msg/EventPacket (`evox replay --to ros2`).
 pub struct Ros2PacketSink {
     publisher: Publisher<OwnedEventPacket>,
+    topic: String,
     frame_id: String,
     pub dropped: u64,
     _node: Node,
 }
 
 impl Ros2PacketSink {
-    pub fn new(cfg: &Ros2Config, frame_id: &str) -> anyhow::Result<Self> {
+    pub fn new(cfg: &Ros2Config, frame_id: &str) -> crate::ros2::Result<Self> {
         let mut node = cfg.node("_replay")?;
         let qos = cfg.events_qos();
-        let t = node.create_topic(&topic(&cfg.events_topic)?, type_name(crate::msgs::EventPacket::NAME)?, &qos).map_err(err(&cfg.events_topic))?;
-        let publisher = node.create_publisher(&t, Some(qos)).map_err(err(&cfg.events_topic))?;
-        Ok(Self { publisher, frame_id: frame_id.into(), dropped: 0, _node: node })
+        let t = node.create_topic(&topic(&cfg.events_topic)?, type_name(crate::msgs::EventPacket::NAME)?, &qos).map_err(create_error(&cfg.events_topic))?;
+        let publisher = node.create_publisher(&t, Some(qos)).map_err(create_error(&cfg.events_topic))?;
+        Ok(Self { publisher, topic: cfg.events_topic.clone(), frame_id: frame_id.into(), dropped: 0, _node: node })
     }
 }
 
 impl super::PacketSink for Ros2PacketSink {
-    fn packet(&mut self, p: &crate::source::SourcePacket) -> Result<(), SinkError> {
+    fn packet(&mut self, p: &crate::payload::SourcePacket) -> Result<(), SinkError> {
         let msg = crate::msgs::EventPacket {
             header: crate::msgs::Header { stamp: crate::msgs::ns_to_time(p.time_base_ns), frame_id: self.frame_id.clone() },
             height: p.height,
@@ -92,6 +91,6 @@ impl super::PacketSink for Ros2PacketSink {
             is_bigendian: p.big_endian,
             events: std::borrow::Cow::Owned(p.payload.clone()),
         };
-        publish(&self.publisher, OwnedEventPacket(msg), &mut self.dropped)
+        publish(&self.publisher, &self.topic, OwnedEventPacket(msg), &mut self.dropped)
     }
 }

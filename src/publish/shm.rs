@@ -3,8 +3,8 @@
 //! subscriber buffer drops its oldest sample (safe overflow), so the node never waits.
 
 use super::{Sink, SinkError};
-use crate::model::reconstruct::Reconstruction;
-use crate::shm::{EventPacketHeader, EventService, Svc, VOXELS, VoxelFrame32, VoxelService, event_service, node, qos, voxel_service};
+use crate::payload::Reconstruction;
+use crate::shm::{EventPacketHeader, EventService, ShmError, Svc, VOXELS, VoxelFrame32, VoxelService, event_service, node, qos, voxel_service};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 
@@ -12,24 +12,25 @@ pub struct ShmSink {
     publisher: Publisher<Svc, VoxelFrame32, ()>,
     _service: VoxelService,
     _node: Node<Svc>,
+    service: String,
     pub sent: u64,
 }
 
 impl ShmSink {
-    pub fn new(service: &str) -> anyhow::Result<Self> {
+    pub fn new(service: &str) -> crate::shm::Result<Self> {
         let node = node("evox")?;
         let svc = voxel_service(&node, service)?;
-        let publisher = svc.publisher_builder().max_loaned_samples(2).create().map_err(|e| anyhow::anyhow!("{service}: creating the publisher: {e:?}"))?;
-        Ok(Self { publisher, _service: svc, _node: node, sent: 0 })
+        let publisher = svc.publisher_builder().max_loaned_samples(2).create().map_err(|source| ShmError::Publisher { service: service.into(), source })?;
+        Ok(Self { publisher, _service: svc, _node: node, service: service.into(), sent: 0 })
     }
 }
 
 impl Sink for ShmSink {
     fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         if r.occupancy.len() != VOXELS || r.probability.len() != VOXELS {
-            return Err(SinkError::Other(format!("scan {}: not a 32^3 grid", r.scan_seq)));
+            return Err(ShmError::NotAGrid { service: self.service.clone(), scan: r.scan_seq }.into());
         }
-        let mut sample = self.publisher.loan_uninit().map_err(|e| SinkError::Other(format!("iceoryx2 loan: {e:?}")))?;
+        let mut sample = self.publisher.loan_uninit().map_err(|source| ShmError::Loan { service: self.service.clone(), source })?;
         let p: *mut VoxelFrame32 = sample.payload_mut().as_mut_ptr();
         // SAFETY: every field is plain numbers, so writing each one through raw pointers leaves the
         // whole struct initialised (no padding: see the layout asserts in `shm`).
@@ -43,7 +44,7 @@ impl Sink for ShmSink {
             std::ptr::copy_nonoverlapping(r.probability.as_ptr(), (&raw mut (*p).probability).cast::<f32>(), VOXELS);
             sample.assume_init()
         };
-        sample.send().map_err(|e| SinkError::Other(format!("iceoryx2 send: {e:?}")))?;
+        sample.send().map_err(|source| ShmError::Send { service: self.service.clone(), source })?;
         self.sent += 1;
         Ok(())
     }
@@ -55,12 +56,13 @@ impl Sink for ShmSink {
 /// Publishes event packets on `evox/events` (`evox replay --to shm`; what a driver process does).
 pub struct ShmPacketSink {
     publisher: Publisher<Svc, [u8], EventPacketHeader>,
+    service: String,
     _service: EventService,
     _node: Node<Svc>,
 }
 
 impl ShmPacketSink {
-    pub fn new(service: &str) -> anyhow::Result<Self> {
+    pub fn new(service: &str) -> crate::shm::Result<Self> {
         let node = node("evox_replay")?;
         let svc = event_service(&node, service)?;
         let publisher = svc
@@ -68,18 +70,18 @@ impl ShmPacketSink {
             .initial_max_slice_len(qos::EV_INITIAL_MAX_SLICE)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
-            .map_err(|e| anyhow::anyhow!("{service}: creating the publisher: {e:?}"))?;
-        Ok(Self { publisher, _service: svc, _node: node })
+            .map_err(|source| ShmError::Publisher { service: service.into(), source })?;
+        Ok(Self { publisher, service: service.into(), _service: svc, _node: node })
     }
 }
 
 impl super::PacketSink for ShmPacketSink {
-    fn packet(&mut self, p: &crate::source::SourcePacket) -> Result<(), SinkError> {
-        let encoding = EventPacketHeader::encoding_code(&p.encoding).ok_or_else(|| SinkError::Other(format!("encoding {:?} has no shared-memory code", p.encoding)))?;
+    fn packet(&mut self, p: &crate::payload::SourcePacket) -> Result<(), SinkError> {
+        let encoding = EventPacketHeader::encoding_code(&p.encoding).ok_or_else(|| ShmError::Encoding { service: self.service.clone(), encoding: p.encoding.clone() })?;
         let header = EventPacketHeader { encoding, width: p.width, height: p.height, flags: u32::from(p.big_endian), time_base: p.time_base_ns, seq: p.seq };
-        let mut sample = self.publisher.loan_slice_uninit(p.payload.len()).map_err(|e| SinkError::Other(format!("iceoryx2 loan: {e:?}")))?;
+        let mut sample = self.publisher.loan_slice_uninit(p.payload.len()).map_err(|source| ShmError::Loan { service: self.service.clone(), source })?;
         *sample.user_header_mut() = header;
-        sample.write_from_slice(&p.payload).send().map_err(|e| SinkError::Other(format!("iceoryx2 send: {e:?}")))?;
+        sample.write_from_slice(&p.payload).send().map_err(|source| ShmError::Send { service: self.service.clone(), source })?;
         Ok(())
     }
 }

@@ -17,7 +17,6 @@
 //! one renderer's look.
 
 pub mod events;
-pub mod generate;
 pub mod mesh;
 pub mod render;
 pub mod shapes;

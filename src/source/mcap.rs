@@ -1,46 +1,14 @@
-//! Replays MCAP recordings: memory-mapped, one or more files in order, event channels picked by
-//! schema name (`event_camera_msgs/msg/EventPacket`, `dvs_msgs/msg/EventArray`) or by topic.
-//! As fast as possible by default, or at `rate` times recorded time.
+//! Replays MCAP recordings: one or more files in order, event channels picked by schema name
+//! (`event_camera_msgs/msg/EventPacket`, `dvs_msgs/msg/EventArray`) or by topic. As fast as
+//! possible by default, or at `rate` times recorded time.
 
 use super::{EventSource, SourcePacket, SourceReport};
-use crate::msgs::{DvsEventArray, EventPacket, RosMessage, from_cdr};
+use crate::msgs::{DvsEventArray, EventPacket, RosMessage};
+use crate::recording::{EventSchema, McapFile, Message, message_to_packets};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-
-/// Which event message type a channel carries.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum EventSchema {
-    Packet,
-    DvsArray,
-}
-
-impl EventSchema {
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            n if n == EventPacket::NAME => Some(Self::Packet),
-            n if n == DvsEventArray::NAME => Some(Self::DvsArray),
-            _ => None,
-        }
-    }
-}
-
-/// Memory-maps an MCAP file.
-pub fn map_file(path: &Path) -> std::io::Result<memmap2::Mmap> {
-    let f = std::fs::File::open(path)?;
-    // SAFETY: read-only map; we never hand out references that outlive it, and a concurrent
-    // writer can only make the parser see bad bytes, which it reports as errors.
-    unsafe { memmap2::Mmap::map(&f) }
-}
-
-/// Decodes one event message into packets (one for EventPacket, one or more for EventArray).
-pub fn message_to_packets(schema: EventSchema, topic: &str, data: &[u8], log_time_ns: u64) -> Result<Vec<SourcePacket>, crate::msgs::CdrError> {
-    Ok(match schema {
-        EventSchema::Packet => vec![SourcePacket::from_event_packet(topic, from_cdr(data)?, log_time_ns)],
-        EventSchema::DvsArray => SourcePacket::from_dvs(topic, &from_cdr(data)?, log_time_ns),
-    })
-}
 
 /// Replays MCAP files.
 #[derive(Debug, Clone)]
@@ -48,6 +16,13 @@ pub struct McapSource {
     inputs: Vec<PathBuf>,
     topic: Option<String>,
     rate: f64,
+}
+
+/// Whether a replay goes on after a file or a message.
+enum Replay {
+    Continue,
+    /// `stop` was set or the consumer hung up.
+    Ended,
 }
 
 impl McapSource {
@@ -60,8 +35,7 @@ impl McapSource {
     pub fn expected_messages(&self) -> Option<u64> {
         let mut total = 0;
         for path in &self.inputs {
-            let map = map_file(path).ok()?;
-            let summary = mcap::Summary::read(&map).ok()??;
+            let summary = McapFile::open(path).ok()?.summary()?;
             let stats = summary.stats.as_ref()?;
             for (id, ch) in &summary.channels {
                 let is_event = ch.schema.as_ref().and_then(|s| EventSchema::from_name(&s.name)).is_some();
@@ -75,94 +49,124 @@ impl McapSource {
     }
 }
 
-impl EventSource for McapSource {
-    fn run(&mut self, stop: &AtomicBool, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> SourceReport {
-        let mut rep = SourceReport::default();
-        let mut chosen: Option<String> = self.topic.clone();
-        let mut clock: Option<(Instant, u64)> = None;
-        for path in &self.inputs {
-            let map = match map_file(path) {
+/// One replay across its files: the chosen event topic, the replay clock and the counts.
+struct Replayer<'a> {
+    rate: f64,
+    chosen: Option<String>,
+    clock: Option<(Instant, u64)>,
+    rep: SourceReport,
+    stop: &'a AtomicBool,
+}
+
+impl Replayer<'_> {
+    fn error(&mut self, message: String) {
+        tracing::error!("{message}");
+        self.rep.input_errors.push(message);
+    }
+
+    fn file(&mut self, path: &Path, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> Replay {
+        let file = match McapFile::open(path) {
+            Ok(file) => file,
+            Err(e) => {
+                self.error(e.to_string());
+                return Replay::Continue;
+            }
+        };
+        let messages = match file.messages() {
+            Ok(m) => m,
+            Err(e) => {
+                self.error(e.to_string());
+                return Replay::Continue;
+            }
+        };
+        let mut event_topics_seen = false;
+        for m in messages {
+            if self.stop.load(Ordering::Relaxed) {
+                return Replay::Ended;
+            }
+            let m = match m {
                 Ok(m) => m,
                 Err(e) => {
-                    tracing::error!("{}: {e}", path.display());
-                    rep.input_errors.push(format!("{}: {e}", path.display()));
-                    continue;
+                    self.error(e.to_string());
+                    break;
                 }
             };
-            let stream = match mcap::MessageStream::new(&map) {
-                Ok(s) => s,
-                Err(e) => {
-                    tracing::error!("{}: not a readable MCAP file: {e}", path.display());
-                    rep.input_errors.push(format!("{}: not a readable MCAP file: {e}", path.display()));
-                    continue;
-                }
+            self.rep.messages += 1;
+            let Some(schema) = self.select(path, &m) else {
+                self.rep.skipped_messages += 1;
+                continue;
             };
-            let mut event_topics_seen = false;
-            for msg in stream {
-                if stop.load(Ordering::Relaxed) {
-                    return rep;
-                }
-                let msg = match msg {
-                    Ok(m) => m,
-                    Err(e) => {
-                        tracing::error!("{}: stopped reading after {} messages: {e}", path.display(), rep.messages);
-                        rep.input_errors.push(format!("{}: {e}", path.display()));
-                        break;
-                    }
-                };
-                rep.messages += 1;
-                let schema_name = msg.channel.schema.as_ref().map_or("", |s| s.name.as_str());
-                let topic = msg.channel.topic.as_str();
-                let schema = EventSchema::from_name(schema_name);
-                match (&chosen, schema) {
-                    (Some(t), _) if t != topic => {
-                        rep.skipped_messages += 1;
-                        continue;
-                    }
-                    (Some(_), None) => {
-                        tracing::error!("{}: topic {topic} has schema {schema_name:?}, not an event type", path.display());
-                        rep.input_errors.push(format!("{}: topic {topic} has schema {schema_name:?}, not an event type", path.display()));
-                        rep.skipped_messages += 1;
-                        continue;
-                    }
-                    (_, None) => {
-                        rep.skipped_messages += 1;
-                        continue;
-                    }
-                    (None, Some(_)) => {
-                        tracing::info!("{}: reading events from {topic} ({schema_name})", path.display());
-                        chosen = Some(topic.to_string());
-                    }
-                    (Some(_), Some(_)) => {}
-                }
-                event_topics_seen = true;
-                if self.rate > 0.0 {
-                    let (t0, l0) = *clock.get_or_insert((Instant::now(), msg.log_time));
-                    let due = Duration::from_secs_f64(msg.log_time.saturating_sub(l0) as f64 * 1e-9 / self.rate);
-                    if let Some(wait) = due.checked_sub(t0.elapsed()) {
-                        std::thread::sleep(wait);
-                    }
-                }
-                let packets = match message_to_packets(schema.expect("matched above"), topic, &msg.data, msg.log_time) {
-                    Ok(p) => p,
-                    Err(e) => {
-                        rep.bad_messages += 1;
-                        tracing::warn!("{}: {topic} message #{} (log time {}): {e}", path.display(), msg.sequence, msg.log_time);
-                        continue;
-                    }
-                };
-                for p in packets {
-                    rep.packets += 1;
-                    rep.bytes += p.payload.len() as u64;
-                    if out(p).is_break() {
-                        return rep;
-                    }
-                }
-            }
-            if !event_topics_seen {
-                tracing::warn!("{}: no event messages (looked for {} / {})", path.display(), EventPacket::NAME, DvsEventArray::NAME);
+            event_topics_seen = true;
+            self.pace(m.log_time);
+            if let Replay::Ended = self.deliver(path, schema, &m, out) {
+                return Replay::Ended;
             }
         }
-        rep
+        if !event_topics_seen {
+            tracing::warn!("{}: no event messages (looked for {} / {})", path.display(), EventPacket::NAME, DvsEventArray::NAME);
+        }
+        Replay::Continue
+    }
+
+    /// The message's event schema if it is on the replayed topic: the configured one, else the
+    /// first channel with an event schema.
+    fn select(&mut self, path: &Path, m: &Message<'_>) -> Option<EventSchema> {
+        let schema = EventSchema::from_name(m.schema());
+        match (&self.chosen, schema) {
+            (Some(t), _) if t != m.topic() => None,
+            (Some(_), None) => {
+                self.error(format!("{}: topic {} has schema {:?}, not an event type", path.display(), m.topic(), m.schema()));
+                None
+            }
+            (None, None) => None,
+            (None, Some(_)) => {
+                tracing::info!("{}: reading events from {} ({})", path.display(), m.topic(), m.schema());
+                self.chosen = Some(m.topic().to_string());
+                schema
+            }
+            (Some(_), Some(_)) => schema,
+        }
+    }
+
+    /// At `rate` > 0, sleeps until the message is due in recorded time.
+    fn pace(&mut self, log_time: u64) {
+        if self.rate > 0.0 {
+            let (t0, l0) = *self.clock.get_or_insert((Instant::now(), log_time));
+            let due = Duration::from_secs_f64(log_time.saturating_sub(l0) as f64 * 1e-9 / self.rate);
+            if let Some(wait) = due.checked_sub(t0.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+    }
+
+    fn deliver(&mut self, path: &Path, schema: EventSchema, m: &Message<'_>, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> Replay {
+        let packets = match message_to_packets(schema, m.topic(), &m.data, m.log_time) {
+            Ok(p) => p,
+            Err(e) => {
+                self.rep.bad_messages += 1;
+                tracing::warn!("{}: {} message #{} (log time {}): {e}", path.display(), m.topic(), m.sequence, m.log_time);
+                return Replay::Continue;
+            }
+        };
+        for p in packets {
+            self.rep.packets += 1;
+            self.rep.bytes += p.payload.len() as u64;
+            if out(p).is_break() {
+                return Replay::Ended;
+            }
+        }
+        Replay::Continue
+    }
+}
+
+impl EventSource for McapSource {
+    fn run(&mut self, stop: &AtomicBool, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> SourceReport {
+        let mut replay = Replayer { rate: self.rate, chosen: self.topic.clone(), clock: None, rep: SourceReport::default(), stop };
+        for path in &self.inputs {
+            if let Replay::Ended = replay.file(path, out) {
+                break;
+            }
+        }
+        replay.rep
     }
 }

@@ -9,63 +9,13 @@ pub use self::mcap::McapSource;
 pub use self::ros2::Ros2Source;
 pub use self::shm::ShmSource;
 
+pub use crate::payload::SourcePacket;
+
+use crate::transport::Transport;
+use serde::{Deserialize, Serialize};
 use std::ops::ControlFlow;
+use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
-
-/// One packet of encoded events, as any transport delivers it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SourcePacket {
-    /// Where it came from (topic or service name), for messages.
-    pub stream: String,
-    /// `evt3`, `mono` (EventArrays arrive converted to `mono`).
-    pub encoding: String,
-    pub width: u32,
-    pub height: u32,
-    /// Transport sequence number; gaps mean lost packets.
-    pub seq: u64,
-    /// Sensor time base (ns) for `mono`.
-    pub time_base_ns: u64,
-    /// When the packet was recorded or received, ns.
-    pub log_time_ns: u64,
-    pub big_endian: bool,
-    pub payload: Vec<u8>,
-}
-
-impl SourcePacket {
-    /// An event_camera_msgs/msg/EventPacket as a packet.
-    pub fn from_event_packet(stream: &str, p: crate::msgs::EventPacket, log_time_ns: u64) -> Self {
-        Self {
-            stream: stream.to_string(),
-            encoding: p.encoding,
-            width: p.width,
-            height: p.height,
-            seq: p.seq,
-            time_base_ns: p.time_base,
-            log_time_ns,
-            big_endian: p.is_bigendian,
-            payload: p.events.into_owned(),
-        }
-    }
-
-    /// A dvs_msgs/msg/EventArray as `mono` packets (it has no sequence number; stamps order it).
-    pub fn from_dvs(stream: &str, a: &crate::msgs::DvsEventArray, log_time_ns: u64) -> Vec<Self> {
-        let stamp = crate::msgs::time_to_ns(&a.header.stamp);
-        crate::codec::dvs::to_mono(a)
-            .into_iter()
-            .map(|(base, payload)| Self {
-                stream: stream.to_string(),
-                encoding: "mono".into(),
-                width: a.width,
-                height: a.height,
-                seq: 0,
-                time_base_ns: base,
-                log_time_ns: if stamp > 0 { stamp } else { log_time_ns },
-                big_endian: false,
-                payload,
-            })
-            .collect()
-    }
-}
 
 /// What a source saw; every message it could not turn into a packet is counted here.
 #[derive(Debug, Default, Clone, PartialEq)]
@@ -85,4 +35,61 @@ pub struct SourceReport {
 pub trait EventSource: Send {
     /// Pushes packets into `out` until the input ends, `out` breaks, or `stop` becomes true.
     fn run(&mut self, stop: &AtomicBool, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> SourceReport;
+}
+
+/// The recording `evox run` replays when given none.
+pub const DEFAULT_RECORDING: &str = "recordings/default.mcap";
+
+/// `[source]`: where event packets come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SourceConfig {
+    /// mcap, ros2 or shm.
+    pub transport: Transport,
+    /// Live sources (ros2, shm): end the stream after this many seconds without a packet, once
+    /// one has come; 0 = run until stopped.
+    pub idle_timeout_s: f64,
+    /// MCAP recordings to replay, in order.
+    pub inputs: Vec<PathBuf>,
+    /// Only this topic; empty = the first channel with an event schema.
+    pub topic: String,
+    /// Replay speed as a multiple of recorded time; 0 = as fast as possible.
+    pub rate: f64,
+}
+
+impl Default for SourceConfig {
+    fn default() -> Self {
+        Self { transport: Transport::Mcap, idle_timeout_s: 0.0, inputs: vec![PathBuf::from(DEFAULT_RECORDING)], topic: String::new(), rate: 0.0 }
+    }
+}
+
+/// Why the configured source could not be opened.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SourceError {
+    #[error("input {} does not exist (source.inputs)", path.display())]
+    MissingInput { path: PathBuf },
+    #[error(transparent)]
+    Ros2(#[from] crate::ros2::Ros2Error),
+    #[error(transparent)]
+    Shm(#[from] crate::shm::ShmError),
+}
+
+/// The configured source, and how many event messages it will deliver when that is known
+/// (recordings with statistics), for progress.
+pub fn open(cfg: &SourceConfig, ros2: &crate::ros2::Ros2Config, shm: &crate::shm::ShmConfig) -> Result<(Box<dyn EventSource>, Option<u64>), SourceError> {
+    let idle = (cfg.idle_timeout_s > 0.0).then(|| std::time::Duration::from_secs_f64(cfg.idle_timeout_s));
+    Ok(match cfg.transport {
+        Transport::Mcap => {
+            if let Some(path) = cfg.inputs.iter().find(|p| !p.exists()) {
+                return Err(SourceError::MissingInput { path: path.clone() });
+            }
+            let topic = (!cfg.topic.is_empty()).then(|| cfg.topic.clone());
+            let s = McapSource::new(cfg.inputs.clone(), topic, cfg.rate);
+            let n = s.expected_messages();
+            (Box::new(s), n)
+        }
+        Transport::Ros2 => (Box::new(Ros2Source::new(ros2, idle)?), None),
+        Transport::Shm => (Box::new(ShmSource::new(&shm.events_service, idle)?), None),
+    })
 }

@@ -4,7 +4,7 @@
 
 use super::{EventSource, SourcePacket, SourceReport};
 use crate::msgs::{DvsEventArray, EventPacket, RosMessage};
-use crate::ros2::{OwnedEventPacket, Ros2Config, topic, type_name};
+use crate::ros2::{OwnedEventPacket, Ros2Config, Ros2Error, create_error, topic, type_name};
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::{Node, Subscription};
 use std::ops::ControlFlow;
@@ -25,21 +25,21 @@ pub struct Ros2Source {
 
 impl Ros2Source {
     /// `idle_timeout`: end the stream after this long without a message, once one has come.
-    pub fn new(cfg: &Ros2Config, idle_timeout: Option<Duration>) -> anyhow::Result<Self> {
+    pub fn new(cfg: &Ros2Config, idle_timeout: Option<Duration>) -> crate::ros2::Result<Self> {
         let mut node = cfg.node("_events")?;
         let qos = cfg.events_qos();
         let name = topic(&cfg.events_topic)?;
-        let create = |e| anyhow::anyhow!("ROS 2 subscription to {}: {e:?}", cfg.events_topic);
+        let create = create_error(&cfg.events_topic);
         let sub = match cfg.events_type.as_str() {
             t if t == EventPacket::NAME => {
-                let tp = node.create_topic(&name, type_name(t)?, &qos).map_err(create)?;
-                Sub::Packets(node.create_subscription(&tp, Some(qos)).map_err(create)?)
+                let tp = node.create_topic(&name, type_name(t)?, &qos).map_err(&create)?;
+                Sub::Packets(node.create_subscription(&tp, Some(qos)).map_err(&create)?)
             }
             t if t == DvsEventArray::NAME => {
-                let tp = node.create_topic(&name, type_name(t)?, &qos).map_err(create)?;
-                Sub::Dvs(node.create_subscription(&tp, Some(qos)).map_err(create)?)
+                let tp = node.create_topic(&name, type_name(t)?, &qos).map_err(&create)?;
+                Sub::Dvs(node.create_subscription(&tp, Some(qos)).map_err(&create)?)
             }
-            other => anyhow::bail!("ros2.events_type = {other:?}: expected {} or {}", EventPacket::NAME, DvsEventArray::NAME),
+            other => return Err(Ros2Error::EventsType { value: other.into() }),
         };
         Ok(Self { sub, topic: cfg.events_topic.clone(), idle_timeout, _node: node })
     }
@@ -58,7 +58,7 @@ impl Ros2Source {
                 Ok(None) => break,
                 Err(e) => {
                     report.bad_messages += 1;
-                    tracing::warn!("{}: undecodable message: {e:?}", self.topic);
+                    tracing::warn!("{}: undecodable message: {e}", self.topic);
                     continue;
                 }
             };

@@ -3,7 +3,7 @@
 //! out and released at once.
 
 use super::{EventSource, SourcePacket, SourceReport};
-use crate::shm::{EventPacketHeader, EventService, Svc, event_service, node, qos};
+use crate::shm::{EventPacketHeader, EventService, ShmError, Svc, event_service, node, qos};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::ops::ControlFlow;
@@ -19,10 +19,10 @@ pub struct ShmSource {
 }
 
 impl ShmSource {
-    pub fn new(service: &str, idle_timeout: Option<Duration>) -> anyhow::Result<Self> {
+    pub fn new(service: &str, idle_timeout: Option<Duration>) -> crate::shm::Result<Self> {
         let node = node("evox_events")?;
         let svc = event_service(&node, service)?;
-        let subscriber = svc.subscriber_builder().buffer_size(qos::EV_SUB_BUFFER).create().map_err(|e| anyhow::anyhow!("{service}: creating the subscriber: {e:?}"))?;
+        let subscriber = svc.subscriber_builder().buffer_size(qos::EV_SUB_BUFFER).create().map_err(|source| ShmError::Subscriber { service: service.into(), source })?;
         Ok(Self { subscriber, service_name: service.into(), idle_timeout, _service: svc, _node: node })
     }
 }
@@ -38,7 +38,7 @@ impl EventSource for ShmSource {
                     Ok(Some(s)) => s,
                     Ok(None) => break,
                     Err(e) => {
-                        report.input_errors.push(format!("{}: {e:?}", self.service_name));
+                        report.input_errors.push(ShmError::Receive { service: self.service_name.clone(), source: e }.to_string());
                         return report;
                     }
                 };

@@ -1,11 +1,11 @@
-//! Recordings and datasets from the simulator: one object per [`Job`], written as an MCAP
+//! Recordings and datasets made with the simulator: one object per [`Job`], written as an MCAP
 //! recording (EVT3 packets, ground truth, everything drawn as metadata) or in the SynthEVox3D
 //! layout, a whole dataset on a pool of threads.
 
-use super::mesh::Mesh;
-use super::{Appearance, Category, Orbit, Rng, SimConfig, simulate as run_sim};
+use crate::sim::mesh::Mesh;
+use crate::sim::{Appearance, Category, Orbit, Rng, SimConfig, simulate as run_sim};
 use crate::codec::Event;
-use crate::dataset::{self, DatasetError, Entry, GRID, Split};
+use super::{self as dataset, DatasetError, Entry, GRID, Split};
 use crate::msgs::VoxelGrid;
 use crate::publish::mcap::EventPacketRecorder;
 use crate::publish::{McapWriter, SinkError};

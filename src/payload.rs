@@ -1,0 +1,191 @@
+//! The data's way, as types: what each stage takes and gives. A [`SourcePacket`] of encoded
+//! events is decoded into 5 ms [`EventWindow`]s, each rendered as an [`EventFrame`]; 100 frames
+//! make a [`Scan`], and the model turns a scan into a [`Reconstruction`] on the [`GRID`]^3 grid.
+//! The stages that make them live in `source`, `frame`, `scan` and `model`; these are only the
+//! values that travel between them.
+
+pub use crate::msgs::{GRID, VOXELS};
+use std::time::{Duration, Instant};
+
+/// One packet of encoded events, as any transport delivers it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SourcePacket {
+    /// Where it came from (topic or service name), for messages.
+    pub stream: String,
+    /// `evt3`, `mono` (EventArrays arrive converted to `mono`).
+    pub encoding: String,
+    pub width: u32,
+    pub height: u32,
+    /// Transport sequence number; gaps mean lost packets.
+    pub seq: u64,
+    /// Sensor time base (ns) for `mono`.
+    pub time_base_ns: u64,
+    /// When the packet was recorded or received, ns.
+    pub log_time_ns: u64,
+    pub big_endian: bool,
+    pub payload: Vec<u8>,
+}
+
+impl SourcePacket {
+    /// An event_camera_msgs/msg/EventPacket as a packet.
+    pub fn from_event_packet(stream: &str, p: crate::msgs::EventPacket, log_time_ns: u64) -> Self {
+        Self {
+            stream: stream.to_string(),
+            encoding: p.encoding,
+            width: p.width,
+            height: p.height,
+            seq: p.seq,
+            time_base_ns: p.time_base,
+            log_time_ns,
+            big_endian: p.is_bigendian,
+            payload: p.events.into_owned(),
+        }
+    }
+
+    /// A dvs_msgs/msg/EventArray as `mono` packets (it has no sequence number; stamps order it).
+    pub fn from_dvs(stream: &str, a: &crate::msgs::DvsEventArray, log_time_ns: u64) -> Vec<Self> {
+        let stamp = crate::msgs::time_to_ns(&a.header.stamp);
+        crate::codec::dvs::to_mono(a)
+            .into_iter()
+            .map(|(base, payload)| Self {
+                stream: stream.to_string(),
+                encoding: "mono".into(),
+                width: a.width,
+                height: a.height,
+                seq: 0,
+                time_base_ns: base,
+                log_time_ns: if stamp > 0 { stamp } else { log_time_ns },
+                big_endian: false,
+                payload,
+            })
+            .collect()
+    }
+}
+
+/// One closed window of the stream.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EventWindow {
+    /// k, counted from the stream's first event.
+    pub index: u64,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub width: u32,
+    pub height: u32,
+    /// Events accumulated into it.
+    pub events: u64,
+    pub state: WindowState,
+    /// The first window of a restarted stream (its publisher came back): the scan before it ends
+    /// as at the end of a stream.
+    pub restart: bool,
+}
+
+/// The per-pixel state bits of a window.
+#[derive(Debug, Clone, PartialEq)]
+pub enum WindowState {
+    /// No events.
+    Empty,
+    /// The touched pixels (row-major index, in first-touch order) and their state bits.
+    Sparse { pixels: Vec<u32>, states: Vec<u8> },
+    /// Every pixel's state bits, row-major.
+    Dense(Vec<u8>),
+}
+
+impl WindowState {
+    /// The state as a dense buffer of `n` pixels.
+    pub fn to_dense(&self, n: usize) -> Vec<u8> {
+        match self {
+            Self::Empty => vec![0; n],
+            Self::Dense(d) => d.clone(),
+            Self::Sparse { pixels, states } => {
+                let mut d = vec![0; n];
+                for (&p, &s) in pixels.iter().zip(states) {
+                    d[p as usize] = s;
+                }
+                d
+            }
+        }
+    }
+}
+
+/// One frame, `channels` planes of `height` x `width` f32, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EventFrame {
+    pub index: u64,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub events: u64,
+    pub channels: usize,
+    pub height: usize,
+    pub width: usize,
+    pub data: Vec<f32>,
+    /// See [`EventWindow::restart`].
+    pub restart: bool,
+}
+
+/// One scan: frames stacked as [T, C, H, W], row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scan {
+    /// 0, 1, 2 ... per input stream.
+    pub seq: u64,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub frames: usize,
+    pub channels: usize,
+    pub height: usize,
+    pub width: usize,
+    pub events: u64,
+    /// Zero frames standing in for frames that never came: the end of the stream, or frames an
+    /// overload policy dropped (0 for a complete scan).
+    pub padded: usize,
+    pub data: Vec<f32>,
+}
+
+impl Scan {
+    /// Frame `t` as C x H x W values.
+    pub fn frame(&self, t: usize) -> &[f32] {
+        let n = self.channels * self.height * self.width;
+        &self.data[t * n..(t + 1) * n]
+    }
+}
+
+/// What leaves the scan stage: frames (when a sink wants them) and scans, in stream order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ScanOutput {
+    Frame(EventFrame),
+    Scan(Scan),
+}
+
+/// One scan's voxels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reconstruction {
+    pub scan_seq: u64,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub threshold: f32,
+    /// 0/1, 32^3, index (x*32 + y)*32 + z.
+    pub occupancy: Vec<u8>,
+    pub probability: Vec<f32>,
+    pub model: String,
+    /// IoU against the recording's ground truth, when it has one.
+    pub iou: Option<f64>,
+    /// When the complete scan reached this stage (latency measurements start here).
+    pub scan_complete: Instant,
+    pub inference: Duration,
+}
+
+/// What leaves the reconstruction stage, in stream order.
+#[derive(Debug, Clone)]
+pub enum NodeOutput {
+    Frame(EventFrame),
+    Scan(Scan),
+    Voxels(Reconstruction),
+}
+
+impl From<ScanOutput> for NodeOutput {
+    fn from(o: ScanOutput) -> Self {
+        match o {
+            ScanOutput::Frame(f) => Self::Frame(f),
+            ScanOutput::Scan(s) => Self::Scan(s),
+        }
+    }
+}

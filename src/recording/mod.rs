@@ -1,0 +1,145 @@
+//! Reading MCAP recordings: one reader for every place that reads them (the MCAP source,
+//! `evox info`, the dataset). Files are memory-mapped and messages borrowed from the map where
+//! they are not compressed, so replay copies each payload once, into its packet.
+//!
+//! The writer side is [`crate::publish::McapWriter`].
+
+pub mod inspect;
+
+pub use inspect::{McapInfo, TopicInfo, inspect};
+
+use crate::msgs::{DvsEventArray, EventPacket, RosMessage, from_cdr};
+use crate::payload::SourcePacket;
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Why a recording could not be read; every variant names the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RecordingError {
+    #[error("{path}: {source}")]
+    Open { path: PathBuf, source: std::io::Error },
+    #[error("{path}: not a readable MCAP file: {source}")]
+    Format { path: PathBuf, source: mcap::McapError },
+    /// The file broke off or is corrupt after `messages` good messages.
+    #[error("{path}: stopped reading after {messages} messages: {source}")]
+    Read { path: PathBuf, messages: u64, source: mcap::McapError },
+}
+
+pub type Result<T, E = RecordingError> = std::result::Result<T, E>;
+
+/// An MCAP file, mapped.
+pub struct McapFile {
+    path: PathBuf,
+    map: memmap2::Mmap,
+}
+
+impl McapFile {
+    pub fn open(path: &Path) -> Result<Self> {
+        let open = |source| RecordingError::Open { path: path.into(), source };
+        let file = std::fs::File::open(path).map_err(open)?;
+        // SAFETY: a read-only map; nothing borrowed from it outlives `self`, and a concurrent writer
+        // can only make the parser see bad bytes, which it reports as errors.
+        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(open)?;
+        Ok(Self { path: path.into(), map })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The messages in file order (the order they were written), with their channel.
+    pub fn messages(&self) -> Result<Messages<'_>> {
+        let stream = mcap::read::RawMessageStream::new(&self.map).map_err(|source| RecordingError::Format { path: self.path.clone(), source })?;
+        Ok(Messages { file: self, stream, read: 0, failed: false })
+    }
+
+    /// The summary section, when the file has one.
+    pub fn summary(&self) -> Option<mcap::Summary> {
+        mcap::Summary::read(&self.map).ok().flatten()
+    }
+
+    /// Every metadata record the summary indexes, as (name, key-value pairs).
+    pub fn metadata(&self) -> Vec<(String, BTreeMap<String, String>)> {
+        let Some(summary) = self.summary() else { return Vec::new() };
+        summary.metadata_indexes.iter().filter_map(|idx| mcap::read::metadata(&self.map, idx).ok()).map(|m| (m.name, m.metadata)).collect()
+    }
+}
+
+/// One message and its channel.
+pub struct Message<'a> {
+    pub channel: Arc<mcap::Channel<'a>>,
+    pub sequence: u32,
+    pub log_time: u64,
+    pub data: Cow<'a, [u8]>,
+}
+
+impl Message<'_> {
+    pub fn topic(&self) -> &str {
+        &self.channel.topic
+    }
+
+    /// The schema name ("" for a schemaless channel).
+    pub fn schema(&self) -> &str {
+        self.channel.schema.as_ref().map_or("", |s| s.name.as_str())
+    }
+}
+
+/// The messages of an [`McapFile`]; after the first error it ends.
+pub struct Messages<'a> {
+    file: &'a McapFile,
+    stream: mcap::read::RawMessageStream<'a>,
+    read: u64,
+    failed: bool,
+}
+
+impl<'a> Iterator for Messages<'a> {
+    type Item = Result<Message<'a>>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        let fail = |this: &mut Self, source| {
+            this.failed = true;
+            Some(Err(RecordingError::Read { path: this.file.path.clone(), messages: this.read, source }))
+        };
+        match self.stream.next()? {
+            Ok(raw) => match self.stream.get_channel(raw.header.channel_id) {
+                Some(channel) => {
+                    self.read += 1;
+                    Some(Ok(Message { channel, sequence: raw.header.sequence, log_time: raw.header.log_time, data: raw.data }))
+                }
+                None => fail(self, mcap::McapError::UnknownChannel(raw.header.sequence, raw.header.channel_id)),
+            },
+            Err(e) => fail(self, e),
+        }
+    }
+}
+
+/// Which event message type a channel carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventSchema {
+    Packet,
+    DvsArray,
+}
+
+impl EventSchema {
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            n if n == EventPacket::NAME => Some(Self::Packet),
+            n if n == DvsEventArray::NAME => Some(Self::DvsArray),
+            _ => None,
+        }
+    }
+}
+
+/// Decodes one event message into packets (one for EventPacket, one or more for EventArray).
+pub fn message_to_packets(schema: EventSchema, topic: &str, data: &[u8], log_time_ns: u64) -> Result<Vec<SourcePacket>, crate::msgs::CdrError> {
+    Ok(match schema {
+        EventSchema::Packet => vec![SourcePacket::from_event_packet(topic, from_cdr(data)?, log_time_ns)],
+        EventSchema::DvsArray => SourcePacket::from_dvs(topic, &from_cdr(data)?, log_time_ns),
+    })
+}
