@@ -174,6 +174,42 @@ impl fmt::Display for RunReport {
 /// Called once per packet the source delivers (progress display).
 pub type Progress<'a> = &'a (dyn Fn() + Sync);
 
+/// The source's thread: every packet into the first edge, until the input ends, `stop` is set
+/// or the framer hangs up. Returns the source's report and its run time.
+fn run_source(source: &mut dyn EventSource, stop: &AtomicBool, progress: Progress, tx: EdgeSender<crate::payload::SourcePacket>) -> (SourceReport, Duration) {
+    let t = Instant::now();
+    let rep = source.run(stop, &mut |p| {
+        progress();
+        if tx.send(p).is_ok() { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
+    });
+    (rep, t.elapsed())
+}
+
+/// The sink's thread: every output in order until the first sink error, then `finish` always.
+/// Returns the first error and the sink's busy time.
+fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>) -> (Option<String>, Duration) {
+    let mut busy = Duration::ZERO;
+    let mut error = None;
+    for item in rx.iter() {
+        let t = Instant::now();
+        let r = match &item {
+            NodeOutput::Frame(f) => sink.frame(f),
+            NodeOutput::Scan(sc) => sink.scan(sc),
+            NodeOutput::Voxels(v) => sink.voxels(v),
+        };
+        busy += t.elapsed();
+        if let Err(e) = r {
+            error = Some(e.to_string());
+            break;
+        }
+    }
+    drop(rx);
+    if let Err(e) = sink.finish() {
+        error.get_or_insert(e.to_string());
+    }
+    (error, busy)
+}
+
 /// Runs source -> framer -> renderer -> scans [-> reconstruct] -> sink until the source ends or
 /// `stop` is set.
 pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option<Reconstructor>, mut sink: Box<dyn Sink>, stop: &AtomicBool, progress: Progress) -> RunReport {
@@ -186,14 +222,7 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
     let Framing { framer, renderer, scans } = Framing::new(&cfg.framing(), sink.wants_frames());
     let started = Instant::now();
     let mut report = std::thread::scope(|s| {
-        let src = s.spawn(move || {
-            let t = Instant::now();
-            let rep = source.run(stop, &mut |p| {
-                progress();
-                if p_tx.send(p).is_ok() { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
-            });
-            (rep, t.elapsed())
-        });
+        let src = s.spawn(move || run_source(source.as_mut(), stop, progress, p_tx));
         let fr = s.spawn(move || run_stage(framer, p_rx, w_tx));
         let rd = s.spawn(move || run_stage(renderer, w_rx, f_tx));
         let sc = s.spawn(move || run_stage(scans, f_rx, o_tx));
@@ -203,36 +232,11 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
                 (Some(r.report), busy)
             }
             None => {
-                for item in o_rx.iter() {
-                    if v_tx.send(item.into()).is_err() {
-                        break;
-                    }
-                }
+                o_rx.iter().map(NodeOutput::from).try_for_each(|item| v_tx.send(item)).ok();
                 (None, Duration::ZERO)
             }
         });
-        let sk = s.spawn(move || {
-            let mut busy = Duration::ZERO;
-            let mut error = None;
-            for item in v_rx.iter() {
-                let t = Instant::now();
-                let r = match &item {
-                    NodeOutput::Frame(f) => sink.frame(f),
-                    NodeOutput::Scan(sc) => sink.scan(sc),
-                    NodeOutput::Voxels(v) => sink.voxels(v),
-                };
-                busy += t.elapsed();
-                if let Err(e) = r {
-                    error = Some(e.to_string());
-                    break;
-                }
-            }
-            drop(v_rx);
-            if let Err(e) = sink.finish() {
-                error.get_or_insert(e.to_string());
-            }
-            (error, busy)
-        });
+        let sk = s.spawn(move || run_sink(sink.as_mut(), v_rx));
         let (source, src_busy) = src.join().expect("source thread panicked");
         let (framer, fr_busy) = fr.join().expect("framer thread panicked");
         let (_, rd_busy) = rd.join().expect("renderer thread panicked");

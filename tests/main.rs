@@ -3,6 +3,7 @@
 mod bad_input;
 mod model;
 mod common;
+mod layers;
 mod pipeline;
 mod real_evk4;
 mod sim;

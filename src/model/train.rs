@@ -14,7 +14,7 @@ use crate::dataset::{Dataset, Split};
 use crate::frame::{FrameMode, Representation};
 use crate::sim::Rng;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -238,6 +238,107 @@ pub fn sweep_samples(samples: &[Sample], probs: &[Vec<f32>]) -> Vec<super::metri
 }
 
 /// Trains (or, with `resume`, continues) the model of `cfg` into `cfg.out`.
+/// A run's checkpoint directory: the last epoch's weights and optimiser state, the best
+/// epoch's weights, the progress, and the metrics CSV beside it.
+struct Checkpoint {
+    weights: PathBuf,
+    optim: PathBuf,
+    best: PathBuf,
+    state: PathBuf,
+    metrics: PathBuf,
+}
+
+impl Checkpoint {
+    fn create(out: &Path) -> super::Result<Self> {
+        let dir = out.join("checkpoint");
+        std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        Ok(Self { weights: dir.join("model.bpk"), optim: dir.join("optim.bpk"), best: dir.join("best.bpk"), state: dir.join("state.toml"), metrics: out.join("metrics.csv") })
+    }
+
+    /// The saved run, if there is one: weights, optimiser, progress and metrics so far.
+    fn resume(&self, net: VoxelNet, optim: ModuleOptimizer) -> super::Result<Option<(VoxelNet, ModuleOptimizer, State, Vec<EpochMetrics>)>> {
+        if !self.state.exists() {
+            tracing::warn!("{}: no checkpoint; starting from scratch", self.state.display());
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&self.state).map_err(io_err(&self.state))?;
+        let state: State = toml::from_str(&text).map_err(|e| super::file_err(&self.state, e.message()))?;
+        let net = load_weights(net, &self.weights)?;
+        let optim = optim.load(&self.optim).map_err(|e| super::file_err(&self.optim, e))?;
+        let mut metrics = read_metrics(&self.metrics)?;
+        metrics.truncate(state.epochs_done);
+        Ok(Some((net, optim, state, metrics)))
+    }
+
+    fn save(&self, net: &VoxelNet, optim: &ModuleOptimizer, state: &State, metrics: &[EpochMetrics], improved: bool) -> super::Result<()> {
+        save_weights(net, &self.weights)?;
+        if improved {
+            save_weights(net, &self.best)?;
+        }
+        optim.save(&self.optim).map_err(|e| super::file_err(&self.optim, e))?;
+        write_metrics(&self.metrics, metrics)?;
+        let text = toml::to_string(state).map_err(|e| super::file_err(&self.state, e))?;
+        std::fs::write(&self.state, text).map_err(io_err(&self.state))
+    }
+}
+
+/// What one pass over the training set did.
+struct EpochPass {
+    mean_loss: f64,
+    samples: usize,
+    /// The learning rate of its last step.
+    lr: f64,
+    /// Training only (validation not included).
+    seconds: f64,
+}
+
+/// The training loop's fixed parts.
+struct Run<'a> {
+    cfg: &'a TrainConfig,
+    model_cfg: &'a ModelConfig,
+    train_set: &'a [Sample],
+    device: &'a Device,
+    report: &'a (dyn Fn(TrainEvent) + Sync),
+}
+
+impl Run<'_> {
+    /// One epoch: the training set in a fresh order, each sample turned by a random quarter turn
+    /// when augmenting, one optimiser step per batch.
+    fn epoch(&self, epoch: usize, mut net: VoxelNet, optim: &mut ModuleOptimizer) -> (VoxelNet, EpochPass) {
+        let (cfg, n) = (self.cfg, self.train_set.len());
+        let started = Instant::now();
+        let batches_per_epoch = n.div_ceil(cfg.batch);
+        let total_batches = (cfg.epochs * batches_per_epoch) as f64;
+        // Each epoch draws from its own stream, so a resumed run continues exactly as one without a stop.
+        let mut rng = Rng::derive(cfg.seed, epoch as u64);
+        let order = shuffled(&mut rng, n);
+        (self.report)(TrainEvent::Epoch { epoch: epoch + 1, batches: batches_per_epoch });
+        let (mut total, mut seen, mut lr) = (0.0, 0usize, cfg.lr);
+        for (b, idx) in order.chunks(cfg.batch).enumerate() {
+            let turned: Vec<(Vec<f32>, Vec<u8>)> = idx
+                .iter()
+                .map(|&i| {
+                    let s = &self.train_set[i];
+                    let k = if cfg.augment_quarter_turns { (rng.next_u64() % 4) as usize } else { 0 };
+                    if k == 0 { (s.input.clone(), s.target.clone()) } else { turn_sample(&s.input, &s.target, &self.model_cfg.input, k) }
+                })
+                .collect();
+            let pairs: Vec<(&[f32], &[u8])> = turned.iter().map(|(i, t)| (i.as_slice(), t.as_slice())).collect();
+            let (_, loss) = batch_forward(&net, self.model_cfg, &cfg.loss, &pairs, self.device);
+            let value = f64::from(loss.clone().into_scalar::<f32>());
+            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            lr = cfg.lr_at((epoch * batches_per_epoch + b) as f64 / total_batches);
+            net = optim.step(lr, net, grads);
+            total += value * idx.len() as f64;
+            seen += idx.len();
+            let rate = seen as f64 / started.elapsed().as_secs_f64();
+            let left = (cfg.epochs - epoch) * n - seen;
+            (self.report)(TrainEvent::Batch { loss: value, samples_per_s: rate, eta_s: left as f64 / rate });
+        }
+        (net, EpochPass { mean_loss: total / seen as f64, samples: seen, lr, seconds: started.elapsed().as_secs_f64() })
+    }
+}
+
 pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Sync)) -> super::Result<TrainSummary> {
     cfg.validate()?;
     let model_cfg = cfg.model_config()?;
@@ -249,72 +350,35 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
     let train_set = load(Split::Train)?;
     let val_set = load(Split::Val)?;
 
-    let out = &cfg.out;
-    let ckpt = out.join("checkpoint");
-    std::fs::create_dir_all(&ckpt).map_err(io_err(&ckpt))?;
+    let ckpt = Checkpoint::create(&cfg.out)?;
     let device = cfg.backend.device().autodiff();
     device.seed(cfg.seed);
     let mut net = model_cfg.init(&device)?;
     let mut optim = AdamConfig::new().with_beta_1(cfg.beta_1).with_beta_2(cfg.beta_2).init();
-    let (state_path, metrics_path, best_path) = (ckpt.join("state.toml"), out.join("metrics.csv"), ckpt.join("best.bpk"));
     let mut state = State::default();
     let mut metrics = Vec::new();
-    if resume && state_path.exists() {
-        let text = std::fs::read_to_string(&state_path).map_err(io_err(&state_path))?;
-        state = toml::from_str(&text).map_err(|e| super::file_err(&state_path, e.message()))?;
-        net = load_weights(net, &ckpt.join("model.bpk"))?;
-        optim = optim.load(ckpt.join("optim.bpk")).map_err(|e| super::file_err(&ckpt.join("optim.bpk"), e))?;
-        metrics = read_metrics(&metrics_path)?;
-        metrics.truncate(state.epochs_done);
-    } else if resume {
-        tracing::warn!("{}: no checkpoint; starting from scratch", state_path.display());
+    if resume && let Some(saved) = ckpt.resume(net.clone(), optim.clone())? {
+        (net, optim, state, metrics) = saved;
     }
 
-    let batches_per_epoch = train_set.len().div_ceil(cfg.batch);
-    let total_batches = (cfg.epochs * batches_per_epoch) as f64;
+    let run = Run { cfg, model_cfg: &model_cfg, train_set: &train_set, device: &device, report };
+    let plain = device.clone().without_autodiff();
     for epoch in state.epochs_done..cfg.epochs {
         let started = Instant::now();
-        // Each epoch draws from its own stream, so a resumed run continues exactly as one without a stop.
-        let mut rng = Rng::derive(cfg.seed, epoch as u64);
-        let order = shuffled(&mut rng, train_set.len());
-        report(TrainEvent::Epoch { epoch: epoch + 1, batches: batches_per_epoch });
-        let (mut total, mut seen, mut lr) = (0.0, 0usize, cfg.lr);
-        for (b, idx) in order.chunks(cfg.batch).enumerate() {
-            let turned: Vec<(Vec<f32>, Vec<u8>)> = idx
-                .iter()
-                .map(|&i| {
-                    let s = &train_set[i];
-                    let k = if cfg.augment_quarter_turns { (rng.next_u64() % 4) as usize } else { 0 };
-                    if k == 0 { (s.input.clone(), s.target.clone()) } else { turn_sample(&s.input, &s.target, &model_cfg.input, k) }
-                })
-                .collect();
-            let pairs: Vec<(&[f32], &[u8])> = turned.iter().map(|(i, t)| (i.as_slice(), t.as_slice())).collect();
-            let (_, loss) = batch_forward(&net, &model_cfg, &cfg.loss, &pairs, &device);
-            let value = f64::from(loss.clone().into_scalar::<f32>());
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
-            lr = cfg.lr_at((epoch * batches_per_epoch + b) as f64 / total_batches);
-            net = optim.step(lr, net, grads);
-            total += value * idx.len() as f64;
-            seen += idx.len();
-            let rate = seen as f64 / started.elapsed().as_secs_f64();
-            let left = (cfg.epochs - epoch) * train_set.len() - seen;
-            report(TrainEvent::Batch { loss: value, samples_per_s: rate, eta_s: left as f64 / rate });
-        }
-        let train_seconds = started.elapsed().as_secs_f64();
-        let valid = net.valid();
-        let plain = device.clone().without_autodiff();
-        let (val_loss, probs) = validate(&valid, &model_cfg, &cfg.loss, &val_set, cfg.batch, &plain);
+        let pass;
+        (net, pass) = run.epoch(epoch, net, &mut optim);
+        let (val_loss, probs) = validate(&net.valid(), &model_cfg, &cfg.loss, &val_set, cfg.batch, &plain);
         let (by_iou, _) = best(&sweep_samples(&val_set, &probs));
         let m = EpochMetrics {
             epoch: epoch + 1,
-            lr,
-            train_loss: total / seen as f64,
+            lr: pass.lr,
+            train_loss: pass.mean_loss,
             val_loss,
             val_miou: by_iou.miou,
             val_fscore: by_iou.fscore,
             threshold: by_iou.threshold,
             seconds: started.elapsed().as_secs_f64(),
-            samples_per_s: seen as f64 / train_seconds,
+            samples_per_s: pass.samples as f64 / pass.seconds,
         };
         metrics.push(m);
         let improved = m.val_miou > state.best_miou;
@@ -324,20 +388,13 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
             best_miou: state.best_miou.max(m.val_miou),
             best_epoch: if improved { epoch + 1 } else { state.best_epoch },
         };
-        save_weights(&net, &ckpt.join("model.bpk"))?;
-        if improved {
-            save_weights(&net, &best_path)?;
-        }
-        optim.save(ckpt.join("optim.bpk")).map_err(|e| super::file_err(&ckpt.join("optim.bpk"), e))?;
-        write_metrics(&metrics_path, &metrics)?;
-        std::fs::write(&state_path, toml::to_string(&state).map_err(|e| super::file_err(&state_path, e))?).map_err(io_err(&state_path))?;
+        ckpt.save(&net, &optim, &state, &metrics, improved)?;
         report(TrainEvent::EpochDone(m));
     }
 
     // The best validation epoch's weights, and p* on the validation split (the Optimal
     // Binarization Threshold Selection Principle).
-    let plain = device.clone().without_autodiff();
-    let valid = if best_path.exists() { load_weights(model_cfg.init(&plain)?, &best_path)? } else { net.valid() };
+    let valid = if ckpt.best.exists() { load_weights(model_cfg.init(&plain)?, &ckpt.best)? } else { net.valid() };
     let (_, probs) = validate(&valid, &model_cfg, &cfg.loss, &val_set, cfg.batch, &plain);
     let (by_iou, by_f) = best(&sweep_samples(&val_set, &probs));
     let manifest = Manifest {
@@ -348,8 +405,8 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
             chosen_on: format!("val split of {} (epoch {} of {}, the best by val mIoU)", cfg.data.display(), state.best_epoch.max(1), state.epochs_done),
         },
     };
-    save_weights(&valid, &out.join(super::WEIGHTS))?;
-    manifest.save(out)?;
+    save_weights(&valid, &cfg.out.join(super::WEIGHTS))?;
+    manifest.save(&cfg.out)?;
     Ok(TrainSummary { manifest, metrics, train_samples: train_set.len(), val_samples: val_set.len(), seconds: state.seconds })
 }
 

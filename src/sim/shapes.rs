@@ -85,252 +85,303 @@ impl Category {
     /// A new object of this category, normalised.
     pub fn generate(self, rng: &mut Rng) -> Mesh {
         let mut m = Mesh::default();
-        let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
         match self {
-            Self::Airplane => {
-                let len = r(rng, 1.6, 2.2);
-                let fr = r(rng, 0.09, 0.14);
-                m.ellipsoid([0.0, 0.0, 0.0], [fr, fr, len / 2.0], IDENTITY, 0.85);
-                let span = r(rng, 1.4, 2.2);
-                let sweep = r(rng, -0.1, 0.6);
-                let chord = r(rng, 0.22, 0.4);
-                for s in [-1.0, 1.0] {
-                    m.cuboid([s * span / 4.0, 0.0, 0.05 + sweep * span / 8.0], [span / 4.0, 0.015, chord / 2.0], rotation(1, s * sweep * 0.5), 0.7);
-                }
-                let tail_z = len / 2.0 - 0.12;
-                m.cuboid([0.0, r(rng, 0.15, 0.25), tail_z], [0.012, r(rng, 0.12, 0.22), 0.1], IDENTITY, 0.75);
-                m.cuboid([0.0, 0.02, tail_z], [r(rng, 0.2, 0.35), 0.012, 0.08], IDENTITY, 0.7);
-                if rng.uniform() < 0.7 {
-                    let n = if rng.uniform() < 0.5 { 1 } else { 2 };
-                    for s in [-1.0, 1.0] {
-                        for k in 0..n {
-                            let x = s * span * (0.15 + 0.12 * k as f64);
-                            m.frustum([x, -0.08, 0.0], 0.05, 0.05, 0.12, rotation(0, FRAC_PI_2), 0.6);
-                        }
-                    }
-                }
-            }
-            Self::Bench => {
-                let (w, d) = (r(rng, 1.4, 2.0), r(rng, 0.35, 0.55));
-                let seat = r(rng, 0.35, 0.5);
-                m.cuboid([0.0, seat, 0.0], [w / 2.0, 0.03, d / 2.0], IDENTITY, 0.8);
-                if rng.uniform() < 0.5 {
-                    for s in [-1.0, 1.0] {
-                        m.cuboid([s * (w / 2.0 - 0.1), seat / 2.0, 0.0], [0.03, seat / 2.0, d / 2.0 - 0.02], IDENTITY, 0.6);
-                    }
-                } else {
-                    for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
-                        m.cuboid([sx * (w / 2.0 - 0.08), seat / 2.0, sz * (d / 2.0 - 0.05)], [0.03, seat / 2.0, 0.03], IDENTITY, 0.6);
-                    }
-                }
-                if rng.uniform() < 0.6 {
-                    let bh = r(rng, 0.25, 0.45);
-                    m.cuboid([0.0, seat + bh / 2.0 + 0.03, -d / 2.0 + 0.03], [w / 2.0, bh / 2.0, 0.025], rotation(0, -0.15), 0.75);
-                }
-                if rng.uniform() < 0.3 {
-                    for s in [-1.0, 1.0] {
-                        m.cuboid([s * (w / 2.0 - 0.03), seat + 0.15, 0.0], [0.03, 0.02, d / 2.0], IDENTITY, 0.7);
-                    }
-                }
-            }
-            Self::Cabinet => {
-                let (w, h, d) = (r(rng, 0.6, 1.2), r(rng, 0.6, 1.4), r(rng, 0.4, 0.6));
-                let foot = if rng.uniform() < 0.5 { r(rng, 0.05, 0.15) } else { 0.0 };
-                m.cuboid([0.0, foot + h / 2.0, 0.0], [w / 2.0, h / 2.0, d / 2.0], IDENTITY, 0.75);
-                if foot > 0.0 {
-                    for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
-                        m.cuboid([sx * (w / 2.0 - 0.05), foot / 2.0, sz * (d / 2.0 - 0.05)], [0.03, foot / 2.0, 0.03], IDENTITY, 0.5);
-                    }
-                }
-                let drawers = (rng.uniform() * 4.0) as usize;
-                for k in 0..drawers {
-                    let y = foot + h * (k as f64 + 0.5) / drawers.max(1) as f64;
-                    m.cuboid([0.0, y, d / 2.0 + 0.01], [w / 2.0 - 0.05, h / drawers.max(1) as f64 / 2.0 - 0.03, 0.015], IDENTITY, 0.9);
-                }
-                if rng.uniform() < 0.4 {
-                    m.cuboid([0.0, foot + h + 0.02, 0.0], [w / 2.0 + 0.04, 0.02, d / 2.0 + 0.04], IDENTITY, 0.65);
-                }
-            }
-            Self::Car => {
-                let (l, w) = (r(rng, 1.6, 2.2), r(rng, 0.7, 0.9));
-                let body_h = r(rng, 0.2, 0.3);
-                let clear = 0.12;
-                m.cuboid([0.0, clear + body_h / 2.0, 0.0], [w / 2.0, body_h / 2.0, l / 2.0], IDENTITY, 0.8);
-                let cab_l = l * r(rng, 0.35, 0.6);
-                let cab_h = r(rng, 0.15, 0.28);
-                m.cuboid([0.0, clear + body_h + cab_h / 2.0, r(rng, -0.2, 0.1)], [w / 2.0 - 0.05, cab_h / 2.0, cab_l / 2.0], IDENTITY, 0.6);
-                let wr = r(rng, 0.12, 0.17);
-                for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
-                    m.frustum([sx * (w / 2.0), wr, sz * (l / 2.0 - wr - 0.1)], wr, wr, 0.06, rotation(2, FRAC_PI_2), 0.3);
-                }
-                if rng.uniform() < 0.3 {
-                    m.cuboid([0.0, clear + body_h + 0.08, -l / 2.0 + 0.05], [w / 2.0 - 0.05, 0.015, 0.06], IDENTITY, 0.7);
-                }
-            }
-            Self::Chair => {
-                let (w, d) = (r(rng, 0.6, 0.9), r(rng, 0.6, 0.9));
-                let seat = r(rng, 0.35, 0.5);
-                let t = r(rng, 0.05, 0.09);
-                m.cuboid([0.0, seat, 0.0], [w / 2.0, t / 2.0, d / 2.0], IDENTITY, 0.8);
-                if rng.uniform() < 0.75 {
-                    let leg = r(rng, 0.03, 0.06);
-                    for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
-                        m.cuboid([sx * (w / 2.0 - leg), seat / 2.0, sz * (d / 2.0 - leg)], [leg, seat / 2.0, leg], IDENTITY, 0.6);
-                    }
-                } else {
-                    m.frustum([0.0, seat / 2.0, 0.0], 0.04, 0.04, seat / 2.0, IDENTITY, 0.5);
-                    for k in 0..5 {
-                        let a = std::f64::consts::TAU * k as f64 / 5.0;
-                        m.cuboid([0.2 * a.cos(), 0.03, 0.2 * a.sin()], [0.2, 0.025, 0.03], rotation(1, -a), 0.5);
-                    }
-                }
-                let bh = r(rng, 0.4, 0.7);
-                m.cuboid([0.0, seat + t / 2.0 + bh / 2.0, -d / 2.0 + t / 2.0], [w / 2.0, bh / 2.0, t / 2.0], rotation(0, -r(rng, 0.0, 0.2)), 0.7);
-                if rng.uniform() < 0.4 {
-                    for s in [-1.0, 1.0] {
-                        m.cuboid([s * (w / 2.0 - t / 2.0), seat + 0.18, 0.0], [t / 2.0, t / 2.0, d / 2.0], IDENTITY, 0.75);
-                        m.cuboid([s * (w / 2.0 - t / 2.0), seat + 0.09, d / 2.0 - t], [t / 3.0, 0.09, t / 3.0], IDENTITY, 0.75);
-                    }
-                }
-            }
-            Self::Display => {
-                let (w, h) = (r(rng, 0.9, 1.6), r(rng, 0.55, 0.9));
-                let neck = r(rng, 0.1, 0.35);
-                m.cuboid([0.0, neck + h / 2.0, 0.0], [w / 2.0, h / 2.0, r(rng, 0.02, 0.06)], rotation(0, -r(rng, 0.0, 0.15)), 0.35);
-                m.cuboid([0.0, neck / 2.0 + 0.02, -0.04], [0.04, neck / 2.0 + 0.02, 0.025], IDENTITY, 0.6);
-                if rng.uniform() < 0.6 {
-                    m.cuboid([0.0, 0.015, 0.0], [r(rng, 0.15, 0.35), 0.015, r(rng, 0.1, 0.2)], IDENTITY, 0.6);
-                } else {
-                    m.frustum([0.0, 0.015, 0.0], 0.2, 0.18, 0.015, IDENTITY, 0.6);
-                }
-            }
-            Self::Lamp => {
-                let base_r = r(rng, 0.12, 0.25);
-                m.frustum([0.0, 0.03, 0.0], base_r, base_r * 0.9, 0.03, IDENTITY, 0.5);
-                let pole = r(rng, 0.6, 1.3);
-                m.frustum([0.0, 0.06 + pole / 2.0, 0.0], 0.02, 0.02, pole / 2.0, IDENTITY, 0.6);
-                let top = 0.06 + pole;
-                let (mut sx, mut sy) = (0.0, top);
-                if rng.uniform() < 0.5 {
-                    let arm = r(rng, 0.25, 0.45);
-                    let a = r(rng, 0.4, 1.1);
-                    m.frustum([arm / 2.0 * a.sin(), top + arm / 2.0 * a.cos(), 0.0], 0.015, 0.015, arm / 2.0, rotation(2, -a), 0.6);
-                    (sx, sy) = (arm * a.sin(), top + arm * a.cos());
-                }
-                if rng.uniform() < 0.75 {
-                    let (r0, r1) = (r(rng, 0.15, 0.3), r(rng, 0.06, 0.15));
-                    m.frustum([sx, sy - 0.05, 0.0], r0, r1, r(rng, 0.08, 0.15), IDENTITY, 0.9);
-                } else {
-                    m.ellipsoid([sx, sy + 0.05, 0.0], [0.1, 0.1, 0.1], IDENTITY, 0.95);
-                }
-            }
-            Self::Speaker => {
-                let (w, h, d) = (r(rng, 0.35, 0.6), r(rng, 0.6, 1.3), r(rng, 0.3, 0.5));
-                m.cuboid([0.0, h / 2.0, 0.0], [w / 2.0, h / 2.0, d / 2.0], IDENTITY, 0.4);
-                let drivers = 1 + (rng.uniform() * 3.0) as usize;
-                for k in 0..drivers {
-                    let rr = (w / 2.0 - 0.04) * r(rng, 0.5, 0.95);
-                    let y = h * (k as f64 + 0.5) / drivers as f64;
-                    m.frustum([0.0, y, d / 2.0 + 0.01], rr, rr * 0.9, 0.012, rotation(0, FRAC_PI_2), 0.8);
-                }
-                if rng.uniform() < 0.3 {
-                    m.cuboid([0.0, -0.02, 0.0], [w / 2.0 + 0.03, 0.02, d / 2.0 + 0.03], IDENTITY, 0.6);
-                }
-            }
-            Self::Rifle => {
-                let l = r(rng, 1.8, 2.4);
-                let barrel = l * r(rng, 0.35, 0.5);
-                m.frustum([barrel / 2.0 + 0.3, 0.05, 0.0], 0.025, 0.02, barrel / 2.0, rotation(2, -FRAC_PI_2), 0.3);
-                m.cuboid([0.0, 0.04, 0.0], [0.32, r(rng, 0.06, 0.1), 0.04], IDENTITY, 0.35);
-                let stock = l * r(rng, 0.25, 0.35);
-                m.cuboid([-0.32 - stock / 2.0, -0.02, 0.0], [stock / 2.0, r(rng, 0.06, 0.1), 0.035], rotation(2, r(rng, 0.0, 0.25)), 0.55);
-                m.cuboid([-0.15, -0.12, 0.0], [0.04, 0.1, 0.03], rotation(2, -0.3), 0.4);
-                if rng.uniform() < 0.6 {
-                    m.cuboid([0.1, -0.14, 0.0], [0.05, r(rng, 0.08, 0.16), 0.03], rotation(2, 0.15), 0.3);
-                }
-                if rng.uniform() < 0.5 {
-                    m.frustum([0.05, 0.2, 0.0], 0.035, 0.035, r(rng, 0.15, 0.25), rotation(2, FRAC_PI_2), 0.25);
-                }
-            }
-            Self::Sofa => {
-                let (w, d) = (r(rng, 1.5, 2.4), r(rng, 0.7, 1.0));
-                let seat = r(rng, 0.3, 0.42);
-                m.cuboid([0.0, seat / 2.0, 0.0], [w / 2.0, seat / 2.0, d / 2.0], IDENTITY, 0.7);
-                let bh = r(rng, 0.3, 0.55);
-                let bt = r(rng, 0.12, 0.22);
-                m.cuboid([0.0, seat + bh / 2.0, -d / 2.0 + bt / 2.0], [w / 2.0, bh / 2.0, bt / 2.0], IDENTITY, 0.72);
-                if rng.uniform() < 0.85 {
-                    let ah = r(rng, 0.1, 0.25);
-                    let at = r(rng, 0.1, 0.2);
-                    for s in [-1.0, 1.0] {
-                        m.cuboid([s * (w / 2.0 - at / 2.0), seat + ah / 2.0, 0.0], [at / 2.0, ah / 2.0 + seat / 2.0, d / 2.0], IDENTITY, 0.75);
-                    }
-                }
-                let cushions = 1 + (rng.uniform() * 3.0) as usize;
-                for k in 0..cushions {
-                    let cw = (w - 0.3) / cushions as f64;
-                    m.cuboid([-w / 2.0 + 0.15 + cw * (k as f64 + 0.5), seat + 0.04, bt / 2.0], [cw / 2.0 - 0.02, 0.04, d / 2.0 - bt / 2.0 - 0.02], IDENTITY, 0.85);
-                }
-            }
-            Self::Table => {
-                let round = rng.uniform() < 0.35;
-                let (w, d) = (r(rng, 1.0, 2.0), r(rng, 0.6, 1.1));
-                let h = r(rng, 0.5, 0.8);
-                if round {
-                    m.frustum([0.0, h, 0.0], w / 2.5, w / 2.5, 0.025, IDENTITY, 0.8);
-                } else {
-                    m.cuboid([0.0, h, 0.0], [w / 2.0, 0.03, d / 2.0], IDENTITY, 0.8);
-                }
-                if round || rng.uniform() < 0.2 {
-                    m.frustum([0.0, h / 2.0, 0.0], 0.05, 0.05, h / 2.0, IDENTITY, 0.55);
-                    m.frustum([0.0, 0.02, 0.0], r(rng, 0.2, 0.35), r(rng, 0.15, 0.3), 0.02, IDENTITY, 0.55);
-                } else {
-                    let leg = r(rng, 0.03, 0.06);
-                    for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
-                        m.cuboid([sx * (w / 2.0 - 2.0 * leg), h / 2.0, sz * (d / 2.0 - 2.0 * leg)], [leg, h / 2.0, leg], IDENTITY, 0.6);
-                    }
-                    if rng.uniform() < 0.35 {
-                        m.cuboid([0.0, h * 0.3, 0.0], [w / 2.0 - 2.0 * leg, 0.02, d / 2.0 - 2.0 * leg], IDENTITY, 0.7);
-                    }
-                }
-            }
-            Self::Telephone => {
-                let (w, h) = (r(rng, 0.4, 0.55), r(rng, 0.8, 1.0));
-                let t = r(rng, 0.04, 0.08);
-                m.cuboid([0.0, 0.0, 0.0], [w / 2.0, h / 2.0, t / 2.0], IDENTITY, 0.3);
-                m.cuboid([0.0, 0.0, t / 2.0 + 0.004], [w / 2.0 - 0.03, h / 2.0 - 0.06, 0.004], IDENTITY, 0.15);
-                if rng.uniform() < 0.6 {
-                    m.cuboid([w / 4.0, h / 2.0 - 0.12, -t / 2.0 - 0.01], [r(rng, 0.05, 0.1), 0.06, 0.012], IDENTITY, 0.5);
-                }
-                if rng.uniform() < 0.3 {
-                    m.frustum([w / 2.0 - 0.06, h / 2.0 + 0.06, 0.0], 0.012, 0.012, 0.06, IDENTITY, 0.4);
-                }
-            }
-            Self::Watercraft => {
-                let (l, w) = (r(rng, 1.6, 2.4), r(rng, 0.35, 0.6));
-                let hull_h = r(rng, 0.15, 0.3);
-                m.cuboid([0.0, hull_h / 2.0, 0.0], [w / 2.0, hull_h / 2.0, l / 2.0 - w / 3.0], IDENTITY, 0.7);
-                // The bow: a box turned 45 degrees about y, clipped by nothing: a pointed prow.
-                m.cuboid([0.0, hull_h / 2.0, l / 2.0 - w / 3.0], [w / 2.8, hull_h / 2.0, w / 2.8], rotation(1, std::f64::consts::FRAC_PI_4), 0.7);
-                if rng.uniform() < 0.6 {
-                    let cl = l * r(rng, 0.2, 0.4);
-                    let ch = r(rng, 0.1, 0.25);
-                    m.cuboid([0.0, hull_h + ch / 2.0, r(rng, -0.3, 0.1)], [w / 2.0 - 0.05, ch / 2.0, cl / 2.0], IDENTITY, 0.85);
-                    if rng.uniform() < 0.5 {
-                        m.frustum([0.0, hull_h + ch + 0.1, -0.2], 0.05, 0.04, 0.1, IDENTITY, 0.4);
-                    }
-                }
-                if rng.uniform() < 0.5 {
-                    let mast = r(rng, 0.6, 1.2);
-                    m.frustum([0.0, hull_h + mast / 2.0, 0.1], 0.015, 0.012, mast / 2.0, IDENTITY, 0.5);
-                    if rng.uniform() < 0.7 {
-                        m.cuboid([0.0, hull_h + mast / 2.0 + 0.05, -0.1], [0.008, mast / 2.5, r(rng, 0.15, 0.3)], IDENTITY, 0.95);
-                    }
-                }
-            }
+            Self::Airplane => airplane(&mut m, rng),
+            Self::Bench => bench(&mut m, rng),
+            Self::Cabinet => cabinet(&mut m, rng),
+            Self::Car => car(&mut m, rng),
+            Self::Chair => chair(&mut m, rng),
+            Self::Display => display(&mut m, rng),
+            Self::Lamp => lamp(&mut m, rng),
+            Self::Speaker => speaker(&mut m, rng),
+            Self::Rifle => rifle(&mut m, rng),
+            Self::Sofa => sofa(&mut m, rng),
+            Self::Table => table(&mut m, rng),
+            Self::Telephone => telephone(&mut m, rng),
+            Self::Watercraft => watercraft(&mut m, rng),
         }
         m.normalise();
         m
+    }
+}
+
+/// One airplane: parts and proportions drawn from `rng`.
+fn airplane(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let len = r(rng, 1.6, 2.2);
+    let fr = r(rng, 0.09, 0.14);
+    m.ellipsoid([0.0, 0.0, 0.0], [fr, fr, len / 2.0], IDENTITY, 0.85);
+    let span = r(rng, 1.4, 2.2);
+    let sweep = r(rng, -0.1, 0.6);
+    let chord = r(rng, 0.22, 0.4);
+    for s in [-1.0, 1.0] {
+        m.cuboid([s * span / 4.0, 0.0, 0.05 + sweep * span / 8.0], [span / 4.0, 0.015, chord / 2.0], rotation(1, s * sweep * 0.5), 0.7);
+    }
+    let tail_z = len / 2.0 - 0.12;
+    m.cuboid([0.0, r(rng, 0.15, 0.25), tail_z], [0.012, r(rng, 0.12, 0.22), 0.1], IDENTITY, 0.75);
+    m.cuboid([0.0, 0.02, tail_z], [r(rng, 0.2, 0.35), 0.012, 0.08], IDENTITY, 0.7);
+    if rng.uniform() < 0.7 {
+        let n = if rng.uniform() < 0.5 { 1 } else { 2 };
+        for s in [-1.0, 1.0] {
+            for k in 0..n {
+                let x = s * span * (0.15 + 0.12 * k as f64);
+                m.frustum([x, -0.08, 0.0], 0.05, 0.05, 0.12, rotation(0, FRAC_PI_2), 0.6);
+            }
+        }
+    }
+}
+
+/// One bench: parts and proportions drawn from `rng`.
+fn bench(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let (w, d) = (r(rng, 1.4, 2.0), r(rng, 0.35, 0.55));
+    let seat = r(rng, 0.35, 0.5);
+    m.cuboid([0.0, seat, 0.0], [w / 2.0, 0.03, d / 2.0], IDENTITY, 0.8);
+    if rng.uniform() < 0.5 {
+        for s in [-1.0, 1.0] {
+            m.cuboid([s * (w / 2.0 - 0.1), seat / 2.0, 0.0], [0.03, seat / 2.0, d / 2.0 - 0.02], IDENTITY, 0.6);
+        }
+    } else {
+        for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
+            m.cuboid([sx * (w / 2.0 - 0.08), seat / 2.0, sz * (d / 2.0 - 0.05)], [0.03, seat / 2.0, 0.03], IDENTITY, 0.6);
+        }
+    }
+    if rng.uniform() < 0.6 {
+        let bh = r(rng, 0.25, 0.45);
+        m.cuboid([0.0, seat + bh / 2.0 + 0.03, -d / 2.0 + 0.03], [w / 2.0, bh / 2.0, 0.025], rotation(0, -0.15), 0.75);
+    }
+    if rng.uniform() < 0.3 {
+        for s in [-1.0, 1.0] {
+            m.cuboid([s * (w / 2.0 - 0.03), seat + 0.15, 0.0], [0.03, 0.02, d / 2.0], IDENTITY, 0.7);
+        }
+    }
+}
+
+/// One cabinet: parts and proportions drawn from `rng`.
+fn cabinet(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let (w, h, d) = (r(rng, 0.6, 1.2), r(rng, 0.6, 1.4), r(rng, 0.4, 0.6));
+    let foot = if rng.uniform() < 0.5 { r(rng, 0.05, 0.15) } else { 0.0 };
+    m.cuboid([0.0, foot + h / 2.0, 0.0], [w / 2.0, h / 2.0, d / 2.0], IDENTITY, 0.75);
+    if foot > 0.0 {
+        for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
+            m.cuboid([sx * (w / 2.0 - 0.05), foot / 2.0, sz * (d / 2.0 - 0.05)], [0.03, foot / 2.0, 0.03], IDENTITY, 0.5);
+        }
+    }
+    let drawers = (rng.uniform() * 4.0) as usize;
+    for k in 0..drawers {
+        let y = foot + h * (k as f64 + 0.5) / drawers.max(1) as f64;
+        m.cuboid([0.0, y, d / 2.0 + 0.01], [w / 2.0 - 0.05, h / drawers.max(1) as f64 / 2.0 - 0.03, 0.015], IDENTITY, 0.9);
+    }
+    if rng.uniform() < 0.4 {
+        m.cuboid([0.0, foot + h + 0.02, 0.0], [w / 2.0 + 0.04, 0.02, d / 2.0 + 0.04], IDENTITY, 0.65);
+    }
+}
+
+/// One car: parts and proportions drawn from `rng`.
+fn car(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let (l, w) = (r(rng, 1.6, 2.2), r(rng, 0.7, 0.9));
+    let body_h = r(rng, 0.2, 0.3);
+    let clear = 0.12;
+    m.cuboid([0.0, clear + body_h / 2.0, 0.0], [w / 2.0, body_h / 2.0, l / 2.0], IDENTITY, 0.8);
+    let cab_l = l * r(rng, 0.35, 0.6);
+    let cab_h = r(rng, 0.15, 0.28);
+    m.cuboid([0.0, clear + body_h + cab_h / 2.0, r(rng, -0.2, 0.1)], [w / 2.0 - 0.05, cab_h / 2.0, cab_l / 2.0], IDENTITY, 0.6);
+    let wr = r(rng, 0.12, 0.17);
+    for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
+        m.frustum([sx * (w / 2.0), wr, sz * (l / 2.0 - wr - 0.1)], wr, wr, 0.06, rotation(2, FRAC_PI_2), 0.3);
+    }
+    if rng.uniform() < 0.3 {
+        m.cuboid([0.0, clear + body_h + 0.08, -l / 2.0 + 0.05], [w / 2.0 - 0.05, 0.015, 0.06], IDENTITY, 0.7);
+    }
+}
+
+/// One chair: parts and proportions drawn from `rng`.
+fn chair(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let (w, d) = (r(rng, 0.6, 0.9), r(rng, 0.6, 0.9));
+    let seat = r(rng, 0.35, 0.5);
+    let t = r(rng, 0.05, 0.09);
+    m.cuboid([0.0, seat, 0.0], [w / 2.0, t / 2.0, d / 2.0], IDENTITY, 0.8);
+    if rng.uniform() < 0.75 {
+        let leg = r(rng, 0.03, 0.06);
+        for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
+            m.cuboid([sx * (w / 2.0 - leg), seat / 2.0, sz * (d / 2.0 - leg)], [leg, seat / 2.0, leg], IDENTITY, 0.6);
+        }
+    } else {
+        m.frustum([0.0, seat / 2.0, 0.0], 0.04, 0.04, seat / 2.0, IDENTITY, 0.5);
+        for k in 0..5 {
+            let a = std::f64::consts::TAU * k as f64 / 5.0;
+            m.cuboid([0.2 * a.cos(), 0.03, 0.2 * a.sin()], [0.2, 0.025, 0.03], rotation(1, -a), 0.5);
+        }
+    }
+    let bh = r(rng, 0.4, 0.7);
+    m.cuboid([0.0, seat + t / 2.0 + bh / 2.0, -d / 2.0 + t / 2.0], [w / 2.0, bh / 2.0, t / 2.0], rotation(0, -r(rng, 0.0, 0.2)), 0.7);
+    if rng.uniform() < 0.4 {
+        for s in [-1.0, 1.0] {
+            m.cuboid([s * (w / 2.0 - t / 2.0), seat + 0.18, 0.0], [t / 2.0, t / 2.0, d / 2.0], IDENTITY, 0.75);
+            m.cuboid([s * (w / 2.0 - t / 2.0), seat + 0.09, d / 2.0 - t], [t / 3.0, 0.09, t / 3.0], IDENTITY, 0.75);
+        }
+    }
+}
+
+/// One display: parts and proportions drawn from `rng`.
+fn display(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let (w, h) = (r(rng, 0.9, 1.6), r(rng, 0.55, 0.9));
+    let neck = r(rng, 0.1, 0.35);
+    m.cuboid([0.0, neck + h / 2.0, 0.0], [w / 2.0, h / 2.0, r(rng, 0.02, 0.06)], rotation(0, -r(rng, 0.0, 0.15)), 0.35);
+    m.cuboid([0.0, neck / 2.0 + 0.02, -0.04], [0.04, neck / 2.0 + 0.02, 0.025], IDENTITY, 0.6);
+    if rng.uniform() < 0.6 {
+        m.cuboid([0.0, 0.015, 0.0], [r(rng, 0.15, 0.35), 0.015, r(rng, 0.1, 0.2)], IDENTITY, 0.6);
+    } else {
+        m.frustum([0.0, 0.015, 0.0], 0.2, 0.18, 0.015, IDENTITY, 0.6);
+    }
+}
+
+/// One lamp: parts and proportions drawn from `rng`.
+fn lamp(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let base_r = r(rng, 0.12, 0.25);
+    m.frustum([0.0, 0.03, 0.0], base_r, base_r * 0.9, 0.03, IDENTITY, 0.5);
+    let pole = r(rng, 0.6, 1.3);
+    m.frustum([0.0, 0.06 + pole / 2.0, 0.0], 0.02, 0.02, pole / 2.0, IDENTITY, 0.6);
+    let top = 0.06 + pole;
+    let (mut sx, mut sy) = (0.0, top);
+    if rng.uniform() < 0.5 {
+        let arm = r(rng, 0.25, 0.45);
+        let a = r(rng, 0.4, 1.1);
+        m.frustum([arm / 2.0 * a.sin(), top + arm / 2.0 * a.cos(), 0.0], 0.015, 0.015, arm / 2.0, rotation(2, -a), 0.6);
+        (sx, sy) = (arm * a.sin(), top + arm * a.cos());
+    }
+    if rng.uniform() < 0.75 {
+        let (r0, r1) = (r(rng, 0.15, 0.3), r(rng, 0.06, 0.15));
+        m.frustum([sx, sy - 0.05, 0.0], r0, r1, r(rng, 0.08, 0.15), IDENTITY, 0.9);
+    } else {
+        m.ellipsoid([sx, sy + 0.05, 0.0], [0.1, 0.1, 0.1], IDENTITY, 0.95);
+    }
+}
+
+/// One speaker: parts and proportions drawn from `rng`.
+fn speaker(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let (w, h, d) = (r(rng, 0.35, 0.6), r(rng, 0.6, 1.3), r(rng, 0.3, 0.5));
+    m.cuboid([0.0, h / 2.0, 0.0], [w / 2.0, h / 2.0, d / 2.0], IDENTITY, 0.4);
+    let drivers = 1 + (rng.uniform() * 3.0) as usize;
+    for k in 0..drivers {
+        let rr = (w / 2.0 - 0.04) * r(rng, 0.5, 0.95);
+        let y = h * (k as f64 + 0.5) / drivers as f64;
+        m.frustum([0.0, y, d / 2.0 + 0.01], rr, rr * 0.9, 0.012, rotation(0, FRAC_PI_2), 0.8);
+    }
+    if rng.uniform() < 0.3 {
+        m.cuboid([0.0, -0.02, 0.0], [w / 2.0 + 0.03, 0.02, d / 2.0 + 0.03], IDENTITY, 0.6);
+    }
+}
+
+/// One rifle: parts and proportions drawn from `rng`.
+fn rifle(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let l = r(rng, 1.8, 2.4);
+    let barrel = l * r(rng, 0.35, 0.5);
+    m.frustum([barrel / 2.0 + 0.3, 0.05, 0.0], 0.025, 0.02, barrel / 2.0, rotation(2, -FRAC_PI_2), 0.3);
+    m.cuboid([0.0, 0.04, 0.0], [0.32, r(rng, 0.06, 0.1), 0.04], IDENTITY, 0.35);
+    let stock = l * r(rng, 0.25, 0.35);
+    m.cuboid([-0.32 - stock / 2.0, -0.02, 0.0], [stock / 2.0, r(rng, 0.06, 0.1), 0.035], rotation(2, r(rng, 0.0, 0.25)), 0.55);
+    m.cuboid([-0.15, -0.12, 0.0], [0.04, 0.1, 0.03], rotation(2, -0.3), 0.4);
+    if rng.uniform() < 0.6 {
+        m.cuboid([0.1, -0.14, 0.0], [0.05, r(rng, 0.08, 0.16), 0.03], rotation(2, 0.15), 0.3);
+    }
+    if rng.uniform() < 0.5 {
+        m.frustum([0.05, 0.2, 0.0], 0.035, 0.035, r(rng, 0.15, 0.25), rotation(2, FRAC_PI_2), 0.25);
+    }
+}
+
+/// One sofa: parts and proportions drawn from `rng`.
+fn sofa(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let (w, d) = (r(rng, 1.5, 2.4), r(rng, 0.7, 1.0));
+    let seat = r(rng, 0.3, 0.42);
+    m.cuboid([0.0, seat / 2.0, 0.0], [w / 2.0, seat / 2.0, d / 2.0], IDENTITY, 0.7);
+    let bh = r(rng, 0.3, 0.55);
+    let bt = r(rng, 0.12, 0.22);
+    m.cuboid([0.0, seat + bh / 2.0, -d / 2.0 + bt / 2.0], [w / 2.0, bh / 2.0, bt / 2.0], IDENTITY, 0.72);
+    if rng.uniform() < 0.85 {
+        let ah = r(rng, 0.1, 0.25);
+        let at = r(rng, 0.1, 0.2);
+        for s in [-1.0, 1.0] {
+            m.cuboid([s * (w / 2.0 - at / 2.0), seat + ah / 2.0, 0.0], [at / 2.0, ah / 2.0 + seat / 2.0, d / 2.0], IDENTITY, 0.75);
+        }
+    }
+    let cushions = 1 + (rng.uniform() * 3.0) as usize;
+    for k in 0..cushions {
+        let cw = (w - 0.3) / cushions as f64;
+        m.cuboid([-w / 2.0 + 0.15 + cw * (k as f64 + 0.5), seat + 0.04, bt / 2.0], [cw / 2.0 - 0.02, 0.04, d / 2.0 - bt / 2.0 - 0.02], IDENTITY, 0.85);
+    }
+}
+
+/// One table: parts and proportions drawn from `rng`.
+fn table(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let round = rng.uniform() < 0.35;
+    let (w, d) = (r(rng, 1.0, 2.0), r(rng, 0.6, 1.1));
+    let h = r(rng, 0.5, 0.8);
+    if round {
+        m.frustum([0.0, h, 0.0], w / 2.5, w / 2.5, 0.025, IDENTITY, 0.8);
+    } else {
+        m.cuboid([0.0, h, 0.0], [w / 2.0, 0.03, d / 2.0], IDENTITY, 0.8);
+    }
+    if round || rng.uniform() < 0.2 {
+        m.frustum([0.0, h / 2.0, 0.0], 0.05, 0.05, h / 2.0, IDENTITY, 0.55);
+        m.frustum([0.0, 0.02, 0.0], r(rng, 0.2, 0.35), r(rng, 0.15, 0.3), 0.02, IDENTITY, 0.55);
+    } else {
+        let leg = r(rng, 0.03, 0.06);
+        for (sx, sz) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
+            m.cuboid([sx * (w / 2.0 - 2.0 * leg), h / 2.0, sz * (d / 2.0 - 2.0 * leg)], [leg, h / 2.0, leg], IDENTITY, 0.6);
+        }
+        if rng.uniform() < 0.35 {
+            m.cuboid([0.0, h * 0.3, 0.0], [w / 2.0 - 2.0 * leg, 0.02, d / 2.0 - 2.0 * leg], IDENTITY, 0.7);
+        }
+    }
+}
+
+/// One telephone: parts and proportions drawn from `rng`.
+fn telephone(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let (w, h) = (r(rng, 0.4, 0.55), r(rng, 0.8, 1.0));
+    let t = r(rng, 0.04, 0.08);
+    m.cuboid([0.0, 0.0, 0.0], [w / 2.0, h / 2.0, t / 2.0], IDENTITY, 0.3);
+    m.cuboid([0.0, 0.0, t / 2.0 + 0.004], [w / 2.0 - 0.03, h / 2.0 - 0.06, 0.004], IDENTITY, 0.15);
+    if rng.uniform() < 0.6 {
+        m.cuboid([w / 4.0, h / 2.0 - 0.12, -t / 2.0 - 0.01], [r(rng, 0.05, 0.1), 0.06, 0.012], IDENTITY, 0.5);
+    }
+    if rng.uniform() < 0.3 {
+        m.frustum([w / 2.0 - 0.06, h / 2.0 + 0.06, 0.0], 0.012, 0.012, 0.06, IDENTITY, 0.4);
+    }
+}
+
+/// One watercraft: parts and proportions drawn from `rng`.
+fn watercraft(m: &mut Mesh, rng: &mut Rng) {
+    let r = |rng: &mut Rng, a: f64, b: f64| rng.range(a, b);
+    let (l, w) = (r(rng, 1.6, 2.4), r(rng, 0.35, 0.6));
+    let hull_h = r(rng, 0.15, 0.3);
+    m.cuboid([0.0, hull_h / 2.0, 0.0], [w / 2.0, hull_h / 2.0, l / 2.0 - w / 3.0], IDENTITY, 0.7);
+    // The bow: a box turned 45 degrees about y, clipped by nothing: a pointed prow.
+    m.cuboid([0.0, hull_h / 2.0, l / 2.0 - w / 3.0], [w / 2.8, hull_h / 2.0, w / 2.8], rotation(1, std::f64::consts::FRAC_PI_4), 0.7);
+    if rng.uniform() < 0.6 {
+        let cl = l * r(rng, 0.2, 0.4);
+        let ch = r(rng, 0.1, 0.25);
+        m.cuboid([0.0, hull_h + ch / 2.0, r(rng, -0.3, 0.1)], [w / 2.0 - 0.05, ch / 2.0, cl / 2.0], IDENTITY, 0.85);
+        if rng.uniform() < 0.5 {
+            m.frustum([0.0, hull_h + ch + 0.1, -0.2], 0.05, 0.04, 0.1, IDENTITY, 0.4);
+        }
+    }
+    if rng.uniform() < 0.5 {
+        let mast = r(rng, 0.6, 1.2);
+        m.frustum([0.0, hull_h + mast / 2.0, 0.1], 0.015, 0.012, mast / 2.0, IDENTITY, 0.5);
+        if rng.uniform() < 0.7 {
+            m.cuboid([0.0, hull_h + mast / 2.0 + 0.05, -0.1], [0.008, mast / 2.5, r(rng, 0.15, 0.3)], IDENTITY, 0.95);
+        }
     }
 }
 
