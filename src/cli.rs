@@ -151,14 +151,6 @@ pub enum Noise {
     Noisy,
 }
 
-/// The up axis of a mesh file.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum UpAxis {
-    X,
-    Y,
-    Z,
-}
-
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     /// Output: an .mcap file (one recording), or a directory (with --preset).
@@ -186,7 +178,7 @@ pub struct SimulateArgs {
     pub mesh: Option<PathBuf>,
     /// Which axis of the mesh file points up.
     #[arg(long, value_enum, default_value = "y")]
-    pub up: UpAxis,
+    pub up: crate::sim::mesh::UpAxis,
     /// Seed: fixes every object, pose jitter and the sensor's mismatch and noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,

@@ -2,7 +2,10 @@
 //! grids (prediction against ground truth), and the threshold sweep as a plot (plotters, DejaVu
 //! Sans embedded so it draws the same text on every machine).
 
+use crate::dataset::generate::{Job, Simulated, prepare, run_job};
 use crate::payload::GRID;
+use crate::sim::render::{Camera, Renderer};
+use crate::sim::{Appearance, SimConfig};
 use crate::model::metrics::SweepPoint;
 use crate::scan::Scan;
 use plotters::prelude::*;
@@ -14,6 +17,10 @@ use std::sync::Once;
 pub enum VizError {
     #[error("drawing the plot: {0}")]
     Draw(String),
+    #[error("{path}: {source}")]
+    Write { path: std::path::PathBuf, source: image::ImageError },
+    #[error("{path}: {source}")]
+    Io { path: std::path::PathBuf, source: std::io::Error },
 }
 
 fn register_fonts() {
@@ -173,4 +180,38 @@ mod tests {
         // Text (labels, ticks, legend) is anti-aliased grey and black pixels beyond the axes' lines.
         assert!(img.pixels().filter(|p| p.0[0] == p.0[1] && p.0[1] == p.0[2] && p.0[0] < 200).count() > 2000);
     }
+}
+
+/// PNGs of a simulated sample in `dir`: the rendered first view, the Sobel Pos frames of its scan
+/// (through the node's own framing), and the ground-truth voxels. Returns the files' common stem.
+pub fn sample_preview(dir: &std::path::Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<String, VizError> {
+    std::fs::create_dir_all(dir).map_err(|source| VizError::Io { path: dir.into(), source })?;
+    let save = |img: &image::RgbImage, name: String| {
+        let path = dir.join(name);
+        img.save(&path).map_err(|source| VizError::Write { path, source })
+    };
+    let stem = format!("{}_{}", job.category.name(), job.model_id);
+    let mut events = Vec::new();
+    let Simulated { mesh, occupancy, orbit, cfg } = run_job(prepare(job, base, appearance), |e| events.extend_from_slice(e));
+    let mut r = Renderer::new(cfg.width, cfg.height, cfg.fov_deg);
+    r.shading = cfg.shading;
+    let view = r.render(&mesh, &Camera::orbit(orbit.azimuth_deg.to_radians(), orbit.elevation_deg.to_radians(), cfg.distance));
+    let grey = image::RgbImage::from_fn(cfg.width, cfg.height, |x, y| image::Rgb([(view[(y * cfg.width + x) as usize] * 255.0) as u8; 3]));
+    save(&grey, format!("{stem}_view.png"))?;
+    // The paper's frames (5 ms windows, Pos, Sobel, 100 per scan) at the sensor's own size.
+    let native = crate::framing::FramingConfig {
+        window_ns: 5_000_000,
+        mode: crate::frame::FrameMode::Pos,
+        representation: crate::frame::Representation::Sobel,
+        out_size: None,
+        fit: crate::frame::Fit::Stretch,
+        scan_frames: 100,
+        partial: crate::scan::PartialScan::Drop,
+    };
+    let (scans, _) = crate::framing::scans_offline(&native, crate::dataset::events_to_packets(&events, cfg.width, cfg.height));
+    if let Some(scan) = scans.first() {
+        save(&contact_sheet(scan), format!("{stem}_sobel_pos.png"))?;
+    }
+    save(&voxel_image(GRID, |i| (occupancy[i] != 0).then_some([200, 200, 200])), format!("{stem}_voxels.png"))?;
+    Ok(stem)
 }

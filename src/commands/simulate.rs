@@ -1,25 +1,10 @@
 use super::{CommandError, progress_bar};
-use crate::cli::{Noise, Preset, SimulateArgs, UpAxis};
-use crate::config::Config;
-use crate::dataset::{self, GRID, Split};
-use crate::dataset::generate::{DatasetRequest, GenerateError, Job, Simulated, generate_dataset, prepare, run_job, write_mcap};
-use crate::sim::mesh::Mesh;
-use crate::sim::render::{Camera, Renderer, Shading};
+use crate::cli::{Noise, Preset, SimulateArgs};
+use crate::dataset::Split;
+use crate::dataset::generate::{DatasetRequest, GenerateError, Job, generate_dataset, write_mcap};
+use crate::sim::render::Shading;
 use crate::sim::{Appearance, Category, EventConfig, SimConfig};
-use anyhow::Context;
 use std::path::Path;
-
-/// A mesh file turned so that `up` becomes +y, normalised again.
-fn user_mesh(path: &Path, up: UpAxis) -> Result<Mesh, CommandError> {
-    let mut m = crate::sim::mesh::load(path).map_err(|e| CommandError::Usage(e.to_string()))?;
-    m = match up {
-        UpAxis::Y => m,
-        UpAxis::Z => m.rotated(crate::sim::mesh::rotation(0, -std::f64::consts::FRAC_PI_2)),
-        UpAxis::X => m.rotated(crate::sim::mesh::rotation(2, std::f64::consts::FRAC_PI_2)),
-    };
-    m.normalise();
-    Ok(m)
-}
 
 fn sim_config(a: &SimulateArgs) -> SimConfig {
     SimConfig {
@@ -67,7 +52,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CommandError> {
 }
 
 fn single(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>) -> Result<(), CommandError> {
-    let mesh = a.mesh.as_deref().map(|p| user_mesh(p, a.up)).transpose()?;
+    let mesh = a.mesh.as_deref().map(|p| crate::sim::mesh::load_upright(p, a.up)).transpose().map_err(|e| CommandError::Usage(e.to_string()))?;
     let model_id = match &a.mesh {
         Some(p) => p.file_stem().map_or_else(|| "mesh".into(), |s| s.to_string_lossy().into_owned()),
         None => format!("evox{}_0000", a.seed),
@@ -78,7 +63,7 @@ fn single(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>) ->
     pb.finish_and_clear();
     eprintln!("{}: {} {}, {n} events, {} revolution(s), {} occupied voxels", a.out.display(), job.category.name(), job.model_id, cfg.revolutions, occupancy.iter().filter(|&&v| v == 1).count());
     if let Some(dir) = &a.preview {
-        preview(dir, &job, cfg, appearance)?;
+        write_preview(dir, &job, cfg, appearance)?;
     }
     Ok(())
 }
@@ -110,34 +95,13 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>, 
         if appearance.is_some() { "appearance and sensor drawn per sample".to_string() } else { format!("{}x{}", cfg.width, cfg.height) }
     );
     if let Some(dir) = &a.preview {
-        preview(dir, &summary.first, cfg, appearance)?;
+        write_preview(dir, &summary.first, cfg, appearance)?;
     }
     Ok(())
 }
 
-/// PNGs of a sample: the rendered first view, the Sobel Pos frames of its scan (through the node's
-/// own frame code), and the ground-truth voxels.
-fn preview(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<(), CommandError> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let stem = format!("{}_{}", job.category.name(), job.model_id);
-    let mut events = Vec::new();
-    let Simulated { mesh, occupancy, orbit, cfg } = run_job(prepare(job, base, appearance), |e| events.extend_from_slice(e));
-    let cfg = &cfg;
-    let mut r = Renderer::new(cfg.width, cfg.height, cfg.fov_deg);
-    r.shading = cfg.shading;
-    let img = r.render(&mesh, &Camera::orbit(orbit.azimuth_deg.to_radians(), orbit.elevation_deg.to_radians(), cfg.distance));
-    let gray = image::GrayImage::from_fn(cfg.width, cfg.height, |x, y| image::Luma([(img[(y * cfg.width + x) as usize] * 255.0) as u8]));
-    let p = dir.join(format!("{stem}_view.png"));
-    gray.save(&p).with_context(|| format!("writing {}", p.display()))?;
-    let mut node = Config::default();
-    node.frame.size = [0, 0];
-    let (scans, _) = crate::framing::scans_offline(&node.framing(), dataset::events_to_packets(&events, cfg.width, cfg.height));
-    if let Some(scan) = scans.first() {
-        let p = dir.join(format!("{stem}_sobel_pos.png"));
-        crate::viz::contact_sheet(scan).save(&p).with_context(|| format!("writing {}", p.display()))?;
-    }
-    let p = dir.join(format!("{stem}_voxels.png"));
-    crate::viz::voxel_image(GRID, |i| (occupancy[i] != 0).then_some([200, 200, 200])).save(&p).with_context(|| format!("writing {}", p.display()))?;
+fn write_preview(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<(), CommandError> {
+    let stem = crate::viz::sample_preview(dir, job, base, appearance).map_err(anyhow::Error::from)?;
     eprintln!("preview: {}/{stem}_{{view,sobel_pos,voxels}}.png", dir.display());
     Ok(())
 }

@@ -324,6 +324,27 @@ pub enum MeshError {
     Empty { path: PathBuf },
 }
 
+/// The up axis of a mesh file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum UpAxis {
+    X,
+    Y,
+    Z,
+}
+
+/// Loads a mesh file whose `up` axis points up, turned so that up is +y (the object convention)
+/// and normalised.
+pub fn load_upright(path: &Path, up: UpAxis) -> Result<Mesh, MeshError> {
+    let m = load(path)?;
+    let mut m = match up {
+        UpAxis::Y => m,
+        UpAxis::Z => m.rotated(rotation(0, -std::f64::consts::FRAC_PI_2)),
+        UpAxis::X => m.rotated(rotation(2, std::f64::consts::FRAC_PI_2)),
+    };
+    m.normalise();
+    Ok(m)
+}
+
 /// Loads a mesh file (OBJ, OFF, PLY, STL) as one part, normalised like ShapeNet's model_normalized.
 pub fn load(path: &Path) -> Result<Mesh, MeshError> {
     let parse = |message: String| MeshError::Parse { path: path.into(), message };
