@@ -85,8 +85,13 @@ pub struct Ros2Config {
     pub events_type: String,
     pub voxels_topic: String,
     pub points_topic: String,
+    /// The voxel topics' reliability and durability (ROS 2's defaults).
     pub reliability: Reliability,
     pub durability: DurabilityKind,
+    /// The event topic's reader: best effort and volatile by default, as metavision_driver and
+    /// libcaer_driver publish (a reliable reader never matches a best-effort writer).
+    pub events_reliability: Reliability,
+    pub events_durability: DurabilityKind,
     /// Keep last N on the voxel topics.
     pub depth: usize,
     /// Keep last N on the event topic: packets come at 1 kHz, and a reader that keeps 10 loses
@@ -110,6 +115,8 @@ impl Default for Ros2Config {
             points_topic: "/evox/voxels/points".into(),
             reliability: Reliability::Reliable,
             durability: DurabilityKind::Volatile,
+            events_reliability: Reliability::BestEffort,
+            events_durability: DurabilityKind::Volatile,
             depth: 10,
             events_depth: 1000,
             max_blocking_ms: 20,
@@ -140,40 +147,113 @@ impl Ros2Config {
 
     /// The voxel topics' QoS.
     pub fn qos(&self) -> QosProfile {
-        self.profile(self.depth)
+        self.profile(self.reliability, self.durability, self.depth)
     }
 
-    /// The event topic's QoS: the same, keeping `events_depth`.
+    /// The event topic's reader QoS (`events_reliability`, `events_durability`, `events_depth`).
     pub fn events_qos(&self) -> QosProfile {
-        self.profile(self.events_depth)
+        self.profile(self.events_reliability, self.events_durability, self.events_depth)
     }
 
-    fn profile(&self, depth: usize) -> QosProfile {
+    /// An event publisher's QoS (`evox replay`): reliable, so that it matches best-effort and
+    /// reliable readers alike, keeping `events_depth`.
+    pub fn events_writer_qos(&self) -> QosProfile {
+        self.profile(Reliability::Reliable, self.events_durability, self.events_depth)
+    }
+
+    fn profile(&self, reliability: Reliability, durability: DurabilityKind, depth: usize) -> QosProfile {
         let q = QosProfile::publisher_default();
-        let q = match self.reliability {
+        let q = match reliability {
             Reliability::Reliable => q.reliability_reliable(WhenFull::Wait(Duration::from_millis(self.max_blocking_ms))),
             Reliability::BestEffort => q.reliability_best_effort(),
         };
-        let q = q.durability(match self.durability {
+        let q = q.durability(match durability {
             DurabilityKind::Volatile => Durability::Volatile,
             DurabilityKind::TransientLocal => Durability::TransientLocal,
         });
         q.history(History::KeepLast { depth })
     }
 
-    /// A participant (loopback-only where asked) and a node named `suffix` appended to the
-    /// configured name ("" for the node itself).
+    /// A node named `suffix` appended to the configured name, on a participant of its own (a
+    /// run's source and sink share one: [`Participant`]).
     pub fn node(&self, suffix: &str) -> Result<Node> {
-        let domain = self.domain()?;
+        Participant::new(self).node(suffix)
+    }
+}
+
+/// The DDS participant (ROS 2 context) of a run, on the configured domain and loopback-only where
+/// asked, made on first use. Every node of the run is a node on it, so a process is one
+/// participant on the wire, as an rclcpp process is.
+pub struct Participant {
+    cfg: Ros2Config,
+    ctx: std::sync::OnceLock<Context>,
+}
+
+impl Participant {
+    pub fn new(cfg: &Ros2Config) -> Self {
+        Self { cfg: cfg.clone(), ctx: std::sync::OnceLock::new() }
+    }
+
+    pub fn config(&self) -> &Ros2Config {
+        &self.cfg
+    }
+
+    pub fn context(&self) -> Result<Context> {
+        if let Some(ctx) = self.ctx.get() {
+            return Ok(ctx.clone());
+        }
+        let domain = self.cfg.domain()?;
         let mut b = DomainParticipantBuilder::new(domain);
-        if self.loopback_only() {
+        if self.cfg.loopback_only() {
             b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
         }
         let dp = b.build().map_err(|source| Ros2Error::Participant { domain, source })?;
         let ctx = Context::from_domain_participant(dp).map_err(|source| Ros2Error::Context { domain, source })?;
-        let base = format!("{}{suffix}", self.node_name);
-        let name = NodeName::new(&self.namespace, &base).map_err(|source| Ros2Error::NodeName { namespace: self.namespace.clone(), name: base.clone(), source })?;
+        Ok(self.ctx.get_or_init(|| ctx).clone())
+    }
+
+    /// A node named `suffix` appended to `ros2.node_name` ("" for the node itself), in
+    /// `ros2.namespace`.
+    pub fn node(&self, suffix: &str) -> Result<Node> {
+        let ctx = self.context()?;
+        let base = format!("{}{suffix}", self.cfg.node_name);
+        let ns = &self.cfg.namespace;
+        let name = NodeName::new(ns, &base).map_err(|source| Ros2Error::NodeName { namespace: ns.clone(), name: base.clone(), source })?;
         ctx.new_node(name, NodeOptions::new().enable_rosout(false)).map_err(|source| Ros2Error::Node { name: base, source })
+    }
+
+}
+
+/// The QoS (reliability, durability) of each publisher discovered on `topic` so far.
+pub fn offered_qos(ctx: &Context, topic: &str) -> Vec<(Reliability, DurabilityKind)> {
+    use ros2_client::dds::rustdds::policy;
+    let dds_name = format!("rt{topic}");
+    ctx.domain_participant()
+        .discovered_writers()
+        .iter()
+        .filter(|w| w.publication_topic_data.topic_name == dds_name)
+        .map(|w| {
+            let t = &w.publication_topic_data;
+            // DDS defaults for writers: reliable, volatile.
+            let r = match t.reliability {
+                Some(policy::Reliability::BestEffort) => Reliability::BestEffort,
+                _ => Reliability::Reliable,
+            };
+            let d = match t.durability {
+                Some(policy::Durability::TransientLocal | policy::Durability::Transient | policy::Durability::Persistent) => DurabilityKind::TransientLocal,
+                _ => DurabilityKind::Volatile,
+            };
+            (r, d)
+        })
+        .collect()
+}
+
+/// Why a reader with `wanted` QoS cannot match a writer offering `offered`, if it cannot.
+pub fn qos_mismatch(wanted: (Reliability, DurabilityKind), offered: (Reliability, DurabilityKind)) -> Option<&'static str> {
+    match (wanted, offered) {
+        ((Reliability::Reliable, _), (Reliability::BestEffort, _)) => Some("the publisher is best-effort and the reader reliable (set ros2.events_reliability = \"best-effort\")"),
+        ((_, DurabilityKind::TransientLocal), (_, DurabilityKind::Volatile)) => Some("the publisher is volatile and the reader transient-local (set ros2.events_durability = \"volatile\")"),
+        _ => None,
     }
 }
 

@@ -174,6 +174,41 @@ fn cyclone_event_publisher_feeds_the_ros2_source() {
 }
 
 #[test]
+fn a_publisher_with_the_drivers_best_effort_qos_feeds_the_ros2_source() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 67, "q");
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--idle-timeout", &"3", &"--no-model"]);
+    let publisher = spawn_py("cyclone_pub.py", &[&"../../recordings/default.mcap", &"--domain", &"67", &"--rate", &"2", &"--start-delay", &"3", &"--qos", &"driver"]);
+    let (ok, pout, perr) = finish(publisher, Duration::from_secs(60));
+    assert!(ok, "cyclone_pub: {pout}\n{perr}");
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    // Best effort may lose a packet on a busy machine; every loss is a counted seq gap.
+    let line = log.lines().find(|l| l.trim_start().starts_with("packets ")).unwrap_or_else(|| panic!("{log}"));
+    let words: Vec<&str> = line.split_whitespace().collect();
+    let (got, lost): (u64, u64) = (words[1].parse().unwrap(), words[4].parse().unwrap());
+    assert!(got >= 950, "{line}");
+    assert_eq!(got + lost, 1001, "{line}");
+}
+
+#[test]
+fn a_reader_that_cannot_match_the_publisher_says_why_by_topic_and_qos() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 68, "r");
+    let strict = dir.path().join("strict.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("[ros2]", "[ros2]\nevents_reliability = \"reliable\"");
+    std::fs::write(&strict, text).unwrap();
+    let node = spawn_evox(&[&"run", &"--config", &strict, &"--source", &"ros2", &"--idle-timeout", &"3", &"--no-model"]);
+    let publisher = spawn_py("cyclone_pub.py", &[&"../../recordings/default.mcap", &"--domain", &"68", &"--rate", &"1", &"--start-delay", &"6", &"--qos", &"driver"]);
+    let (ok, pout, perr) = finish(publisher, Duration::from_secs(60));
+    assert!(ok, "cyclone_pub: {pout}\n{perr}");
+    assert!(Command::new("kill").args(["-INT", &node.child.id().to_string()]).status().unwrap().success());
+    let (_, _, log) = finish(node, Duration::from_secs(30));
+    assert!(log.contains("/event_camera/events: 1 publisher(s), none with a QoS evox's reader can match: the publisher is best-effort and the reader reliable"), "{log}");
+    assert!(log.contains("packets           0 "), "{log}");
+}
+
+#[test]
 fn ctrl_c_stops_a_live_node_cleanly_with_final_counters() {
     let dir = tmp();
     let cfg = config(dir.path(), 63, "d");

@@ -117,7 +117,7 @@ fn transport_hop(kind: Transport, r: &Reconstruction, n: usize) -> anyhow::Resul
     let result = (|| {
         let hello = rx.recv_timeout(Duration::from_secs(30)).context("evox listen did not start")?;
         anyhow::ensure!(hello["listening"].is_string(), "evox listen said {hello}");
-        let (mut sink, _) = crate::publish::open(&OutputConfig { sinks: vec![kind], ..cfg.output.clone() }, &cfg.ros2, &cfg.shm)?;
+        let (mut sink, _) = crate::publish::open(&OutputConfig { sinks: vec![kind], ..cfg.output.clone() }, &crate::ros2::Participant::new(&cfg.ros2), &cfg.shm)?;
         let mut r = r.clone();
         // A volatile ROS 2 topic delivers nothing to a reader it has not matched yet: probe first.
         let t = Instant::now();

@@ -84,13 +84,15 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
 
 pub fn run(a: RunArgs) -> Result<(), CommandError> {
     let mut cfg = resolve_config(&a)?;
-    let (source, expected) = crate::source::open(&cfg.source, &cfg.ros2, &cfg.shm).map_err(|e| match e {
+    // One DDS participant for the run's source and sinks.
+    let participant = crate::ros2::Participant::new(&cfg.ros2);
+    let (source, expected) = crate::source::open(&cfg.source, &participant, &cfg.shm).map_err(|e| match e {
         e @ SourceError::MissingInput { .. } => CommandError::Usage(e.to_string()),
         e => CommandError::Source(e),
     })?;
     let stop = stop_on_signals()?;
     let reconstructor = load_reconstructor(&mut cfg)?;
-    let (sink, outputs) = crate::publish::open(&cfg.output, &cfg.ros2, &cfg.shm)?;
+    let (sink, outputs) = crate::publish::open(&cfg.output, &participant, &cfg.shm)?;
     if reconstructor.is_none() {
         tracing::info!(
             "no model: frames {:?} {:?}, {} us windows, {:?}; scans of {} frames",

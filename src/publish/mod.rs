@@ -133,7 +133,7 @@ impl Default for OutputConfig {
 
 /// The configured sinks as one (a [`Fanout`] when there are several, [`NullSink`] when none), and
 /// a line per sink saying where its output goes. An `mcap` sink without `output.path` is none.
-pub fn open(out: &OutputConfig, ros2: &crate::ros2::Ros2Config, shm: &crate::shm::ShmConfig) -> Result<(Box<dyn Sink>, Vec<String>), SinkError> {
+pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig) -> Result<(Box<dyn Sink>, Vec<String>), SinkError> {
     let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
     let mut places = Vec::new();
     for kind in &out.sinks {
@@ -145,7 +145,8 @@ pub fn open(out: &OutputConfig, ros2: &crate::ros2::Ros2Config, shm: &crate::shm
             }
             Transport::Ros2 => {
                 sinks.push(Box::new(Ros2Sink::new(ros2, &out.frame_id)?));
-                places.push(format!("ROS 2 {} and {} (domain {})", ros2.voxels_topic, ros2.points_topic, ros2.domain()?));
+                let c = ros2.config();
+                places.push(format!("ROS 2 {} and {} (domain {})", c.voxels_topic, c.points_topic, c.domain()?));
             }
             Transport::Shm => {
                 sinks.push(Box::new(ShmSink::new(&shm.voxels_service)?));

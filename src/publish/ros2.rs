@@ -5,7 +5,7 @@
 use super::{Sink, SinkError, voxel_grid};
 use crate::payload::Reconstruction;
 use crate::msgs::{PointCloud2, RosMessage, VoxelGrid};
-use crate::ros2::{OwnedEventPacket, Ros2Config, Ros2Error, create_error, topic, type_name};
+use crate::ros2::{OwnedEventPacket, Participant, Ros2Config, Ros2Error, create_error, topic, type_name};
 use ros2_client::{Node, Publisher};
 
 pub struct Ros2Sink {
@@ -21,8 +21,9 @@ pub struct Ros2Sink {
 }
 
 impl Ros2Sink {
-    pub fn new(cfg: &Ros2Config, frame_id: &str) -> crate::ros2::Result<Self> {
-        let mut node = cfg.node("")?;
+    pub fn new(participant: &Participant, frame_id: &str) -> crate::ros2::Result<Self> {
+        let cfg = participant.config();
+        let mut node = participant.node("")?;
         let qos = cfg.qos();
         let vt = node.create_topic(&topic(&cfg.voxels_topic)?, type_name(VoxelGrid::NAME)?, &qos).map_err(create_error(&cfg.voxels_topic))?;
         let pt = node.create_topic(&topic(&cfg.points_topic)?, type_name(PointCloud2::NAME)?, &qos).map_err(create_error(&cfg.points_topic))?;
@@ -72,7 +73,7 @@ pub struct Ros2PacketSink {
 impl Ros2PacketSink {
     pub fn new(cfg: &Ros2Config, frame_id: &str) -> crate::ros2::Result<Self> {
         let mut node = cfg.node("_replay")?;
-        let qos = cfg.events_qos();
+        let qos = cfg.events_writer_qos();
         let t = node.create_topic(&topic(&cfg.events_topic)?, type_name(crate::msgs::EventPacket::NAME)?, &qos).map_err(create_error(&cfg.events_topic))?;
         let publisher = node.create_publisher(&t, Some(qos)).map_err(create_error(&cfg.events_topic))?;
         Ok(Self { publisher, topic: cfg.events_topic.clone(), frame_id: frame_id.into(), dropped: 0, _node: node })

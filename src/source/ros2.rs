@@ -4,7 +4,8 @@
 
 use super::{EventSource, SourcePacket, SourceReport};
 use crate::msgs::{DvsEventArray, EventPacket, RosMessage};
-use crate::ros2::{OwnedEventPacket, Ros2Config, Ros2Error, create_error, topic, type_name};
+use crate::ros2::{DurabilityKind, OwnedEventPacket, Participant, Reliability, Ros2Error, create_error, offered_qos, qos_mismatch, topic, type_name};
+use ros2_client::Context;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::{Node, Subscription};
 use std::ops::ControlFlow;
@@ -20,13 +21,50 @@ pub struct Ros2Source {
     sub: Sub,
     topic: String,
     idle_timeout: Option<Duration>,
+    ctx: Context,
+    wanted: (Reliability, DurabilityKind),
     _node: Node,
+}
+
+/// Until the first message, says (once per new finding) why none comes: no publisher on the
+/// topic, or only publishers whose QoS cannot match the reader's.
+struct MatchWatch {
+    started: Instant,
+    last_check: Option<Instant>,
+    said: Option<String>,
+}
+
+/// Discovery takes a moment; only after this long is silence worth a word.
+const MATCH_GRACE: Duration = Duration::from_secs(3);
+
+impl MatchWatch {
+    fn check(&mut self, src: &Ros2Source) {
+        if self.started.elapsed() < MATCH_GRACE || self.last_check.is_some_and(|t| t.elapsed() < Duration::from_secs(1)) {
+            return;
+        }
+        self.last_check = Some(Instant::now());
+        let (r, d) = src.wanted;
+        let offered = offered_qos(&src.ctx, &src.topic);
+        let why: Vec<&str> = offered.iter().filter_map(|&o| qos_mismatch(src.wanted, o)).collect();
+        let message = if offered.is_empty() {
+            format!("{}: no publisher yet (evox reads it {r:?}, {d:?})", src.topic)
+        } else if why.len() == offered.len() {
+            format!("{}: {} publisher(s), none with a QoS evox's reader can match: {}", src.topic, offered.len(), why[0])
+        } else {
+            return;
+        };
+        if self.said.as_ref() != Some(&message) {
+            tracing::warn!("{message}");
+            self.said = Some(message);
+        }
+    }
 }
 
 impl Ros2Source {
     /// `idle_timeout`: end the stream after this long without a message, once one has come.
-    pub fn new(cfg: &Ros2Config, idle_timeout: Option<Duration>) -> crate::ros2::Result<Self> {
-        let mut node = cfg.node("_events")?;
+    pub fn new(participant: &Participant, idle_timeout: Option<Duration>) -> crate::ros2::Result<Self> {
+        let cfg = participant.config();
+        let mut node = participant.node("_events")?;
         let qos = cfg.events_qos();
         let name = topic(&cfg.events_topic)?;
         let create = create_error(&cfg.events_topic);
@@ -41,7 +79,8 @@ impl Ros2Source {
             }
             other => return Err(Ros2Error::EventsType { value: other.into() }),
         };
-        Ok(Self { sub, topic: cfg.events_topic.clone(), idle_timeout, _node: node })
+        let wanted = (cfg.events_reliability, cfg.events_durability);
+        Ok(Self { sub, topic: cfg.events_topic.clone(), idle_timeout, ctx: participant.context()?, wanted, _node: node })
     }
 
     /// Takes every queued message; false when `out` wants no more.
@@ -96,6 +135,7 @@ impl EventSource for Ros2Source {
         }
         let mut events = Events::with_capacity(8);
         let mut last = None::<Instant>;
+        let mut watch = MatchWatch { started: Instant::now(), last_check: None, said: None };
         while !stop.load(Ordering::Relaxed) {
             if let Err(e) = poll.poll(&mut events, Some(Duration::from_millis(50)))
                 && e.kind() != std::io::ErrorKind::Interrupted
@@ -110,6 +150,8 @@ impl EventSource for Ros2Source {
             }
             if got {
                 last = Some(Instant::now());
+            } else if last.is_none() {
+                watch.check(self);
             } else if let (Some(t), Some(idle)) = (last, self.idle_timeout)
                 && t.elapsed() >= idle
             {

@@ -15,7 +15,7 @@ from cyclonedds.topic import Topic
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from ros_types import EventPacket, Header, ns_to_time, participant, ros_qos, ros_topic
+from ros_types import EventPacket, Header, driver_qos, ns_to_time, participant, ros_qos, ros_topic
 
 
 def main() -> int:
@@ -24,9 +24,11 @@ def main() -> int:
     ap.add_argument("--domain", type=int, required=True)
     ap.add_argument("--rate", type=float, default=1.0)
     ap.add_argument("--start-delay", type=float, default=2.0)
+    ap.add_argument("--qos", choices=["reliable", "driver"], default="reliable",
+                    help="reliable keep-last 1000, or the drivers' best effort keep-last 1000")
     args = ap.parse_args()
     _d, dp = participant(args.domain)
-    qos = ros_qos(1000)  # metavision_driver's send_queue_size
+    qos = ros_qos(1000) if args.qos == "reliable" else driver_qos(1000)  # metavision_driver's send_queue_size
     w = DataWriter(dp, Topic(dp, ros_topic("/event_camera/events"), EventPacket, qos=qos), qos=qos)
     time.sleep(args.start_delay)  # discovery
     sent, t0, first = 0, time.monotonic(), None

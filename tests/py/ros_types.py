@@ -133,6 +133,16 @@ def ros_qos(depth: int = 10) -> Qos:
     )
 
 
+def driver_qos(depth: int = 1000) -> Qos:
+    """metavision_driver's and libcaer_driver's event QoS: best effort, volatile, keep-last 1000."""
+    return Qos(
+        Policy.Reliability.BestEffort,
+        Policy.Durability.Volatile,
+        Policy.History.KeepLast(depth),
+        Policy.DataRepresentation(use_cdrv0_representation=True),
+    )
+
+
 def ros_topic(ros_name: str) -> str:
     """'/evox/voxels' -> 'rt/evox/voxels' (ROS 2 topic name mangling for DDS)."""
     return "rt" + (ros_name if ros_name.startswith("/") else "/" + ros_name)
