@@ -4,6 +4,13 @@ use super::metrics::{Confusion, best, sweep, sweep_thresholds};
 use super::*;
 use burn::tensor::{Device, Tensor, TensorData};
 
+/// burn's seed is one per process: tests that seed or initialise nets take turns, so a seeded
+/// test's weights do not depend on which other test ran beside it.
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn tiny(depth: usize) -> ModelConfig {
     ModelConfig { name: "tiny".into(), depth, stem_width: 4, widths: [2, 2, 4, 4], decoder: [2, 2, 4, 4], ..ModelConfig::cpu() }
 }
@@ -15,6 +22,7 @@ fn input(cfg: &ModelConfig, batch: usize, seed: u64) -> Vec<f32> {
 
 #[test]
 fn every_depth_gives_32_cubed_logits() {
+    let _turn = one_at_a_time();
     let device = Device::flex();
     for depth in [10, 18, 34, 50, 101, 152] {
         let cfg = tiny(depth);
@@ -28,6 +36,7 @@ fn every_depth_gives_32_cubed_logits() {
 
 #[test]
 fn named_configs_are_valid_with_the_expected_stage_shapes() {
+    let _turn = one_at_a_time();
     let cpu = ModelConfig::cpu();
     cpu.validate().unwrap();
     assert_eq!(cpu.stage_shapes(), [(12, [20, 32, 32]), (24, [10, 16, 16]), (48, [5, 8, 8]), (96, [3, 4, 4])]);
@@ -54,6 +63,7 @@ fn named_configs_are_valid_with_the_expected_stage_shapes() {
 
 #[test]
 fn eca_kernel_sizes_follow_eca_net() {
+    let _turn = one_at_a_time();
     assert_eq!([64, 256, 512, 2048].map(eca_kernel_size), [3, 5, 5, 7]);
     let device = Device::flex();
     for c in [64, 256, 512, 2048] {
@@ -67,6 +77,7 @@ fn eca_kernel_sizes_follow_eca_net() {
 
 #[test]
 fn focal_loss_matches_hand_computed_values() {
+    let _turn = one_at_a_time();
     let device = Device::flex();
     let logits = Tensor::<1>::from_data(TensorData::new(vec![0.0f32, 2.0, -1.0], [3]), &device);
     let targets = Tensor::<1>::from_data(TensorData::new(vec![1.0f32, 0.0, 1.0], [3]), &device);
@@ -82,6 +93,7 @@ fn focal_loss_matches_hand_computed_values() {
 
 #[test]
 fn iou_and_fscore_match_hand_computed_grids() {
+    let _turn = one_at_a_time();
     let c = Confusion::of(&[0.9, 0.8, 0.1, 0.2], &[1, 0, 1, 0], 0.5);
     assert_eq!(c, Confusion { tp: 1, fp: 1, fn_: 1 });
     assert!((c.iou() - 1.0 / 3.0).abs() < 1e-12);
@@ -95,6 +107,7 @@ fn iou_and_fscore_match_hand_computed_grids() {
 
 #[test]
 fn sweep_covers_the_paper_range_and_picks_the_argmax() {
+    let _turn = one_at_a_time();
     let t = sweep_thresholds();
     assert_eq!(t.len(), 36);
     assert!((t[0] - 0.15).abs() < 1e-6 && (t[35] - 0.50).abs() < 1e-6);
@@ -110,6 +123,7 @@ fn sweep_covers_the_paper_range_and_picks_the_argmax() {
 
 #[test]
 fn scan_input_averages_consecutive_frames() {
+    let _turn = one_at_a_time();
     let spec = InputSpec { mode: crate::frame::FrameMode::Pos, representation: crate::frame::Representation::Sobel, size: 2, frames: 4, time_pool: 2, window_us: 5_000 };
     let data: Vec<f32> = (0..16).map(|v| v as f32).collect(); // frame t holds 4t..4t+3
     let scan = Scan { seq: 0, start_ns: 0, end_ns: 1, frames: 4, channels: 1, height: 2, width: 2, events: 0, padded: 0, data };
@@ -120,6 +134,7 @@ fn scan_input_averages_consecutive_frames() {
 
 #[test]
 fn a_tiny_net_overfits_a_few_samples() {
+    let _turn = one_at_a_time();
     use burn::optim::{AdamConfig, GradientsParams};
     let device = Device::flex().autodiff();
     device.seed(7);
@@ -147,6 +162,7 @@ fn a_tiny_net_overfits_a_few_samples() {
 
 #[test]
 fn saved_and_loaded_weights_give_identical_logits() {
+    let _turn = one_at_a_time();
     let device = Device::flex();
     let cfg = tiny(18);
     let net = cfg.init(&device).unwrap().valid();
@@ -168,6 +184,7 @@ fn saved_and_loaded_weights_give_identical_logits() {
 
 #[test]
 fn a_quarter_turn_shifts_the_frames_and_turns_the_label() {
+    let _turn = one_at_a_time();
     let spec = InputSpec { mode: crate::frame::FrameMode::Sep, representation: crate::frame::Representation::Sobel, size: 2, frames: 8, time_pool: 1, window_us: 5_000 };
     assert!(data::quarter_turns_divide(&spec));
     let input: Vec<f32> = (0..spec.len()).map(|v| v as f32).collect();
@@ -191,6 +208,7 @@ fn a_quarter_turn_shifts_the_frames_and_turns_the_label() {
 
 #[test]
 fn cosine_schedule_runs_from_lr_to_lr_min() {
+    let _turn = one_at_a_time();
     let cfg = train::TrainConfig { lr: 1e-3, lr_min: 1e-5, ..Default::default() };
     assert!((cfg.lr_at(0.0) - 1e-3).abs() < 1e-12);
     assert!((cfg.lr_at(1.0) - 1e-5).abs() < 1e-12);
