@@ -12,13 +12,14 @@ use std::time::{Duration, Instant};
 pub struct SourcePacket {
     /// Where it came from (topic or service name), for messages.
     pub stream: String,
-    /// `evt3`, `mono` (EventArrays arrive converted to `mono`).
+    /// `evt3`, `mono`, `libcaer`, `libcaer_cmp` (EventArrays arrive converted to `mono`).
     pub encoding: String,
     pub width: u32,
     pub height: u32,
     /// Transport sequence number; gaps mean lost packets.
     pub seq: u64,
-    /// Sensor time base (ns) for `mono`.
+    /// The packet's `time_base` as sent: sensor time in ns for `mono` and `libcaer`, in µs for
+    /// `libcaer_cmp` (as event_camera_codecs reads it); `evt3` carries time in its words.
     pub time_base_ns: u64,
     /// When the packet was recorded or received, ns.
     pub log_time_ns: u64,

@@ -4,6 +4,7 @@ mod bad_input;
 mod model;
 mod common;
 mod layers;
+mod libcaer;
 mod pipeline;
 mod real_evk4;
 mod sim;

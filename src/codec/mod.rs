@@ -6,10 +6,12 @@
 
 pub mod dvs;
 pub mod evt3;
+pub mod libcaer;
 pub mod mono;
 pub mod raw;
 
 pub use evt3::{Evt3Decoder, Evt3Encoder};
+pub use libcaer::{LibcaerCmpDecoder, LibcaerDecoder};
 pub use mono::MonoDecoder;
 
 /// One change-detection event, as collected by [`EventVec`] (tests, tools, the simulator).
@@ -100,7 +102,7 @@ pub struct DecodeStats {
 #[non_exhaustive]
 pub enum CodecError {
     /// The packet's `encoding` string names no decoder evox has.
-    #[error("unknown event encoding {0:?} (evox decodes evt3, mono)")]
+    #[error("unknown event encoding {0:?} (evox decodes evt3, mono, libcaer, libcaer_cmp)")]
     UnknownEncoding(String),
     /// The payload length is not a whole number of words; the whole words were decoded.
     #[error("{encoding} payload of {len} bytes is not a multiple of {word} bytes; the last {} bytes were dropped", len % word)]
@@ -120,6 +122,10 @@ pub enum Encoding {
     Evt3,
     /// event_camera_msgs "mono": 64-bit words, bit 63 polarity, 48..62 y, 32..47 x, 0..31 dt (ns).
     Mono,
+    /// libcaer_driver's uncompressed polarity events, 8 bytes each.
+    Libcaer,
+    /// libcaer_driver's default, compressed 16-bit words.
+    LibcaerCmp,
 }
 
 impl Encoding {
@@ -127,6 +133,8 @@ impl Encoding {
         match s {
             "evt3" => Ok(Self::Evt3),
             "mono" => Ok(Self::Mono),
+            "libcaer" => Ok(Self::Libcaer),
+            "libcaer_cmp" => Ok(Self::LibcaerCmp),
             other => Err(CodecError::UnknownEncoding(other.to_string())),
         }
     }
@@ -134,6 +142,8 @@ impl Encoding {
         match self {
             Self::Evt3 => "evt3",
             Self::Mono => "mono",
+            Self::Libcaer => "libcaer",
+            Self::LibcaerCmp => "libcaer_cmp",
         }
     }
 }
@@ -144,6 +154,8 @@ impl Encoding {
 pub enum StreamDecoder {
     Evt3(Evt3Decoder),
     Mono(MonoDecoder),
+    Libcaer(LibcaerDecoder),
+    LibcaerCmp(LibcaerCmpDecoder),
 }
 
 impl StreamDecoder {
@@ -151,25 +163,34 @@ impl StreamDecoder {
         match encoding {
             Encoding::Evt3 => Self::Evt3(Evt3Decoder::new(width, height)),
             Encoding::Mono => Self::Mono(MonoDecoder::new(width, height)),
+            Encoding::Libcaer => Self::Libcaer(LibcaerDecoder::new(width, height)),
+            Encoding::LibcaerCmp => Self::LibcaerCmp(LibcaerCmpDecoder::new(width, height)),
         }
     }
     pub fn encoding(&self) -> Encoding {
         match self {
             Self::Evt3(_) => Encoding::Evt3,
             Self::Mono(_) => Encoding::Mono,
+            Self::Libcaer(_) => Encoding::Libcaer,
+            Self::LibcaerCmp(_) => Encoding::LibcaerCmp,
         }
     }
-    /// Decodes one packet payload. `time_base_ns` is used by `mono` only.
-    pub fn decode<S: EventSink>(&mut self, payload: &[u8], time_base_ns: u64, sink: &mut S) -> Result<(), CodecError> {
+    /// Decodes one packet payload. `time_base` is the packet's field: ns for `mono` and
+    /// `libcaer`, µs for `libcaer_cmp`, unused by `evt3` (its words carry the time).
+    pub fn decode<S: EventSink>(&mut self, payload: &[u8], time_base: u64, sink: &mut S) -> Result<(), CodecError> {
         match self {
             Self::Evt3(d) => d.decode(payload, sink),
-            Self::Mono(d) => d.decode(payload, time_base_ns, sink),
+            Self::Mono(d) => d.decode(payload, time_base, sink),
+            Self::Libcaer(d) => d.decode(payload, time_base, sink),
+            Self::LibcaerCmp(d) => d.decode(payload, time_base, sink),
         }
     }
     pub fn stats(&self) -> DecodeStats {
         match self {
             Self::Evt3(d) => d.stats,
             Self::Mono(d) => d.stats,
+            Self::Libcaer(d) => d.stats,
+            Self::LibcaerCmp(d) => d.stats,
         }
     }
 }
