@@ -63,8 +63,11 @@ impl Framing {
     /// `ModelConfig::validate` both check it). `forward_frames`: also pass every frame downstream
     /// (for sinks that record frames).
     pub fn new(cfg: &FramingConfig, forward_frames: bool) -> Self {
+        // Frames at the sensor's size grow with it: one scan of them must fit the budget.
+        let per_pixel = cfg.scan_frames as u64 * cfg.mode.channels() as u64 * 4;
+        let max_pixels = if cfg.out_size.is_none() { crate::frame::framer::SCAN_BUDGET_BYTES / per_pixel.max(1) } else { u64::MAX };
         Self {
-            framer: Framer::new(cfg.window_ns, cfg.scan_frames as u64),
+            framer: Framer::new(cfg.window_ns, cfg.scan_frames as u64).with_max_pixels(max_pixels),
             renderer: FrameRenderer::new(cfg.mode, cfg.representation, cfg.out_size).with_fit(cfg.fit),
             scans: ScanStage::new(ScanAssembler::new(cfg.scan_frames, cfg.window_ns, cfg.partial), forward_frames),
         }

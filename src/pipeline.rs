@@ -129,6 +129,9 @@ impl fmt::Display for RunReport {
             "  events dropped    {} out of range, {} before time sync, {} late (time went back; {} backward steps)",
             d.out_of_range, d.before_time_sync, r.late_events, d.time_backwards
         )?;
+        if r.sensor_changes > 0 {
+            writeln!(f, "  sensor changes    {} (size or encoding changed: a new stream began at the next scan)", r.sensor_changes)?;
+        }
         if r.stream_restarts > 0 {
             writeln!(f, "  stream restarts   {} (seq went back: the publisher restarted; a new scan began)", r.stream_restarts)?;
         }
@@ -146,14 +149,15 @@ impl fmt::Display for RunReport {
         let e = &self.edge_drops;
         writeln!(f, "  overload drops    {} packets, {} windows, {} frames, {} outputs", e[0], e[1], e[2], e[3])?;
         if let Some(rc) = &self.reconstruct {
-            let mut ms: Vec<f64> = rc.inference.iter().map(|d| d.as_secs_f64() * 1e3).collect();
-            ms.sort_by(f64::total_cmp);
-            let p50 = ms.get(ms.len() / 2).copied().unwrap_or(0.0);
-            write!(f, "  voxel grids       {} ({} scans refused), inference p50 {p50:.1} ms", rc.reconstructed, rc.rejected.len())?;
-            if !rc.ious.is_empty() {
-                write!(f, ", mean IoU {:.3} against the ground truth", rc.ious.iter().sum::<f64>() / rc.ious.len() as f64)?;
+            let p50 = rc.inference.quantile(0.5).map_or(0.0, |d| d.as_secs_f64() * 1e3);
+            write!(f, "  voxel grids       {} ({} scans refused), inference p50 {p50:.1} ms", rc.reconstructed, rc.rejected)?;
+            if let Some(iou) = rc.mean_iou() {
+                write!(f, ", mean IoU {iou:.3} against the ground truth")?;
             }
             writeln!(f)?;
+            if let Some(why) = &rc.first_rejection {
+                writeln!(f, "  first refusal     {why}")?;
+            }
         }
         let b: Vec<String> = ["source", "framer", "renderer", "scans", "reconstruct", "sink"]
             .iter()

@@ -103,7 +103,9 @@ fn bad_packets_are_counted_by_reason_and_the_rest_is_kept() {
         w.write(ch, 7, &packet(7, "evt3", 64, 48, evt3(&[ev(2, 8, 8)], &mut enc))).unwrap();
         w.write(ch, 8, &packet(8, "evt3", 64, 48, evt3(&[ev(21, 9, 9)], &mut enc))).unwrap();
         w.write(ch, 9, &packet(9, "evt3", 0, 48, vec![0; 4])).unwrap(); // empty sensor
-        w.write(ch, 10, &packet(10, "evt3", 32, 48, evt3(&[ev(22, 1, 1)], &mut enc))).unwrap(); // size changed
+        // Another sensor (32x48) on the topic, its own EVT3 stream: a new stream with its own size
+        // begins at the next scan.
+        w.write(ch, 10, &packet(10, "evt3", 32, 48, evt3(&[ev(22, 1, 1)], &mut Evt3Encoder::new()))).unwrap();
         // A message whose CDR is cut short.
         let mut cdr = evox::msgs::to_cdr(&packet(11, "evt3", 64, 48, vec![1, 2, 3, 4]));
         cdr.truncate(cdr.len() - 6);
@@ -129,12 +131,14 @@ fn bad_packets_are_counted_by_reason_and_the_rest_is_kept() {
     assert_eq!(d.out_of_range, 2);
     assert_eq!(r.lost_packets, 1);
     assert_eq!(r.late_events, 1);
-    assert_eq!(r.bad_sensor_size, 2);
-    assert_eq!(d.events, 7); // 2 + 1 + 1 + 1 + 1 late + 1
+    assert_eq!(r.bad_sensor_size, 1);
+    assert_eq!(r.sensor_changes, 1);
+    assert_eq!(d.events, 8); // 2 + 1 + 1 + 1 + 1 late + 1, then 1 in the 32x48 stream
     assert_eq!(rep.source.skipped_messages, 1);
     assert!(rep.source.input_errors.is_empty());
-    // Windows 0..=4 (1..21 ms from t0 = 1 ms): 5 frames, 2 scans.
-    assert_eq!(rep.frames, 5);
+    // Windows 0..=4 (1..21 ms from t0 = 1 ms), then the new stream's first window, numbered 6
+    // (the next scan boundary): 6 frames; scans [0, 1] and [2, 3], the rest partial and dropped.
+    assert_eq!(rep.frames, 6);
     assert_eq!(rep.scans, 2);
 
     let rep = run_file(&cfg, &dir.path().join("cdr.mcap"), Collect::default());
@@ -158,4 +162,54 @@ fn missing_input_is_a_usage_error() {
     let o = evox(&[&"run", &"--input", &"/nonexistent/x.mcap"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("/nonexistent/x.mcap"));
+}
+
+/// `evox` under a 512 MiB data limit (heap and anonymous maps): an allocation sized by hostile
+/// input fails the child instead of swapping the machine, and the test sees it.
+fn evox_in_512_mib(args: &[&dyn AsRef<std::ffi::OsStr>]) -> std::process::Output {
+    use std::os::unix::process::CommandExt;
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_evox"));
+    c.current_dir(repo());
+    for a in args {
+        c.arg(a);
+    }
+    // SAFETY: setrlimit is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        c.pre_exec(|| {
+            let lim = libc::rlimit { rlim_cur: 512 << 20, rlim_max: 512 << 20 };
+            if libc::setrlimit(libc::RLIMIT_DATA, &lim) == 0 { Ok(()) } else { Err(std::io::Error::last_os_error()) }
+        });
+    }
+    c.output().expect("running evox")
+}
+
+#[test]
+fn a_packet_declaring_a_huge_sensor_is_refused_before_allocation_and_the_good_ones_are_kept() {
+    let dir = tmp();
+    let f = dir.path().join("huge.mcap");
+    {
+        let mut w = McapWriter::create(&f).unwrap();
+        let ch = w.channel::<EventPacket>("/event_camera/events").unwrap();
+        // 30000 x 30000 = 900 Mpx: a window of it alone would be 900 MB, a native scan 360 GB.
+        w.write(ch, 1, &packet(1, "evt3", 30_000, 30_000, evt3(&[Event { t: 1_000, x: 1, y: 1, p: true }], &mut Evt3Encoder::new()))).unwrap();
+        let mut enc = Evt3Encoder::new();
+        for (k, chunk) in sweeping_bar(64, 48, 1200, 0).chunks(500).enumerate() {
+            w.write(ch, 2 + k as u64, &packet(2 + k as u64, "evt3", 64, 48, evt3(chunk, &mut enc))).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let o = evox_in_512_mib(&[&"run", &"--input", &f, &"--no-model"]);
+    no_panic(&o);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(0), "{e}");
+    assert!(e.contains("packet declares a 30000x30000 sensor, over the limit of 16777216 pixels"), "{e}");
+    assert!(e.contains("sensor            64x48") && e.contains("1 bad sensor size"), "{e}");
+    assert!(e.contains("scans             2"), "{e}");
+    // Frames at the sensor's size: the scan budget sets the limit, and the good packets still frame.
+    let npy = dir.path().join("scan.npy");
+    let o = evox_in_512_mib(&[&"frames", &f, &"--size", &"native", &"--out", &npy]);
+    no_panic(&o);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).contains("over the limit of 2684354 pixels"), "{}", stderr(&o));
+    assert!(npy.exists());
 }

@@ -97,6 +97,19 @@ pub struct DecodeStats {
     pub truncated_bytes: u64,
 }
 
+impl DecodeStats {
+    /// Adds another decoder's counts (a stream that ended).
+    pub fn add(&mut self, o: &DecodeStats) {
+        self.events += o.events;
+        self.out_of_range += o.out_of_range;
+        self.before_time_sync += o.before_time_sync;
+        self.time_backwards += o.time_backwards;
+        self.triggers += o.triggers;
+        self.other_words += o.other_words;
+        self.truncated_bytes += o.truncated_bytes;
+    }
+}
+
 /// Why a packet could not be decoded (whole or in part).
 #[derive(Debug, thiserror::Error, Clone, PartialEq, Eq)]
 #[non_exhaustive]
@@ -110,6 +123,10 @@ pub enum CodecError {
     /// The packet declares a sensor size of zero.
     #[error("packet declares an empty sensor ({width}x{height})")]
     EmptySensor { width: u32, height: u32 },
+    /// The packet declares a sensor larger than evox takes (see `frame::framer::MAX_SENSOR_PIXELS`
+    /// and the scan budget); refused before anything is allocated.
+    #[error("packet declares a {width}x{height} sensor, over the limit of {max_pixels} pixels (16 Mpx; with frames at the sensor's size, one scan must fit in 1 GiB: set frame.size)")]
+    SensorTooLarge { width: u32, height: u32, max_pixels: u64 },
     /// Big-endian payloads are not produced by any driver evox knows.
     #[error("big-endian {0} payloads are not supported")]
     BigEndian(String),

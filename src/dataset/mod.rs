@@ -104,7 +104,54 @@ fn write_npz<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(path: &Path
     w.flush().map_err(io(path))
 }
 
-fn read_npz<A: ndarray_npy::ReadableElement, D: ndarray::Dimension, R: Read + Seek>(path: &Path, reader: R) -> Result<ndarray::Array<A, D>> {
+/// The `shape` and item size an .npy header declares (`{'descr': '<f8', 'fortran_order': False,
+/// 'shape': (N, 4), }`); None where the header has no readable shape.
+fn npy_header_shape(header: &str) -> Option<(Vec<u64>, u64)> {
+    let after = &header[header.find("'shape'")? + 7..];
+    let tuple = &after[after.find('(')? + 1..];
+    let tuple = &tuple[..tuple.find(')')?];
+    let shape = tuple.split(',').map(str::trim).filter(|s| !s.is_empty()).map(|s| s.trim_end_matches('L').parse().ok()).collect::<Option<Vec<u64>>>()?;
+    let descr = header.find("'descr'").map(|i| &header[i + 7..]).and_then(|d| d.split('\'').nth(1)).unwrap_or("");
+    let item: u64 = descr.trim_start_matches(|c: char| !c.is_ascii_digit()).parse().unwrap_or(1).max(1);
+    Some((shape, item))
+}
+
+/// Refuses an `arr_0` whose declared shape needs more bytes than the archive holds for it, before
+/// the reader allocates for that shape (a 300-byte file can declare 2^31 x 4 doubles).
+fn check_npz_shape<R: Read + Seek>(path: &Path, reader: R) -> Result<()> {
+    let bad = |m: String| format(path, m);
+    let mut zip = zip::ZipArchive::new(reader).map_err(|e| bad(e.to_string()))?;
+    let name = zip.file_names().find(|n| n.trim_end_matches(".npy") == "arr_0").map(String::from).ok_or_else(|| bad("no arr_0".into()))?;
+    let mut entry = zip.by_name(&name).map_err(|e| bad(format!("arr_0: {e}")))?;
+    let size = entry.size();
+    let mut pre = [0u8; 12];
+    entry.read_exact(&mut pre[..10]).map_err(|e| bad(format!("arr_0: {e}")))?;
+    if &pre[..6] != b"\x93NUMPY" {
+        return Err(bad("arr_0 is not an .npy array".into()));
+    }
+    let (len, start) = if pre[6] == 1 {
+        (u64::from(u16::from_le_bytes([pre[8], pre[9]])), 10)
+    } else {
+        entry.read_exact(&mut pre[10..12]).map_err(|e| bad(format!("arr_0: {e}")))?;
+        (u64::from(u32::from_le_bytes([pre[8], pre[9], pre[10], pre[11]])), 12)
+    };
+    if len > 1 << 20 || start + len > size {
+        return Err(bad(format!("arr_0: header of {len} bytes in an entry of {size}")));
+    }
+    let mut header = vec![0u8; len as usize];
+    entry.read_exact(&mut header).map_err(|e| bad(format!("arr_0: {e}")))?;
+    let header = String::from_utf8_lossy(&header);
+    let (shape, item) = npy_header_shape(&header).ok_or_else(|| bad(format!("arr_0: no shape in header {header:?}")))?;
+    let need = shape.iter().try_fold(item, |acc, &d| acc.checked_mul(d));
+    match need {
+        Some(n) if n <= size - start - len => Ok(()),
+        _ => Err(bad(format!("arr_0 declares shape {shape:?} of {item}-byte items, more than the {} bytes it holds", size - start - len))),
+    }
+}
+
+fn read_npz<A: ndarray_npy::ReadableElement, D: ndarray::Dimension, R: Read + Seek>(path: &Path, mut reader: R) -> Result<ndarray::Array<A, D>> {
+    check_npz_shape(path, &mut reader)?;
+    reader.seek(std::io::SeekFrom::Start(0)).map_err(io(path))?;
     let mut npz = ndarray_npy::NpzReader::new(reader).map_err(|e| format(path, e.to_string()))?;
     let names = npz.names().map_err(|e| format(path, e.to_string()))?;
     let name = names.iter().find(|n| n.trim_end_matches(".npy") == "arr_0").cloned().ok_or_else(|| format(path, format!("no arr_0 (has {names:?})")))?;
@@ -394,6 +441,42 @@ mod tests {
     fn split_of_index_is_80_10_10() {
         let count = |s| (0..80).filter(|&i| Split::of_index(i, 80) == s).count();
         assert_eq!((count(Split::Train), count(Split::Val), count(Split::Test)), (64, 8, 8));
+    }
+
+    /// An .npz holding one `arr_0.npy` with this header dict and `data` after it.
+    fn npz_with_header(path: &Path, dict: &str, data: &[u8]) {
+        let mut header = dict.to_string();
+        while (10 + header.len() + 1) % 64 != 0 {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut npy = b"\x93NUMPY\x01\x00".to_vec();
+        npy.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        npy.extend_from_slice(header.as_bytes());
+        npy.extend_from_slice(data);
+        let mut zip = zip::ZipWriter::new(std::fs::File::create(path).unwrap());
+        zip.start_file("arr_0.npy", zip::write::SimpleFileOptions::default()).unwrap();
+        zip.write_all(&npy).unwrap();
+        zip.finish().unwrap();
+    }
+
+    #[test]
+    fn an_npz_whose_shape_the_file_cannot_hold_is_refused_before_allocation() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("events.npz");
+        // The reported file: about 300 bytes declaring (2^31, 4) float64, i.e. 64 GiB.
+        npz_with_header(&p, "{'descr': '<f8', 'fortran_order': False, 'shape': (2147483648, 4), }", &[0; 64]);
+        assert!(std::fs::metadata(&p).unwrap().len() < 400);
+        let e = read_events(&p).unwrap_err().to_string();
+        assert!(e.contains("events.npz") && e.contains("declares shape [2147483648, 4] of 8-byte items, more than the 64 bytes it holds"), "{e}");
+        // Dimensions whose product overflows u64 too.
+        npz_with_header(&p, "{'descr': '<f8', 'fortran_order': False, 'shape': (4294967296, 4294967296, 4), }", &[]);
+        assert!(read_events(&p).unwrap_err().to_string().contains("declares shape"));
+        // The same header with the data there reads.
+        let rows: Vec<u8> = [0.0f64, 1.0, 2.0, 1.0, 0.001, 3.0, 4.0, -1.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        npz_with_header(&p, "{'descr': '<f8', 'fortran_order': False, 'shape': (2, 4), }", &rows);
+        let ev = read_events(&p).unwrap();
+        assert_eq!(ev, vec![Event { t: 0, x: 1, y: 2, p: true }, Event { t: 1_000_000, x: 3, y: 4, p: false }]);
     }
 
     #[test]

@@ -25,28 +25,51 @@ pub struct FramerReport {
     pub lost_packets: u64,
     /// Times `seq` went back: the publisher restarted, and a new stream began at the next scan.
     pub stream_restarts: u64,
+    /// Times the sensor size or encoding changed: a new stream, with its own size, began at the
+    /// next scan.
+    pub sensor_changes: u64,
     pub windows: u64,
 }
+
+/// The largest sensor a stream may declare, in pixels (16 Mpx; today's largest event sensors have
+/// about 1.2 Mpx). A packet declaring more is refused before anything is allocated for it.
+pub const MAX_SENSOR_PIXELS: u64 = 1 << 24;
+
+/// What one scan of frames may take in memory (f32 values); frames kept at the sensor's size
+/// (`frame.size = [0, 0]`) must fit, or the packet is refused before anything is allocated.
+pub const SCAN_BUDGET_BYTES: u64 = 1 << 30;
 
 /// Decoder + window accumulator for one event stream.
 pub struct Framer {
     window_ns: u64,
+    /// Sensor pixels a stream may declare (see [`Framer::with_max_pixels`]).
+    max_pixels: u64,
     /// Windows per scan: a restarted stream begins on a scan boundary.
     scan_windows: u64,
     decoder: Option<(StreamDecoder, WindowAccumulator)>,
+    /// What the decoders of streams that ended (a size or encoding change) counted.
+    retired: DecodeStats,
     last_seq: Option<u64>,
     report: FramerReport,
 }
 
 impl Framer {
     pub fn new(window_ns: u64, scan_windows: u64) -> Self {
-        Self { window_ns, scan_windows, decoder: None, last_seq: None, report: FramerReport::default() }
+        Self { window_ns, scan_windows, max_pixels: MAX_SENSOR_PIXELS, decoder: None, retired: DecodeStats::default(), last_seq: None, report: FramerReport::default() }
+    }
+
+    /// At most `pixels` per sensor (never more than [`MAX_SENSOR_PIXELS`]): what the scan budget
+    /// allows when frames keep the sensor's size.
+    pub fn with_max_pixels(mut self, pixels: u64) -> Self {
+        self.max_pixels = pixels.min(MAX_SENSOR_PIXELS);
+        self
     }
 
     pub fn report(&self) -> FramerReport {
         let mut r = self.report.clone();
+        r.decode = self.retired;
         if let Some((d, acc)) = &self.decoder {
-            r.decode = d.stats();
+            r.decode.add(&d.stats());
             r.late_events = acc.late_events;
             r.time_jumps = acc.time_jumps;
         }
@@ -98,19 +121,31 @@ impl Stage for Framer {
             self.report.big_endian += 1;
             return Self::refuse(&p, &CodecError::BigEndian(p.encoding.clone()));
         }
-        if p.width == 0 || p.height == 0 || p.width > 1 << 15 || p.height >= 1 << 15 {
+        if p.width == 0 || p.height == 0 {
             self.report.bad_sensor_size += 1;
             return Self::refuse(&p, &CodecError::EmptySensor { width: p.width, height: p.height });
         }
-        let (dec, acc) = self.decoder.get_or_insert_with(|| (StreamDecoder::new(enc, p.width, p.height), WindowAccumulator::new(p.width, p.height, self.window_ns)));
-        if (acc.width(), acc.height()) != (p.width, p.height) || dec.encoding() != enc {
+        if p.width >= 1 << 15 || p.height >= 1 << 15 || u64::from(p.width) * u64::from(p.height) > self.max_pixels {
             self.report.bad_sensor_size += 1;
-            tracing::warn!(
-                "{} packet seq {}: stream changed to {} {}x{} from {} {}x{}; packet dropped",
+            return Self::refuse(&p, &CodecError::SensorTooLarge { width: p.width, height: p.height, max_pixels: self.max_pixels });
+        }
+        if let Some((dec, acc)) = &mut self.decoder
+            && ((acc.width(), acc.height()) != (p.width, p.height) || dec.encoding() != enc)
+        {
+            self.report.sensor_changes += 1;
+            tracing::info!(
+                "{} packet seq {}: the stream changed to {} {}x{} from {} {}x{}; a new stream starts at the next scan",
                 p.stream, p.seq, enc.as_str(), p.width, p.height, dec.encoding().as_str(), acc.width(), acc.height()
             );
-            return;
+            let stats = dec.stats();
+            self.retired.add(&stats);
+            let next = acc.resized(p.width, p.height, self.scan_windows);
+            *acc = next;
+            *dec = StreamDecoder::new(enc, p.width, p.height);
+            self.report.windows += acc.out.len() as u64;
+            out.append(&mut acc.out);
         }
+        let (dec, acc) = self.decoder.get_or_insert_with(|| (StreamDecoder::new(enc, p.width, p.height), WindowAccumulator::new(p.width, p.height, self.window_ns)));
         if let Err(e) = dec.decode(&p.payload, p.time_base_ns, acc) {
             self.report.truncated_packets += 1;
             Self::refuse(&p, &e);

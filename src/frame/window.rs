@@ -168,6 +168,19 @@ impl WindowAccumulator {
         }
     }
 
+    /// A new stream from a sensor of another size or encoding: this stream ends (as at
+    /// [`Self::restart`]) and an accumulator for the new size continues its window numbering.
+    pub fn resized(&mut self, width: u32, height: u32, align: u64) -> Self {
+        self.restart(align);
+        let mut next = Self::new(width, height, self.window_ns);
+        next.index = self.index;
+        next.restarted = true;
+        next.out = std::mem::take(&mut self.out);
+        next.late_events = self.late_events;
+        next.time_jumps = self.time_jumps;
+        next
+    }
+
     /// A new stream from the same sensor (its publisher restarted): the open window closes, the
     /// next event fixes t0 again, and window numbering goes on from the next multiple of `align`,
     /// so frames of the old and the new stream never share a scan.

@@ -7,14 +7,71 @@ pub use crate::payload::{NodeOutput, Reconstruction};
 use crate::payload::{Scan, ScanOutput};
 use std::time::{Duration, Instant};
 
-/// Counters of the reconstruction stage.
+/// Counters of the reconstruction stage; their size does not grow with the run.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ReconstructReport {
     pub reconstructed: u64,
-    /// Scans the model could not read (wrong size or mode), with the reason.
-    pub rejected: Vec<String>,
-    pub inference: Vec<Duration>,
-    pub ious: Vec<f64>,
+    /// Scans the model could not read (wrong size or mode); each is logged, the first kept.
+    pub rejected: u64,
+    pub first_rejection: Option<String>,
+    pub inference: LatencyHistogram,
+    /// Scans compared with the recording's ground truth, and the sum of their IoUs.
+    pub iou_scans: u64,
+    pub iou_sum: f64,
+}
+
+impl ReconstructReport {
+    pub fn mean_iou(&self) -> Option<f64> {
+        (self.iou_scans > 0).then(|| self.iou_sum / self.iou_scans as f64)
+    }
+}
+
+/// Durations in log-spaced buckets (5% wide, 10 µs to about 100 s): quantiles within 5%, in
+/// constant memory however long the node runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LatencyHistogram {
+    counts: Vec<u64>,
+    n: u64,
+}
+
+const BUCKET_RATIO: f64 = 1.05;
+const BUCKET_FLOOR_S: f64 = 1e-5;
+const BUCKETS: usize = 330;
+
+impl Default for LatencyHistogram {
+    fn default() -> Self {
+        Self { counts: vec![0; BUCKETS], n: 0 }
+    }
+}
+
+impl LatencyHistogram {
+    pub fn record(&mut self, d: Duration) {
+        let s = d.as_secs_f64().max(BUCKET_FLOOR_S);
+        let i = ((s / BUCKET_FLOOR_S).ln() / BUCKET_RATIO.ln()) as usize;
+        self.counts[i.min(BUCKETS - 1)] += 1;
+        self.n += 1;
+    }
+
+    pub fn len(&self) -> u64 {
+        self.n
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// The q-quantile (0..=1), as its bucket's geometric middle; None before any record.
+    pub fn quantile(&self, q: f64) -> Option<Duration> {
+        let rank = ((self.n as f64 - 1.0) * q.clamp(0.0, 1.0)).round() as u64;
+        let mut seen = 0;
+        for (i, &c) in self.counts.iter().enumerate() {
+            seen += c;
+            if c > 0 && seen > rank {
+                return Some(Duration::from_secs_f64(BUCKET_FLOOR_S * BUCKET_RATIO.powf(i as f64 + 0.5)));
+            }
+        }
+        None
+    }
 }
 
 pub struct Reconstructor {
@@ -68,10 +125,11 @@ impl crate::stage::Stage for Reconstructor {
         match self.reconstruct(&scan) {
             Ok(r) => {
                 self.report.reconstructed += 1;
-                self.report.inference.push(r.inference);
+                self.report.inference.record(r.inference);
                 match r.iou {
                     Some(iou) => {
-                        self.report.ious.push(iou);
+                        self.report.iou_scans += 1;
+                        self.report.iou_sum += iou;
                         tracing::info!("scan {}: {} occupied voxels, IoU {iou:.3} against the ground truth ({:.0} ms)", r.scan_seq, r.occupancy.iter().filter(|&&v| v == 1).count(), r.inference.as_secs_f64() * 1e3);
                     }
                     None => tracing::info!("scan {}: {} occupied voxels ({:.0} ms)", r.scan_seq, r.occupancy.iter().filter(|&&v| v == 1).count(), r.inference.as_secs_f64() * 1e3),
@@ -80,9 +138,31 @@ impl crate::stage::Stage for Reconstructor {
             }
             Err(e) => {
                 tracing::warn!("{e}");
-                self.report.rejected.push(e.to_string());
+                self.report.rejected += 1;
+                self.report.first_rejection.get_or_insert_with(|| e.to_string());
             }
         }
         out.push(NodeOutput::Scan(scan));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_latency_histogram_keeps_quantiles_within_its_bucket_width_in_fixed_memory() {
+        let mut h = LatencyHistogram::default();
+        assert_eq!(h.quantile(0.5), None);
+        for ms in 1..=1000u64 {
+            h.record(Duration::from_millis(ms));
+        }
+        for (q, want) in [(0.5, 500.0), (0.99, 990.0), (0.0, 1.0)] {
+            let got = h.quantile(q).unwrap().as_secs_f64() * 1e3;
+            assert!((got / want - 1.0).abs() < 0.05, "q{q}: {got} ms, want {want}");
+        }
+        h.record(Duration::from_secs(100_000));
+        h.record(Duration::ZERO);
+        assert_eq!((h.len(), h.counts.len()), (1002, BUCKETS));
     }
 }
