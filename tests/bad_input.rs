@@ -213,3 +213,60 @@ fn a_packet_declaring_a_huge_sensor_is_refused_before_allocation_and_the_good_on
     assert!(stderr(&o).contains("over the limit of 2684354 pixels"), "{}", stderr(&o));
     assert!(npy.exists());
 }
+
+/// A minimal MCAP: magic, a header, one chunk whose compressed records are `records` and whose
+/// declared uncompressed size is `uncompressed`, then data end, footer and magic.
+fn mcap_with_chunk(compression: &str, uncompressed: u64, records: &[u8]) -> Vec<u8> {
+    fn record(op: u8, body: &[u8], out: &mut Vec<u8>) {
+        out.push(op);
+        out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        out.extend_from_slice(body);
+    }
+    let string = |s: &str, out: &mut Vec<u8>| {
+        out.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        out.extend_from_slice(s.as_bytes());
+    };
+    let mut out = b"\x89MCAP0\r\n".to_vec();
+    let mut header = Vec::new();
+    string("ros2", &mut header);
+    string("hostile", &mut header);
+    record(0x01, &header, &mut out);
+    let mut chunk = Vec::new();
+    chunk.extend_from_slice(&0u64.to_le_bytes());
+    chunk.extend_from_slice(&1u64.to_le_bytes());
+    chunk.extend_from_slice(&uncompressed.to_le_bytes());
+    chunk.extend_from_slice(&0u32.to_le_bytes());
+    string(compression, &mut chunk);
+    chunk.extend_from_slice(&(records.len() as u64).to_le_bytes());
+    chunk.extend_from_slice(records);
+    record(0x06, &chunk, &mut out);
+    record(0x0F, &0u32.to_le_bytes(), &mut out);
+    record(0x02, &[0u8; 20], &mut out);
+    out.extend_from_slice(b"\x89MCAP0\r\n");
+    out
+}
+
+#[test]
+fn an_mcap_declaring_huge_records_is_refused_by_name_within_512_mib() {
+    let dir = tmp();
+    // A chunk that claims 64 GiB once decompressed, and an uncompressed chunk holding a message
+    // record that claims 64 GiB: each file is under 200 bytes.
+    let mut inner = vec![0x05u8];
+    inner.extend_from_slice(&(1u64 << 36).to_le_bytes());
+    inner.extend_from_slice(&[0; 16]);
+    for (name, bytes) in [("zstd.mcap", mcap_with_chunk("zstd", 1 << 36, &[0x28, 0xB5, 0x2F, 0xFD, 0, 0, 0, 0])), ("lz4.mcap", mcap_with_chunk("lz4", 1 << 36, &[4, 0x22, 0x4D, 0x18, 0, 0, 0])), ("record.mcap", mcap_with_chunk("", inner.len() as u64, &inner))] {
+        let f = dir.path().join(name);
+        std::fs::write(&f, &bytes).unwrap();
+        assert!(bytes.len() < 200);
+        for args in [vec!["info"], vec!["run", "--no-model", "--input"]] {
+            let mut a: Vec<&dyn AsRef<std::ffi::OsStr>> = args.iter().map(|s| s as &dyn AsRef<std::ffi::OsStr>).collect();
+            a.push(&f);
+            let o = evox_in_512_mib(&a);
+            no_panic(&o);
+            let e = stderr(&o) + &String::from_utf8_lossy(&o.stdout);
+            assert!(!e.contains("memory allocation"), "{name} {args:?}: {e}");
+            assert_eq!(o.status.code(), Some(1), "{name} {args:?}: {e}");
+            assert!(e.contains(name), "{name} {args:?}: {e}");
+        }
+    }
+}
