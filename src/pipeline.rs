@@ -56,6 +56,24 @@ impl<T> EdgeSender<T> {
     }
 }
 
+impl<T> EdgeSender<T> {
+    /// Like [`EdgeSender::send`], but a blocked send gives up when `stop` is set (Ctrl-C while a
+    /// stalled stage holds the edge full): the item is dropped and `Disconnected` returned.
+    pub fn send_unless_stopped(&self, mut item: T, stop: &AtomicBool) -> Result<(), Disconnected> {
+        if self.oldest.is_some() {
+            return self.send(item);
+        }
+        loop {
+            match self.tx.send_timeout(item, Duration::from_millis(50)) {
+                Ok(()) => return Ok(()),
+                Err(crossbeam_channel::SendTimeoutError::Disconnected(_)) => return Err(Disconnected),
+                Err(crossbeam_channel::SendTimeoutError::Timeout(back)) if !stop.load(Ordering::Relaxed) => item = back,
+                Err(crossbeam_channel::SendTimeoutError::Timeout(_)) => return Err(Disconnected),
+            }
+        }
+    }
+}
+
 /// A bounded edge: sender, receiver and its drop counter.
 pub fn edge<T>(capacity: usize, policy: OverloadPolicy) -> (EdgeSender<T>, Receiver<T>, Arc<AtomicU64>) {
     let (tx, rx) = bounded(capacity);
@@ -64,12 +82,19 @@ pub fn edge<T>(capacity: usize, policy: OverloadPolicy) -> (EdgeSender<T>, Recei
     (EdgeSender { tx, oldest, dropped: dropped.clone() }, rx, dropped)
 }
 
-/// Runs `stage` over everything `rx` yields, then flushes it. Returns the stage and its busy time.
-pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, tx: EdgeSender<S::Out>) -> (S, Duration) {
+/// Runs `stage` over everything `rx` yields, then flushes it. Once `stop` is set (Ctrl-C), queued
+/// items are dropped unprocessed and counted, so a slow stage cannot hold the node up. Returns the
+/// stage, its busy time and the items dropped on stop.
+pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, tx: EdgeSender<S::Out>, stop: &AtomicBool) -> (S, Duration, u64) {
     let mut busy = Duration::ZERO;
     let mut out = Vec::new();
     let mut open = true;
+    let mut skipped = 0;
     for item in rx.iter() {
+        if stop.load(Ordering::Relaxed) {
+            skipped += 1;
+            continue;
+        }
         let t = Instant::now();
         stage.process(item, &mut out);
         busy += t.elapsed();
@@ -84,7 +109,7 @@ pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, tx: EdgeSender<S::
         busy += t.elapsed();
         let _ = out.drain(..).try_for_each(|o| tx.send(o));
     }
-    (stage, busy)
+    (stage, busy, skipped)
 }
 
 /// Everything the run counted.
@@ -101,6 +126,8 @@ pub struct RunReport {
     pub busy: [Duration; 6],
     pub reconstruct: Option<ReconstructReport>,
     pub sink_error: Option<String>,
+    /// Queued items the stages dropped unprocessed after a stop request (Ctrl-C).
+    pub dropped_on_stop: u64,
     pub elapsed: Duration,
     pub sensor: Option<(u32, u32)>,
 }
@@ -148,6 +175,9 @@ impl fmt::Display for RunReport {
         writeln!(f, "  scans             {}{left}", self.scans)?;
         let e = &self.edge_drops;
         writeln!(f, "  overload drops    {} packets, {} windows, {} frames, {} outputs", e[0], e[1], e[2], e[3])?;
+        if self.dropped_on_stop > 0 {
+            writeln!(f, "  dropped on stop   {} queued items (stopped before they were processed)", self.dropped_on_stop)?;
+        }
         if let Some(rc) = &self.reconstruct {
             let p50 = rc.inference.quantile(0.5).map_or(0.0, |d| d.as_secs_f64() * 1e3);
             write!(f, "  voxel grids       {} ({} scans refused), inference p50 {p50:.1} ms", rc.reconstructed, rc.rejected)?;
@@ -184,17 +214,22 @@ fn run_source(source: &mut dyn EventSource, stop: &AtomicBool, progress: Progres
     let t = Instant::now();
     let rep = source.run(stop, &mut |p| {
         progress();
-        if tx.send(p).is_ok() { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
+        if tx.send_unless_stopped(p, stop).is_ok() { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
     });
     (rep, t.elapsed())
 }
 
-/// The sink's thread: every output in order until the first sink error, then `finish` always.
-/// Returns the first error and the sink's busy time.
-fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>) -> (Option<String>, Duration) {
+/// The sink's thread: every output in order until the first sink error (or, after a stop, none),
+/// then `finish` always. Returns the first error, the sink's busy time and the items dropped on stop.
+fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>, stop: &AtomicBool) -> (Option<String>, Duration, u64) {
     let mut busy = Duration::ZERO;
     let mut error = None;
+    let mut skipped = 0;
     for item in rx.iter() {
+        if stop.load(Ordering::Relaxed) {
+            skipped += 1;
+            continue;
+        }
         let t = Instant::now();
         let r = match &item {
             NodeOutput::Frame(f) => sink.frame(f),
@@ -211,7 +246,7 @@ fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>) -> (Option<String>, D
     if let Err(e) = sink.finish() {
         error.get_or_insert(e.to_string());
     }
-    (error, busy)
+    (error, busy, skipped)
 }
 
 /// Runs source -> framer -> renderer -> scans [-> reconstruct] -> sink until the source ends or
@@ -227,26 +262,26 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
     let started = Instant::now();
     let mut report = std::thread::scope(|s| {
         let src = s.spawn(move || run_source(source.as_mut(), stop, progress, p_tx));
-        let fr = s.spawn(move || run_stage(framer, p_rx, w_tx));
-        let rd = s.spawn(move || run_stage(renderer, w_rx, f_tx));
-        let sc = s.spawn(move || run_stage(scans, f_rx, o_tx));
+        let fr = s.spawn(move || run_stage(framer, p_rx, w_tx, stop));
+        let rd = s.spawn(move || run_stage(renderer, w_rx, f_tx, stop));
+        let sc = s.spawn(move || run_stage(scans, f_rx, o_tx, stop));
         let rc = s.spawn(move || match reconstructor {
             Some(r) => {
-                let (r, busy) = run_stage(r, o_rx, v_tx);
-                (Some(r.report), busy)
+                let (r, busy, skipped) = run_stage(r, o_rx, v_tx, stop);
+                (Some(r.report), busy, skipped)
             }
             None => {
                 o_rx.iter().map(NodeOutput::from).try_for_each(|item| v_tx.send(item)).ok();
-                (None, Duration::ZERO)
+                (None, Duration::ZERO, 0)
             }
         });
-        let sk = s.spawn(move || run_sink(sink.as_mut(), v_rx));
+        let sk = s.spawn(move || run_sink(sink.as_mut(), v_rx, stop));
         let (source, src_busy) = src.join().expect("source thread panicked");
-        let (framer, fr_busy) = fr.join().expect("framer thread panicked");
-        let (_, rd_busy) = rd.join().expect("renderer thread panicked");
-        let (scans, sc_busy) = sc.join().expect("scan thread panicked");
-        let (reconstruct, rc_busy) = rc.join().expect("reconstruction thread panicked");
-        let (sink_error, sk_busy) = sk.join().expect("sink thread panicked");
+        let (framer, fr_busy, fr_skip) = fr.join().expect("framer thread panicked");
+        let (_, rd_busy, rd_skip) = rd.join().expect("renderer thread panicked");
+        let (scans, sc_busy, sc_skip) = sc.join().expect("scan thread panicked");
+        let (reconstruct, rc_busy, rc_skip) = rc.join().expect("reconstruction thread panicked");
+        let (sink_error, sk_busy, sk_skip) = sk.join().expect("sink thread panicked");
         RunReport {
             source,
             framer: framer.report(),
@@ -258,6 +293,7 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
             busy: [src_busy, fr_busy, rd_busy, sc_busy, rc_busy, sk_busy],
             reconstruct,
             sink_error,
+            dropped_on_stop: fr_skip + rd_skip + sc_skip + rc_skip + sk_skip,
             elapsed: Duration::ZERO,
         }
     });

@@ -196,6 +196,32 @@ fn drop_oldest_counts_what_a_slow_sink_loses_and_block_loses_nothing() {
 }
 
 #[test]
+fn a_stop_ends_a_run_stalled_on_a_slow_sink_under_block_within_a_second() {
+    let dir = tmp();
+    let f = dir.path().join("long.mcap");
+    write_evt3(&f, &sweeping_bar(64, 48, 3100, 0), 64, 48);
+    let mut cfg = small_cfg();
+    cfg.scan.frames = 1;
+    cfg.pipeline.overload = OverloadPolicy::Block;
+    // 620 scans at 200 ms each would take two minutes; every edge is full within a second.
+    let stalled = Collect { delay: Some(std::time::Duration::from_millis(200)), ..Default::default() };
+    let stop = AtomicBool::new(false);
+    let rep = std::thread::scope(|s| {
+        s.spawn(|| {
+            std::thread::sleep(std::time::Duration::from_secs(1));
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        });
+        let src = McapSource::new(vec![f.clone()], None, 0.0);
+        pipeline::run(&cfg, Box::new(src), None, Box::new(stalled.clone()), &stop, &|| {})
+    });
+    // One second to the stop, then at most the sink's one item in hand and the stages' exits.
+    assert!(rep.elapsed < std::time::Duration::from_millis(2000), "took {:?}\n{rep}", rep.elapsed);
+    assert!(rep.dropped_on_stop > 0 && rep.source.packets < 3100, "{rep}");
+    assert!(format!("{rep}").contains("dropped on stop"), "{rep}");
+    assert!(stalled.scans.lock().unwrap().len() <= 6, "the sink kept going after the stop");
+}
+
+#[test]
 fn run_writes_frames_that_python_mcap_ros2_decodes() {
     let dir = tmp();
     let input = dir.path().join("in.mcap");

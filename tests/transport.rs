@@ -313,3 +313,33 @@ fn evox_listen_hears_the_node_on_both_transports() {
         assert_eq!(got, want, "{out}");
     }
 }
+
+#[test]
+fn ctrl_c_ends_a_paced_replay_waiting_across_a_jump_in_log_time_within_a_second() {
+    use evox::codec::{Event, Evt3Encoder};
+    use evox::msgs::{EventPacket, Header};
+    let dir = tmp();
+    let f = dir.path().join("jump.mcap");
+    {
+        let mut w = evox::publish::McapWriter::create(&f).unwrap();
+        let ch = w.channel::<EventPacket>("/event_camera/events").unwrap();
+        let mut enc = Evt3Encoder::new();
+        for (seq, log_ns) in [(1u64, 1_000_000u64), (2, 2_000_000), (3, 1_000_000 * 1_000_000_000)] {
+            let mut events = Vec::new();
+            enc.encode(&[Event { t: seq * 1_000_000, x: 1, y: 1, p: true }], &mut events);
+            let p = EventPacket { header: Header::default(), height: 48, width: 64, seq, time_base: 0, encoding: "evt3".into(), is_bigendian: false, events: events.into() };
+            w.write(ch, log_ns, &p).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let node = spawn_evox(&[&"run", &"--input", &f, &"--rate", &"1", &"--no-model"]);
+    std::thread::sleep(Duration::from_secs(2));
+    let pid = node.child.id().to_string();
+    let asked = Instant::now();
+    assert!(Command::new("kill").args(["-INT", &pid]).status().unwrap().success());
+    let (ok, _, log) = finish(node, Duration::from_secs(10));
+    let took = asked.elapsed();
+    assert!(ok, "{log}");
+    assert!(took < Duration::from_millis(1500), "exit took {took:?}: {log}");
+    assert!(log.contains("evox run:") && log.contains("packets           2 "), "{log}");
+}

@@ -10,6 +10,9 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+/// How often a paced replay looks at its stop flag while it waits.
+const STOP_POLL: Duration = Duration::from_millis(50);
+
 /// Replays MCAP files.
 #[derive(Debug, Clone)]
 pub struct McapSource {
@@ -97,7 +100,9 @@ impl Replayer<'_> {
                 continue;
             };
             event_topics_seen = true;
-            self.pace(m.log_time);
+            if let Replay::Ended = self.pace(m.log_time) {
+                return Replay::Ended;
+            }
             if let Replay::Ended = self.deliver(path, schema, &m, out) {
                 return Replay::Ended;
             }
@@ -128,15 +133,20 @@ impl Replayer<'_> {
         }
     }
 
-    /// At `rate` > 0, sleeps until the message is due in recorded time.
-    fn pace(&mut self, log_time: u64) {
+    /// At `rate` > 0, sleeps until the message is due in recorded time, in short naps so that a
+    /// stop request (Ctrl-C) ends even a wait across a jump in log time at once.
+    fn pace(&mut self, log_time: u64) -> Replay {
         if self.rate > 0.0 {
             let (t0, l0) = *self.clock.get_or_insert((Instant::now(), log_time));
             let due = Duration::from_secs_f64(log_time.saturating_sub(l0) as f64 * 1e-9 / self.rate);
-            if let Some(wait) = due.checked_sub(t0.elapsed()) {
-                std::thread::sleep(wait);
+            while let Some(wait) = due.checked_sub(t0.elapsed()) {
+                if self.stop.load(Ordering::Relaxed) {
+                    return Replay::Ended;
+                }
+                std::thread::sleep(wait.min(STOP_POLL));
             }
         }
+        Replay::Continue
     }
 
     fn deliver(&mut self, path: &Path, schema: EventSchema, m: &Message<'_>, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> Replay {
