@@ -92,7 +92,7 @@ fn train_resume_eval_serve_and_render() {
     assert_eq!((g["occupancy_len"].as_u64(), g["probability_len"].as_u64()), (Some(32768), Some(32768)));
     assert_eq!(g["occupied"], g["occupied_at_threshold"], "occupancy is the probabilities at p*");
     assert_eq!(p["points"], g["occupied"]);
-    assert_eq!(p["fields"], serde_json::json!([["x", 0, 7, 1], ["y", 4, 7, 1], ["z", 8, 7, 1]]));
+    assert_eq!(p["fields"], serde_json::json!([["x", 0, 7, 1], ["y", 4, 7, 1], ["z", 8, 7, 1], ["probability", 12, 7, 1]]));
     if let (Some(min), Some(max)) = (p["min"].as_array(), p["max"].as_array()) {
         assert!(min.iter().chain(max).all(|v| v.as_f64().unwrap().abs() < 0.5), "voxel centres inside the unit cube");
     }

@@ -147,8 +147,10 @@ fn ros2_replay_into_the_node_reaches_cyclone_and_iceoryx2_byte_identical() {
     assert_eq!(clouds.len(), 2);
     for (c, g) in clouds.iter().zip(lines.iter().filter(|v| v["type"] == "VoxelGrid")) {
         assert_eq!(c["points"], g["occupied"]);
-        assert_eq!(c["fields"], serde_json::json!([["x", 0, 7, 1], ["y", 4, 7, 1], ["z", 8, 7, 1]]));
+        assert_eq!(c["fields"], serde_json::json!([["x", 0, 7, 1], ["y", 4, 7, 1], ["z", 8, 7, 1], ["probability", 12, 7, 1]]));
         assert!(c["max_abs"].as_f64().unwrap() < 0.5);
+        // Occupied voxels are those at or above p*, so their probabilities are too.
+        assert!(c["min_probability"].as_f64().unwrap() >= g["threshold"].as_f64().unwrap() - 1e-6, "{c} {g}");
     }
     let (ok, out, err) = finish(iox, Duration::from_secs(30));
     assert!(ok, "iox_sub: {out}\n{err}");

@@ -156,22 +156,28 @@ impl VoxelGrid {
             for (c, o) in [(x, self.origin.x), (y, self.origin.y), (z, self.origin.z)] {
                 data.extend_from_slice(&((o + (c as f64 + 0.5) * s) as f32).to_le_bytes());
             }
+            // A grid without probabilities (ground truth) is certain.
+            data.extend_from_slice(&self.probability.get(i).copied().unwrap_or(1.0).to_le_bytes());
         }
-        let n = (data.len() / 12) as u32;
+        let n = (data.len() / POINT_STEP as usize) as u32;
         let field = |name: &str, offset| PointField { name: name.into(), offset, datatype: PointField::FLOAT32, count: 1 };
         PointCloud2 {
             header: self.header.clone(),
             height: 1,
             width: n,
-            fields: vec![field("x", 0), field("y", 4), field("z", 8)],
+            fields: vec![field("x", 0), field("y", 4), field("z", 8), field("probability", 12)],
             is_bigendian: false,
-            point_step: 12,
-            row_step: 12 * n,
+            point_step: POINT_STEP,
+            row_step: POINT_STEP * n,
             data,
             is_dense: true,
         }
     }
 }
+
+/// Bytes per point of [`VoxelGrid::points`]: x, y, z and the voxel's probability, float32 each
+/// (RViz and Foxglove colour by any field).
+pub const POINT_STEP: u32 = 16;
 
 /// sensor_msgs/msg/PointField
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

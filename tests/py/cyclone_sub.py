@@ -54,11 +54,14 @@ def main() -> int:
             grids += 1
             got = True
         for m in pts.take(N=16):
-            xyz = np.frombuffer(bytes(m.data), dtype="<f4").reshape(-1, 3) if m.point_step == 12 else None
+            rows = np.frombuffer(bytes(m.data), dtype="<f4").reshape(-1, m.point_step // 4) if m.point_step % 4 == 0 else None
+            xyz = None if rows is None else rows[:, :3]
+            prob = rows[:, 3] if rows is not None and rows.shape[1] > 3 else None
             print(json.dumps({"type": "PointCloud2", "width": m.width, "point_step": m.point_step,
                               "fields": [[f.name, f.offset, f.datatype, f.count] for f in m.fields],
                               "points": 0 if xyz is None else int(xyz.shape[0]),
-                              "max_abs": float(np.abs(xyz).max()) if xyz is not None and len(xyz) else 0.0}), flush=True)
+                              "max_abs": float(np.abs(xyz).max()) if xyz is not None and len(xyz) else 0.0,
+                              "min_probability": float(prob.min()) if prob is not None and len(prob) else None}), flush=True)
             points += 1
             got = True
         if not got:
