@@ -23,6 +23,9 @@ pub struct SourcePacket {
     pub time_base_ns: u64,
     /// When the packet was recorded or received, ns.
     pub log_time_ns: u64,
+    /// The message header's stamp: ROS time (host time at the driver) of about the packet's
+    /// first event; 0 where the transport has no header (shared memory, datasets).
+    pub stamp_ns: u64,
     pub big_endian: bool,
     pub payload: Vec<u8>,
 }
@@ -38,6 +41,7 @@ impl SourcePacket {
             seq: p.seq,
             time_base_ns: p.time_base,
             log_time_ns,
+            stamp_ns: crate::msgs::time_to_ns(&p.header.stamp),
             big_endian: p.is_bigendian,
             payload: p.events.into_owned(),
         }
@@ -56,6 +60,7 @@ impl SourcePacket {
                 seq: 0,
                 time_base_ns: base,
                 log_time_ns: if stamp > 0 { stamp } else { log_time_ns },
+                stamp_ns: stamp,
                 big_endian: false,
                 payload,
             })
@@ -78,6 +83,9 @@ pub struct EventWindow {
     /// The first window of a restarted stream (its publisher came back): the scan before it ends
     /// as at the end of a stream.
     pub restart: bool,
+    /// ROS time of the window's end: `end_ns` mapped through the packets' header stamps (equal to
+    /// `end_ns` until a stamped packet has come).
+    pub stamp_ns: u64,
 }
 
 /// The per-pixel state bits of a window.
@@ -121,6 +129,8 @@ pub struct EventFrame {
     pub data: Vec<f32>,
     /// See [`EventWindow::restart`].
     pub restart: bool,
+    /// ROS time of the frame's end (see [`EventWindow::stamp_ns`]).
+    pub stamp_ns: u64,
 }
 
 /// One scan: frames stacked as [T, C, H, W], row-major.
@@ -139,6 +149,8 @@ pub struct Scan {
     /// overload policy dropped (0 for a complete scan).
     pub padded: usize,
     pub data: Vec<f32>,
+    /// ROS time of the scan's end: `end_ns` mapped as its latest frame was (header stamps of outputs).
+    pub stamp_ns: u64,
 }
 
 impl Scan {
@@ -162,6 +174,8 @@ pub struct Reconstruction {
     pub scan_seq: u64,
     pub start_ns: u64,
     pub end_ns: u64,
+    /// ROS time of the scan's end: the header stamp and MCAP log time of what is published.
+    pub stamp_ns: u64,
     pub threshold: f32,
     /// 0/1, 32^3, index (x*32 + y)*32 + z.
     pub occupancy: Vec<u8>,

@@ -270,3 +270,16 @@ fn an_mcap_declaring_huge_records_is_refused_by_name_within_512_mib() {
         }
     }
 }
+
+#[test]
+fn a_reader_that_closes_stdout_early_ends_the_command_with_exit_0() {
+    // `evox info F | head -c 0`: the pipe's read end is gone before evox writes.
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_evox"));
+    c.current_dir(repo()).args(["info", "recordings/default.mcap"]).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped());
+    let mut child = c.spawn().unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    no_panic(&o);
+    assert!(!stderr(&o).contains("Broken pipe"), "{}", stderr(&o));
+}

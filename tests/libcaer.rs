@@ -155,6 +155,7 @@ fn the_node_frames_libcaer_cmp_exactly_as_the_same_events_in_mono() {
         seq: k as u64 + 1,
         time_base_ns: base,
         log_time_ns: 0,
+        stamp_ns: 0,
         big_endian: false,
         payload,
     };

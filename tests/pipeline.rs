@@ -163,8 +163,9 @@ fn mono_and_dvs_streams_give_the_same_scans_as_evt3() {
         let sink = Collect::default();
         let rep = run_file(&cfg, f, sink.clone());
         assert_eq!(rep.framer.decode.events, events.len() as u64, "{}", f.display());
-        
-        sink.scans.lock().unwrap().clone()
+        // The three files stamp their packets differently (none, the array's stamp, the packet
+        // start), so only the scans' ROS-time stamps may differ.
+        sink.scans.lock().unwrap().iter().map(|s| Scan { stamp_ns: 0, ..s.clone() }).collect::<Vec<_>>()
     };
     let a = get(&evt3);
     assert_eq!(a.len(), 1);
@@ -261,4 +262,49 @@ fn sigint_stops_cleanly_with_final_counters() {
     // Stopped early: fewer than the 1000 windows of the whole recording were framed.
     let frames: u64 = err.lines().find(|l| l.trim_start().starts_with("frames")).unwrap().split_whitespace().nth(1).unwrap().parse().unwrap();
     assert!(frames > 100 && frames < 900, "{err}");
+}
+
+#[test]
+fn outputs_are_stamped_in_ros_time_from_the_packets_header_stamps() {
+    use evox::codec::Evt3Encoder;
+    // A driver whose host clock is 1.7e18 ns (2023) ahead of the sensor clock: every packet's
+    // header stamp is its first event's sensor time plus that.
+    const HOST: u64 = 1_700_000_000_000_000_000;
+    let dir = tmp();
+    let f = dir.path().join("stamped.mcap");
+    let events = sweeping_bar(64, 48, 1200, 0);
+    {
+        let mut w = McapWriter::create(&f).unwrap();
+        let ch = w.channel::<EventPacket>("/event_camera/events").unwrap();
+        let mut enc = Evt3Encoder::new();
+        let mut seq = 0;
+        for chunk in events.chunk_by(|a, b| a.t / 1_000_000 == b.t / 1_000_000) {
+            seq += 1;
+            let mut bytes = Vec::new();
+            enc.encode(chunk, &mut bytes);
+            let mut p = EventPacket::evt3(chunk[0].t, "cam", 64, 48, seq, bytes.into());
+            p.header.stamp = ns_to_time(HOST + chunk[0].t);
+            w.write(ch, HOST + chunk[0].t, &p).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let mut cfg = small_cfg();
+    cfg.scan.frames = 20;
+    let got = Collect::default();
+    let rep = run_file(&cfg, &f, got.clone());
+    let scans = got.scans.lock().unwrap();
+    assert!(scans.len() >= 10, "{rep}");
+    for s in scans.iter() {
+        // Sensor time stays in start/end; the stamp is the end in host time, to within the gap
+        // between two packets' events (50 µs here).
+        let err = s.stamp_ns as i128 - (HOST + s.end_ns) as i128;
+        assert!(err.abs() <= 50_000, "scan {}: end {} stamp {} (off by {err} ns)", s.seq, s.end_ns, s.stamp_ns);
+        assert!(s.end_ns < 2_000_000_000);
+    }
+    // A recording without header stamps keeps sensor time.
+    let plain = dir.path().join("plain.mcap");
+    write_evt3(&plain, &events, 64, 48);
+    let got = Collect::default();
+    run_file(&cfg, &plain, got.clone());
+    assert!(got.scans.lock().unwrap().iter().all(|s| s.stamp_ns.abs_diff(s.end_ns) <= 1_000_000));
 }

@@ -94,18 +94,12 @@ impl Evt3Decoder {
     /// Decodes a payload of whole words. An odd trailing byte is counted and reported as
     /// [`CodecError::Truncated`] after the whole words have been decoded.
     pub fn decode<S: EventSink>(&mut self, bytes: &[u8], sink: &mut S) -> Result<(), CodecError> {
-        let (words, rest) = bytes.as_chunks::<2>();
-        let mut words = words;
+        let (mut words, _) = bytes.as_chunks::<2>();
         if !self.synced {
             words = self.skip_to_sync(words, sink);
         }
         self.decode_synced(words, sink);
-        if rest.is_empty() {
-            Ok(())
-        } else {
-            self.stats.truncated_bytes += rest.len() as u64;
-            Err(CodecError::Truncated { encoding: "evt3", len: bytes.len(), word: 2 })
-        }
+        super::whole_words("evt3", bytes.len(), 2, &mut self.stats)
     }
 
     /// Consumes words up to and including the first TIME_HIGH, counting the events before it.

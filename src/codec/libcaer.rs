@@ -11,41 +11,22 @@
 //!   moves the base y on by 8. Sensor time is (`time_base` in µs + offset) x 1000 ns. The time
 //!   offset starts at 0 in every packet; x, base y and polarity carry over.
 
-use super::{CodecError, DecodeStats, EventSink};
-
-/// Hands events to the sink, announcing each new time once and counting steps back.
-#[derive(Debug, Clone, Default)]
-struct Clock {
-    last_t: Option<u64>,
-}
-
-impl Clock {
-    fn at<S: EventSink>(&mut self, t: u64, stats: &mut DecodeStats, sink: &mut S) {
-        if self.last_t != Some(t) {
-            if self.last_t.is_some_and(|l| t < l) {
-                stats.time_backwards += 1;
-            }
-            self.last_t = Some(t);
-            sink.time(t);
-        }
-    }
-}
+use super::{CodecError, DecodeStats, EventSink, TimeTracker, checked_event, whole_words};
 
 #[derive(Debug, Clone)]
 pub struct LibcaerDecoder {
-    width: u32,
-    height: u32,
-    clock: Clock,
+    sensor: (u32, u32),
+    clock: TimeTracker,
     pub stats: DecodeStats,
 }
 
 impl LibcaerDecoder {
     pub fn new(width: u32, height: u32) -> Self {
-        Self { width, height, clock: Clock::default(), stats: DecodeStats::default() }
+        Self { sensor: (width, height), clock: TimeTracker::default(), stats: DecodeStats::default() }
     }
 
     pub fn decode<S: EventSink>(&mut self, bytes: &[u8], time_base_ns: u64, sink: &mut S) -> Result<(), CodecError> {
-        let (words, rest) = bytes.as_chunks::<8>();
+        let (words, _) = bytes.as_chunks::<8>();
         let mut high = time_base_ns;
         let mut last_low = 0u64;
         for w in words {
@@ -57,20 +38,9 @@ impl LibcaerDecoder {
             }
             last_low = low;
             self.clock.at(high.wrapping_add(low.wrapping_mul(1000)), &mut self.stats, sink);
-            let (x, y) = ((data >> 17) & 0x7FFF, (data >> 2) & 0x7FFF);
-            if x < self.width && y < self.height {
-                self.stats.events += 1;
-                sink.event(x as u16, y as u16, (data >> 1) & 1 != 0);
-            } else {
-                self.stats.out_of_range += 1;
-            }
+            checked_event((data >> 17) & 0x7FFF, (data >> 2) & 0x7FFF, (data >> 1) & 1 != 0, self.sensor, &mut self.stats, sink);
         }
-        if rest.is_empty() {
-            Ok(())
-        } else {
-            self.stats.truncated_bytes += rest.len() as u64;
-            Err(CodecError::Truncated { encoding: "libcaer", len: bytes.len(), word: 8 })
-        }
+        whole_words("libcaer", bytes.len(), 8, &mut self.stats)
     }
 }
 
@@ -83,33 +53,27 @@ const VECT_8: u16 = 5;
 
 #[derive(Debug, Clone)]
 pub struct LibcaerCmpDecoder {
-    width: u32,
-    height: u32,
+    sensor: (u32, u32),
     x: u32,
     base_y: u32,
     polarity: bool,
-    clock: Clock,
+    clock: TimeTracker,
     pub stats: DecodeStats,
 }
 
 impl LibcaerCmpDecoder {
     pub fn new(width: u32, height: u32) -> Self {
-        Self { width, height, x: 0, base_y: 0, polarity: false, clock: Clock::default(), stats: DecodeStats::default() }
+        Self { sensor: (width, height), x: 0, base_y: 0, polarity: false, clock: TimeTracker::default(), stats: DecodeStats::default() }
     }
 
     fn event<S: EventSink>(&mut self, t: u64, y: u32, p: bool, sink: &mut S) {
-        if self.x < self.width && y < self.height {
-            self.clock.at(t, &mut self.stats, sink);
-            self.stats.events += 1;
-            sink.event(self.x as u16, y as u16, p);
-        } else {
-            self.stats.out_of_range += 1;
-        }
+        self.clock.at(t, &mut self.stats, sink);
+        checked_event(self.x, y, p, self.sensor, &mut self.stats, sink);
     }
 
     /// `time_base_us`: the packet's `time_base`, which this encoding counts in µs.
     pub fn decode<S: EventSink>(&mut self, bytes: &[u8], time_base_us: u64, sink: &mut S) -> Result<(), CodecError> {
-        let (words, rest) = bytes.as_chunks::<2>();
+        let (words, _) = bytes.as_chunks::<2>();
         let (mut high, mut low) = (0u64, 0u64);
         for w in words {
             let w = u16::from_le_bytes(*w);
@@ -135,11 +99,6 @@ impl LibcaerCmpDecoder {
                 _ => self.stats.other_words += 1,
             }
         }
-        if rest.is_empty() {
-            Ok(())
-        } else {
-            self.stats.truncated_bytes += rest.len() as u64;
-            Err(CodecError::Truncated { encoding: "libcaer_cmp", len: bytes.len(), word: 2 })
-        }
+        whole_words("libcaer_cmp", bytes.len(), 2, &mut self.stats)
     }
 }

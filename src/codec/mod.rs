@@ -110,6 +110,48 @@ impl DecodeStats {
     }
 }
 
+/// Announces each new event time to the sink once, counting steps back (`mono`, `libcaer*`: their
+/// words carry absolute times, so time can go back between any two).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct TimeTracker {
+    last_t: Option<u64>,
+}
+
+impl TimeTracker {
+    #[inline]
+    pub(crate) fn at<S: EventSink>(&mut self, t: u64, stats: &mut DecodeStats, sink: &mut S) {
+        if self.last_t != Some(t) {
+            if self.last_t.is_some_and(|l| t < l) {
+                stats.time_backwards += 1;
+            }
+            self.last_t = Some(t);
+            sink.time(t);
+        }
+    }
+}
+
+/// One event whose coordinates are checked against the sensor: handed on, or counted out of range.
+#[inline]
+pub(crate) fn checked_event<S: EventSink>(x: u32, y: u32, p: bool, (width, height): (u32, u32), stats: &mut DecodeStats, sink: &mut S) {
+    if x < width && y < height {
+        stats.events += 1;
+        sink.event(x as u16, y as u16, p);
+    } else {
+        stats.out_of_range += 1;
+    }
+}
+
+/// The end of a payload of `word`-byte words: the bytes left over are counted and reported.
+pub(crate) fn whole_words(encoding: &'static str, len: usize, word: usize, stats: &mut DecodeStats) -> Result<(), CodecError> {
+    match len % word {
+        0 => Ok(()),
+        rest => {
+            stats.truncated_bytes += rest as u64;
+            Err(CodecError::Truncated { encoding, len, word })
+        }
+    }
+}
+
 /// Why a packet could not be decoded (whole or in part).
 #[derive(Debug, thiserror::Error, Clone, PartialEq, Eq)]
 #[non_exhaustive]

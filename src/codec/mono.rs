@@ -1,48 +1,28 @@
 //! event_camera_msgs "mono": one little-endian 64-bit word per event:
 //! bit 63 polarity, bits 62..48 y, bits 47..32 x, bits 31..0 dt in ns; t = time_base + dt.
 
-use super::{CodecError, DecodeStats, Event, EventSink};
+use super::{CodecError, DecodeStats, Event, EventSink, TimeTracker, checked_event, whole_words};
 
 #[derive(Debug, Clone)]
 pub struct MonoDecoder {
-    width: u32,
-    height: u32,
-    last_t: Option<u64>,
+    sensor: (u32, u32),
+    clock: TimeTracker,
     pub stats: DecodeStats,
 }
 
 impl MonoDecoder {
     pub fn new(width: u32, height: u32) -> Self {
-        Self { width, height, last_t: None, stats: DecodeStats::default() }
+        Self { sensor: (width, height), clock: TimeTracker::default(), stats: DecodeStats::default() }
     }
 
     pub fn decode<S: EventSink>(&mut self, bytes: &[u8], time_base_ns: u64, sink: &mut S) -> Result<(), CodecError> {
-        let (words, rest) = bytes.as_chunks::<8>();
+        let (words, _) = bytes.as_chunks::<8>();
         for b in words {
             let w = u64::from_le_bytes(*b);
-            let t = time_base_ns + (w & 0xFFFF_FFFF);
-            if self.last_t != Some(t) {
-                if self.last_t.is_some_and(|l| t < l) {
-                    self.stats.time_backwards += 1;
-                }
-                self.last_t = Some(t);
-                sink.time(t);
-            }
-            let x = ((w >> 32) & 0xFFFF) as u32;
-            let y = ((w >> 48) & 0x7FFF) as u32;
-            if x < self.width && y < self.height {
-                self.stats.events += 1;
-                sink.event(x as u16, y as u16, w >> 63 != 0);
-            } else {
-                self.stats.out_of_range += 1;
-            }
+            self.clock.at(time_base_ns + (w & 0xFFFF_FFFF), &mut self.stats, sink);
+            checked_event(((w >> 32) & 0xFFFF) as u32, ((w >> 48) & 0x7FFF) as u32, w >> 63 != 0, self.sensor, &mut self.stats, sink);
         }
-        if rest.is_empty() {
-            Ok(())
-        } else {
-            self.stats.truncated_bytes += rest.len() as u64;
-            Err(CodecError::Truncated { encoding: "mono", len: bytes.len(), word: 8 })
-        }
+        whole_words("mono", bytes.len(), 8, &mut self.stats)
     }
 }
 

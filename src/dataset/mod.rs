@@ -427,6 +427,7 @@ pub fn events_to_packets(events: &[Event], width: u32, height: u32) -> Vec<crate
             seq: k as u64 + 1,
             time_base_ns: base,
             log_time_ns: base,
+            stamp_ns: 0,
             big_endian: false,
             payload,
         })

@@ -49,13 +49,16 @@ pub struct Framer {
     decoder: Option<(StreamDecoder, WindowAccumulator)>,
     /// What the decoders of streams that ended (a size or encoding change) counted.
     retired: DecodeStats,
+    /// ROS time minus sensor time (wrapping), from the latest stamped packet; None until one came
+    /// (windows are then stamped with sensor time) and again after a restart.
+    ros_offset: Option<u64>,
     last_seq: Option<u64>,
     report: FramerReport,
 }
 
 impl Framer {
     pub fn new(window_ns: u64, scan_windows: u64) -> Self {
-        Self { window_ns, scan_windows, max_pixels: MAX_SENSOR_PIXELS, decoder: None, retired: DecodeStats::default(), last_seq: None, report: FramerReport::default() }
+        Self { window_ns, scan_windows, max_pixels: MAX_SENSOR_PIXELS, decoder: None, retired: DecodeStats::default(), ros_offset: None, last_seq: None, report: FramerReport::default() }
     }
 
     /// At most `pixels` per sensor (never more than [`MAX_SENSOR_PIXELS`]): what the scan budget
@@ -81,6 +84,13 @@ impl Framer {
         self.decoder.as_ref().map(|(_, a)| (a.width(), a.height()))
     }
 
+    /// Windows' ROS time: their end through the current sensor-to-ROS offset.
+    fn stamp(windows: &mut [EventWindow], offset: Option<u64>) {
+        if let Some(o) = offset {
+            windows.iter_mut().for_each(|w| w.stamp_ns = w.end_ns.wrapping_add(o));
+        }
+    }
+
     fn refuse(p: &SourcePacket, e: &CodecError) {
         tracing::warn!("{} packet seq {} ({} bytes): {e}", p.stream, p.seq, p.payload.len());
     }
@@ -102,8 +112,10 @@ impl Stage for Framer {
                     if let Some((_, acc)) = &mut self.decoder {
                         acc.restart(self.scan_windows);
                         self.report.windows += acc.out.len() as u64;
+                        Self::stamp(&mut acc.out, self.ros_offset);
                         out.append(&mut acc.out);
                     }
+                    self.ros_offset = None;
                 }
                 Some(last) if p.seq > last + 1 => self.report.lost_packets += p.seq - last - 1,
                 _ => {}
@@ -143,14 +155,25 @@ impl Stage for Framer {
             *acc = next;
             *dec = StreamDecoder::new(enc, p.width, p.height);
             self.report.windows += acc.out.len() as u64;
+            Self::stamp(&mut acc.out, self.ros_offset);
             out.append(&mut acc.out);
+            self.ros_offset = None;
         }
         let (dec, acc) = self.decoder.get_or_insert_with(|| (StreamDecoder::new(enc, p.width, p.height), WindowAccumulator::new(p.width, p.height, self.window_ns)));
+        let before = acc.last_time();
         if let Err(e) = dec.decode(&p.payload, p.time_base_ns, acc) {
             self.report.truncated_packets += 1;
             Self::refuse(&p, &e);
         }
+        // The header stamp is the ROS time of about the packet's first event; the previous
+        // packet's last event is the closest sensor time to that (this packet's last, at first).
+        if p.stamp_ns > 0
+            && let Some(first) = before.or(acc.last_time())
+        {
+            self.ros_offset = Some(p.stamp_ns.wrapping_sub(first));
+        }
         self.report.windows += acc.out.len() as u64;
+        Self::stamp(&mut acc.out, self.ros_offset);
         out.append(&mut acc.out);
     }
 
@@ -158,6 +181,7 @@ impl Stage for Framer {
         if let Some((_, acc)) = &mut self.decoder {
             acc.finish();
             self.report.windows += acc.out.len() as u64;
+            Self::stamp(&mut acc.out, self.ros_offset);
             out.append(&mut acc.out);
         }
     }

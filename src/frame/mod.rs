@@ -131,7 +131,7 @@ impl FrameRenderer {
             WindowState::Dense(state) => self.render_dense(state, sw, sh, ow * oh, &mut data),
             WindowState::Sparse { pixels, states } => self.render_sparse(pixels, states, sw, sh, ow * oh, &mut data),
         }
-        EventFrame { index: win.index, start_ns: win.start_ns, end_ns: win.end_ns, events: win.events, channels: ch, height: oh, width: ow, data, restart: win.restart }
+        EventFrame { index: win.index, start_ns: win.start_ns, end_ns: win.end_ns, events: win.events, channels: ch, height: oh, width: ow, data, restart: win.restart, stamp_ns: win.stamp_ns }
     }
 
     fn render_dense(&mut self, state: &[u8], sw: usize, sh: usize, plane_out: usize, data: &mut [f32]) {
@@ -252,7 +252,7 @@ mod tests {
         let f = FrameRenderer::new(FrameMode::Any, Representation::Sobel, Some((2, 2))).render(&window());
         assert_eq!((f.width, f.height, f.data.len()), (2, 2, 4));
         assert!(f.data.iter().all(|v| (0.0..=1.0).contains(v)));
-        let empty = EventWindow { index: 3, start_ns: 0, end_ns: 1, width: 3, height: 2, events: 0, state: WindowState::Empty, restart: false };
+        let empty = EventWindow { index: 3, start_ns: 0, end_ns: 1, width: 3, height: 2, events: 0, state: WindowState::Empty, restart: false, stamp_ns: 1 };
         let f = FrameRenderer::new(FrameMode::Sep, Representation::Sobel, Some((2, 2))).render(&empty);
         assert_eq!(f.data, vec![0.0; 8]);
     }

@@ -129,6 +129,11 @@ impl WindowAccumulator {
     pub fn width(&self) -> u32 {
         self.width
     }
+
+    /// The latest event time seen, once there has been one.
+    pub fn last_time(&self) -> Option<u64> {
+        (self.gate != Gate::BeforeFirst).then_some(self.now)
+    }
     pub fn height(&self) -> u32 {
         self.height
     }
@@ -154,6 +159,7 @@ impl WindowAccumulator {
             events: self.events,
             state,
             restart: std::mem::take(&mut self.restarted),
+            stamp_ns: self.start + self.window_ns,
         });
         self.index += 1;
         self.start += self.window_ns;

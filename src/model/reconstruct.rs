@@ -103,6 +103,7 @@ impl Reconstructor {
             scan_seq: scan.seq,
             start_ns: scan.start_ns,
             end_ns: scan.end_ns,
+            stamp_ns: scan.stamp_ns,
             threshold,
             occupancy,
             probability,

@@ -126,7 +126,7 @@ fn scan_input_averages_consecutive_frames() {
     let _turn = one_at_a_time();
     let spec = InputSpec { mode: crate::frame::FrameMode::Pos, representation: crate::frame::Representation::Sobel, size: 2, frames: 4, time_pool: 2, window_us: 5_000 };
     let data: Vec<f32> = (0..16).map(|v| v as f32).collect(); // frame t holds 4t..4t+3
-    let scan = Scan { seq: 0, start_ns: 0, end_ns: 1, frames: 4, channels: 1, height: 2, width: 2, events: 0, padded: 0, data };
+    let scan = Scan { seq: 0, start_ns: 0, end_ns: 1, frames: 4, channels: 1, height: 2, width: 2, events: 0, padded: 0, data, stamp_ns: 1 };
     assert_eq!(scan_input(&scan, &spec).unwrap(), vec![2.0, 3.0, 4.0, 5.0, 10.0, 11.0, 12.0, 13.0]);
     let wrong = Scan { width: 3, data: vec![0.0; 24], ..scan };
     assert!(scan_input(&wrong, &spec).unwrap_err().to_string().contains("scan 0"));

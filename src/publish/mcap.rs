@@ -70,7 +70,8 @@ pub fn frame_to_image(f: &EventFrame, frame_id: &str) -> Image {
         }
     }
     Image {
-        header: Header { stamp: ns_to_time(f.start_ns), frame_id: frame_id.into() },
+        // ROS time of the frame's start.
+        header: Header { stamp: ns_to_time(f.stamp_ns.wrapping_sub(f.end_ns - f.start_ns)), frame_id: frame_id.into() },
         height: h as u32,
         width: w as u32,
         encoding: if c == 1 { "32FC1".into() } else { format!("32FC{c}") },
@@ -108,14 +109,14 @@ impl Sink for McapSink {
     }
     fn frame(&mut self, f: &EventFrame) -> Result<(), SinkError> {
         match self.frames {
-            Some(ch) => self.writer.write(ch, f.end_ns, &frame_to_image(f, &self.frame_id)),
+            Some(ch) => self.writer.write(ch, f.stamp_ns, &frame_to_image(f, &self.frame_id)),
             None => Ok(()),
         }
     }
     fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         let grid = super::voxel_grid(r, &self.frame_id);
-        self.writer.write(self.voxels, r.end_ns, &grid)?;
-        self.writer.write(self.points, r.end_ns, &grid.points())
+        self.writer.write(self.voxels, r.stamp_ns, &grid)?;
+        self.writer.write(self.points, r.stamp_ns, &grid.points())
     }
     fn finish(&mut self) -> Result<(), SinkError> {
         self.writer.finish()

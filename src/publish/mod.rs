@@ -22,8 +22,11 @@ pub const VOXELS_TOPIC: &str = "/evox/voxels";
 pub const POINTS_TOPIC: &str = "/evox/voxels/points";
 
 /// The VoxelGrid message of a reconstruction.
+/// Stamped in ROS time (`r.stamp_ns`); `scan_start` / `scan_end` stay in sensor time.
 pub fn voxel_grid(r: &Reconstruction, frame_id: &str) -> crate::msgs::VoxelGrid {
-    crate::msgs::VoxelGrid::cube(frame_id, r.scan_seq, (r.start_ns, r.end_ns), crate::payload::GRID, r.threshold, r.occupancy.clone(), r.probability.clone(), &r.model)
+    let mut g = crate::msgs::VoxelGrid::cube(frame_id, r.scan_seq, (r.start_ns, r.end_ns), crate::payload::GRID, r.threshold, r.occupancy.clone(), r.probability.clone(), &r.model);
+    g.header.stamp = crate::msgs::ns_to_time(r.stamp_ns);
+    g
 }
 
 /// Why a sink could not take a result.
@@ -45,49 +48,51 @@ pub enum SinkError {
     NotLive(Transport),
 }
 
+pub type Result<T, E = SinkError> = std::result::Result<T, E>;
+
 /// Something that takes the node's results, in stream order.
 pub trait Sink: Send {
     /// Every frame, if the sink wants them (`wants_frames`).
-    fn frame(&mut self, _frame: &EventFrame) -> Result<(), SinkError> {
+    fn frame(&mut self, _frame: &EventFrame) -> Result<()> {
         Ok(())
     }
     fn wants_frames(&self) -> bool {
         false
     }
     /// Every complete (or padded) scan.
-    fn scan(&mut self, _scan: &Scan) -> Result<(), SinkError> {
+    fn scan(&mut self, _scan: &Scan) -> Result<()> {
         Ok(())
     }
     /// Every scan's reconstruction.
-    fn voxels(&mut self, _voxels: &Reconstruction) -> Result<(), SinkError> {
+    fn voxels(&mut self, _voxels: &Reconstruction) -> Result<()> {
         Ok(())
     }
     /// End of stream: flush and close. Errors surface here, never in Drop.
-    fn finish(&mut self) -> Result<(), SinkError>;
+    fn finish(&mut self) -> Result<()>;
 }
 
 /// Something that takes event packets: what `evox replay` publishes into (ROS 2, iceoryx2).
 pub trait PacketSink: Send {
-    fn packet(&mut self, p: &crate::payload::SourcePacket) -> Result<(), SinkError>;
+    fn packet(&mut self, p: &crate::payload::SourcePacket) -> Result<()>;
 }
 
 /// Several sinks at once (`--sink mcap,ros2,shm`), each given every item in turn.
 pub struct Fanout(pub Vec<Box<dyn Sink>>);
 
 impl Sink for Fanout {
-    fn frame(&mut self, frame: &EventFrame) -> Result<(), SinkError> {
+    fn frame(&mut self, frame: &EventFrame) -> Result<()> {
         self.0.iter_mut().filter(|s| s.wants_frames()).try_for_each(|s| s.frame(frame))
     }
     fn wants_frames(&self) -> bool {
         self.0.iter().any(|s| s.wants_frames())
     }
-    fn scan(&mut self, scan: &Scan) -> Result<(), SinkError> {
+    fn scan(&mut self, scan: &Scan) -> Result<()> {
         self.0.iter_mut().try_for_each(|s| s.scan(scan))
     }
-    fn voxels(&mut self, voxels: &Reconstruction) -> Result<(), SinkError> {
+    fn voxels(&mut self, voxels: &Reconstruction) -> Result<()> {
         self.0.iter_mut().try_for_each(|s| s.voxels(voxels))
     }
-    fn finish(&mut self) -> Result<(), SinkError> {
+    fn finish(&mut self) -> Result<()> {
         // Every sink is finished, even after one fails; the first error is returned.
         let mut first = Ok(());
         for s in &mut self.0 {
@@ -106,7 +111,7 @@ impl Sink for Fanout {
 pub struct NullSink;
 
 impl Sink for NullSink {
-    fn finish(&mut self) -> Result<(), SinkError> {
+    fn finish(&mut self) -> Result<()> {
         Ok(())
     }
 }
@@ -133,7 +138,7 @@ impl Default for OutputConfig {
 
 /// The configured sinks as one (a [`Fanout`] when there are several, [`NullSink`] when none), and
 /// a line per sink saying where its output goes. An `mcap` sink without `output.path` is none.
-pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig) -> Result<(Box<dyn Sink>, Vec<String>), SinkError> {
+pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig) -> Result<(Box<dyn Sink>, Vec<String>)> {
     let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
     let mut places = Vec::new();
     for kind in &out.sinks {
@@ -164,7 +169,7 @@ pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::sh
 
 /// A publisher of event packets on `to` (`ros2.events_topic` or `shm.events_service`): what
 /// `evox replay` plays a recording into.
-pub fn open_packets(to: Transport, out: &OutputConfig, ros2: &crate::ros2::Ros2Config, shm: &crate::shm::ShmConfig) -> Result<Box<dyn PacketSink>, SinkError> {
+pub fn open_packets(to: Transport, out: &OutputConfig, ros2: &crate::ros2::Ros2Config, shm: &crate::shm::ShmConfig) -> Result<Box<dyn PacketSink>> {
     Ok(match to {
         Transport::Ros2 => Box::new(Ros2PacketSink::new(ros2, &out.frame_id)?),
         Transport::Shm => Box::new(ShmPacketSink::new(&shm.events_service)?),

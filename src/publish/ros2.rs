@@ -83,7 +83,8 @@ impl Ros2PacketSink {
 impl super::PacketSink for Ros2PacketSink {
     fn packet(&mut self, p: &crate::payload::SourcePacket) -> Result<(), SinkError> {
         let msg = crate::msgs::EventPacket {
-            header: crate::msgs::Header { stamp: crate::msgs::ns_to_time(p.time_base_ns), frame_id: self.frame_id.clone() },
+            // The recorded stamp, as `ros2 bag play` republishes it (the time base where there is none).
+            header: crate::msgs::Header { stamp: crate::msgs::ns_to_time(if p.stamp_ns > 0 { p.stamp_ns } else { p.time_base_ns }), frame_id: self.frame_id.clone() },
             height: p.height,
             width: p.width,
             seq: p.seq,

@@ -75,9 +75,11 @@ pub enum SourceError {
     Shm(#[from] crate::shm::ShmError),
 }
 
+pub type Result<T, E = SourceError> = std::result::Result<T, E>;
+
 /// The configured source, and how many event messages it will deliver when that is known
 /// (recordings with statistics), for progress.
-pub fn open(cfg: &SourceConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig) -> Result<(Box<dyn EventSource>, Option<u64>), SourceError> {
+pub fn open(cfg: &SourceConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig) -> Result<(Box<dyn EventSource>, Option<u64>)> {
     let idle = (cfg.idle_timeout_s > 0.0).then(|| std::time::Duration::from_secs_f64(cfg.idle_timeout_s));
     Ok(match cfg.transport {
         Transport::Mcap => {

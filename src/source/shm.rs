@@ -58,6 +58,7 @@ impl EventSource for ShmSource {
                     seq: h.seq,
                     time_base_ns: h.time_base,
                     log_time_ns: 0,
+                    stamp_ns: 0,
                     big_endian: h.flags & 1 != 0,
                     payload: sample.payload().to_vec(),
                 };
