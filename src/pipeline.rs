@@ -82,6 +82,16 @@ pub fn edge<T>(capacity: usize, policy: OverloadPolicy) -> (EdgeSender<T>, Recei
     (EdgeSender { tx, oldest, dropped: dropped.clone() }, rx, dropped)
 }
 
+/// What `rx` yields until the channel closes; after `stop` is set, items are taken off and counted
+/// in `skipped` instead of being handed on.
+fn until_stopped<'a, T>(rx: &'a Receiver<T>, stop: &'a AtomicBool, skipped: &'a mut u64) -> impl Iterator<Item = T> + 'a {
+    rx.iter().filter(move |_| {
+        let stopped = stop.load(Ordering::Relaxed);
+        *skipped += u64::from(stopped);
+        !stopped
+    })
+}
+
 /// Runs `stage` over everything `rx` yields, then flushes it. Once `stop` is set (Ctrl-C), queued
 /// items are dropped unprocessed and counted, so a slow stage cannot hold the node up. Returns the
 /// stage, its busy time and the items dropped on stop.
@@ -90,11 +100,7 @@ pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, tx: EdgeSender<S::
     let mut out = Vec::new();
     let mut open = true;
     let mut skipped = 0;
-    for item in rx.iter() {
-        if stop.load(Ordering::Relaxed) {
-            skipped += 1;
-            continue;
-        }
+    for item in until_stopped(&rx, stop, &mut skipped) {
         let t = Instant::now();
         stage.process(item, &mut out);
         busy += t.elapsed();
@@ -225,11 +231,7 @@ fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>, stop: &AtomicBool) ->
     let mut busy = Duration::ZERO;
     let mut error = None;
     let mut skipped = 0;
-    for item in rx.iter() {
-        if stop.load(Ordering::Relaxed) {
-            skipped += 1;
-            continue;
-        }
+    for item in until_stopped(&rx, stop, &mut skipped) {
         let t = Instant::now();
         let r = match &item {
             NodeOutput::Frame(f) => sink.frame(f),
