@@ -156,8 +156,23 @@ fn service_error(name: &str) -> impl Fn(PublishSubscribeOpenOrCreateError) -> Sh
 pub type VoxelService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, VoxelFrame32, ()>;
 pub type EventService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], EventPacketHeader>;
 
+/// A service that another process created first with settings evox does not ask for (for
+/// example iceoryx2's defaults) is opened as it is, with a warning, rather than refused; only
+/// when that fails too is the first error returned.
+fn or_existing<S>(name: &str, wanted: std::result::Result<S, PublishSubscribeOpenOrCreateError>, existing: impl FnOnce() -> Result<S, String>) -> Result<S> {
+    wanted.or_else(|e| match existing() {
+        Ok(s) => {
+            tracing::warn!("{name}: the service exists with other settings than evox asks for ({e}); using it with its own");
+            Ok(s)
+        }
+        Err(_) => Err(service_error(name)(e)),
+    })
+}
+
 pub fn voxel_service(node: &Node<Svc>, name: &str) -> Result<VoxelService> {
-    node.service_builder(&service_name(name)?)
+    let service = service_name(name)?;
+    let wanted = node
+        .service_builder(&service)
         .publish_subscribe::<VoxelFrame32>()
         .max_publishers(qos::VOX_MAX_PUBLISHERS)
         .max_subscribers(qos::VOX_MAX_SUBSCRIBERS)
@@ -166,12 +181,14 @@ pub fn voxel_service(node: &Node<Svc>, name: &str) -> Result<VoxelService> {
         .subscriber_max_borrowed_samples(qos::BORROWED)
         .history_size(qos::VOX_HISTORY)
         .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(service_error(name))
+        .open_or_create();
+    or_existing(name, wanted, || node.service_builder(&service).publish_subscribe::<VoxelFrame32>().open().map_err(|e| e.to_string()))
 }
 
 pub fn event_service(node: &Node<Svc>, name: &str) -> Result<EventService> {
-    node.service_builder(&service_name(name)?)
+    let service = service_name(name)?;
+    let wanted = node
+        .service_builder(&service)
         .publish_subscribe::<[u8]>()
         .user_header::<EventPacketHeader>()
         .max_publishers(qos::EV_MAX_PUBLISHERS)
@@ -181,8 +198,8 @@ pub fn event_service(node: &Node<Svc>, name: &str) -> Result<EventService> {
         .subscriber_max_borrowed_samples(qos::BORROWED)
         .history_size(0)
         .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(service_error(name))
+        .open_or_create();
+    or_existing(name, wanted, || node.service_builder(&service).publish_subscribe::<[u8]>().user_header::<EventPacketHeader>().open().map_err(|e| e.to_string()))
 }
 
 /// `[shm]`: iceoryx2 service names.

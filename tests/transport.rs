@@ -122,6 +122,22 @@ fn shm_sink_serves_python_iceoryx2_and_shm_source_takes_its_packets() {
 }
 
 #[test]
+fn a_voxel_service_a_consumer_created_first_with_iceoryx2_defaults_still_serves_it() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 0, "s");
+    let ready = dir.path().join("ready");
+    let sub = spawn_py("iox_sub.py", &[&"--count", &"2", &"--timeout", &"60", &"--ready", &ready, &"--service", &"evox-test/s/voxels", &"--defaults"]);
+    wait_for(&ready);
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--sink", &"shm"]);
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    assert!(log.contains("evox-test/s/voxels: the service exists with other settings than evox asks for"), "{log}");
+    let (ok, out, err) = finish(sub, Duration::from_secs(30));
+    assert!(ok, "iox_sub: {out}\n{err}");
+    assert_eq!(grids_of(&json_lines(&out), "seq"), offline_grids(dir.path()));
+}
+
+#[test]
 fn ros2_replay_into_the_node_reaches_cyclone_and_iceoryx2_byte_identical() {
     let dir = tmp();
     let cfg = config(dir.path(), 61, "b");

@@ -15,7 +15,9 @@ import time
 
 import numpy as np
 
-from iox_common import node, voxels_service
+import iceoryx2 as iox2
+
+from iox_common import VoxelFrame32, node, voxels_service
 
 
 def main() -> int:
@@ -24,9 +26,15 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=30.0)
     ap.add_argument("--ready")
     ap.add_argument("--service", default="evox/voxels")
+    ap.add_argument("--defaults", action="store_true",
+                    help="create the service first with iceoryx2's default settings, not evox's")
     args = ap.parse_args()
     n = node("evox_test_sub")
-    svc = voxels_service(n, args.service)
+    if args.defaults:
+        svc = (n.service_builder(iox2.ServiceName.new(args.service))
+               .publish_subscribe(VoxelFrame32).open_or_create())
+    else:
+        svc = voxels_service(n, args.service)
     sub = svc.subscriber_builder().create()
     if args.ready:
         open(args.ready, "w").close()
