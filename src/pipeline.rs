@@ -132,6 +132,8 @@ pub struct RunReport {
     pub busy: [Duration; 6],
     pub reconstruct: Option<ReconstructReport>,
     pub sink_error: Option<String>,
+    /// Results a sink dropped instead of delivering (see `Sink::dropped`).
+    pub sink_drops: u64,
     /// Queued items the stages dropped unprocessed after a stop request (Ctrl-C).
     pub dropped_on_stop: u64,
     pub elapsed: Duration,
@@ -139,9 +141,9 @@ pub struct RunReport {
 }
 
 impl RunReport {
-    /// True when every input was read to its end and the sink took everything.
+    /// True when every input was read to its end and the sinks delivered everything.
     pub fn clean(&self) -> bool {
-        self.source.input_errors.is_empty() && self.sink_error.is_none()
+        self.source.input_errors.is_empty() && self.sink_error.is_none() && self.sink_drops == 0
     }
 }
 
@@ -207,6 +209,9 @@ impl fmt::Display for RunReport {
         if let Some(err) = &self.sink_error {
             writeln!(f, "  sink error        {err}")?;
         }
+        if self.sink_drops > 0 {
+            writeln!(f, "  sink drops        {} results not delivered (a reliable ROS 2 reader stayed behind ros2.max_blocking_ms)", self.sink_drops)?;
+        }
         Ok(())
     }
 }
@@ -225,9 +230,17 @@ fn run_source(source: &mut dyn EventSource, stop: &AtomicBool, progress: Progres
     (rep, t.elapsed())
 }
 
+/// What the sink's thread did.
+struct SinkRun {
+    error: Option<String>,
+    busy: Duration,
+    skipped_on_stop: u64,
+    dropped: u64,
+}
+
 /// The sink's thread: every output in order until the first sink error (or, after a stop, none),
-/// then `finish` always. Returns the first error, the sink's busy time and the items dropped on stop.
-fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>, stop: &AtomicBool) -> (Option<String>, Duration, u64) {
+/// then `finish` always.
+fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>, stop: &AtomicBool) -> SinkRun {
     let mut busy = Duration::ZERO;
     let mut error = None;
     let mut skipped = 0;
@@ -248,7 +261,7 @@ fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>, stop: &AtomicBool) ->
     if let Err(e) = sink.finish() {
         error.get_or_insert(e.to_string());
     }
-    (error, busy, skipped)
+    SinkRun { error, busy, skipped_on_stop: skipped, dropped: sink.dropped() }
 }
 
 /// Runs source -> framer -> renderer -> scans [-> reconstruct] -> sink until the source ends or
@@ -283,7 +296,7 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
         let (_, rd_busy, rd_skip) = rd.join().expect("renderer thread panicked");
         let (scans, sc_busy, sc_skip) = sc.join().expect("scan thread panicked");
         let (reconstruct, rc_busy, rc_skip) = rc.join().expect("reconstruction thread panicked");
-        let (sink_error, sk_busy, sk_skip) = sk.join().expect("sink thread panicked");
+        let sink_run = sk.join().expect("sink thread panicked");
         RunReport {
             source,
             framer: framer.report(),
@@ -292,10 +305,11 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
             scans: scans.scans,
             leftover: scans.leftover,
             edge_drops: [0; 4],
-            busy: [src_busy, fr_busy, rd_busy, sc_busy, rc_busy, sk_busy],
+            busy: [src_busy, fr_busy, rd_busy, sc_busy, rc_busy, sink_run.busy],
             reconstruct,
-            sink_error,
-            dropped_on_stop: fr_skip + rd_skip + sc_skip + rc_skip + sk_skip,
+            sink_error: sink_run.error,
+            sink_drops: sink_run.dropped,
+            dropped_on_stop: fr_skip + rd_skip + sc_skip + rc_skip + sink_run.skipped_on_stop,
             elapsed: Duration::ZERO,
         }
     });

@@ -264,6 +264,32 @@ fn sigint_stops_cleanly_with_final_counters() {
     assert!(frames > 100 && frames < 900, "{err}");
 }
 
+/// A sink that takes everything but says it dropped some (as a ROS 2 sink whose reliable reader
+/// stayed behind does).
+struct Lossy(u64);
+
+impl Sink for Lossy {
+    fn finish(&mut self) -> Result<(), SinkError> {
+        Ok(())
+    }
+    fn dropped(&self) -> u64 {
+        self.0
+    }
+}
+
+#[test]
+fn results_a_sink_dropped_are_in_the_report_and_make_the_run_unclean() {
+    let dir = tmp();
+    let f = dir.path().join("bar.mcap");
+    write_evt3(&f, &sweeping_bar(64, 48, 600, 0), 64, 48);
+    let run = |sink: Box<dyn Sink>| pipeline::run(&small_cfg(), Box::new(McapSource::new(vec![f.clone()], None, 0.0)), None, sink, &AtomicBool::new(false), &|| {});
+    let rep = run(Box::new(evox::publish::Fanout(vec![Box::new(Lossy(2)), Box::new(Lossy(3)), Box::new(Collect::default())])));
+    assert_eq!(rep.sink_drops, 5);
+    assert!(!rep.clean());
+    assert!(format!("{rep}").contains("sink drops        5 results not delivered"), "{rep}");
+    assert!(run(Box::new(Lossy(0))).clean());
+}
+
 #[test]
 fn outputs_are_stamped_in_ros_time_from_the_packets_header_stamps() {
     use evox::codec::Evt3Encoder;

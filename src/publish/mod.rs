@@ -69,6 +69,11 @@ pub trait Sink: Send {
     }
     /// End of stream: flush and close. Errors surface here, never in Drop.
     fn finish(&mut self) -> Result<()>;
+    /// Results the sink dropped instead of delivering (a reliable ROS 2 reader that stayed behind
+    /// `ros2.max_blocking_ms`); they make the run unclean.
+    fn dropped(&self) -> u64 {
+        0
+    }
 }
 
 /// Something that takes event packets: what `evox replay` publishes into (ROS 2, iceoryx2).
@@ -91,6 +96,9 @@ impl Sink for Fanout {
     }
     fn voxels(&mut self, voxels: &Reconstruction) -> Result<()> {
         self.0.iter_mut().try_for_each(|s| s.voxels(voxels))
+    }
+    fn dropped(&self) -> u64 {
+        self.0.iter().map(|s| s.dropped()).sum()
     }
     fn finish(&mut self) -> Result<()> {
         // Every sink is finished, even after one fails; the first error is returned.

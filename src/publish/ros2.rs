@@ -53,6 +53,9 @@ impl Sink for Ros2Sink {
         self.published += 1;
         Ok(())
     }
+    fn dropped(&self) -> u64 {
+        self.dropped
+    }
     fn finish(&mut self) -> Result<(), SinkError> {
         if self.dropped > 0 {
             tracing::warn!("ROS 2: {} samples dropped (a reliable reader stayed behind)", self.dropped);
