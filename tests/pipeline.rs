@@ -283,11 +283,44 @@ fn results_a_sink_dropped_are_in_the_report_and_make_the_run_unclean() {
     let f = dir.path().join("bar.mcap");
     write_evt3(&f, &sweeping_bar(64, 48, 600, 0), 64, 48);
     let run = |sink: Box<dyn Sink>| pipeline::run(&small_cfg(), Box::new(McapSource::new(vec![f.clone()], None, 0.0)), None, sink, &AtomicBool::new(false), &|| {});
-    let rep = run(Box::new(evox::publish::Fanout(vec![Box::new(Lossy(2)), Box::new(Lossy(3)), Box::new(Collect::default())])));
+    let rep = run(Box::new(evox::publish::Fanout::new(vec![Box::new(Lossy(2)), Box::new(Lossy(3)), Box::new(Collect::default())])));
     assert_eq!(rep.sink_drops, 5);
     assert!(!rep.clean());
     assert!(format!("{rep}").contains("sink drops        5 results not delivered"), "{rep}");
     assert!(run(Box::new(Lossy(0))).clean());
+}
+
+/// A sink that fails on the first scan, as a sink on a full disk would.
+struct Failing;
+
+impl Sink for Failing {
+    fn scan(&mut self, _s: &Scan) -> Result<(), SinkError> {
+        Err(SinkError::Io { path: "/full/out.mcap".into(), source: std::io::Error::other("No space left on device") })
+    }
+    fn finish(&mut self) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
+
+#[test]
+fn one_failing_sink_does_not_stop_the_others() {
+    let dir = tmp();
+    let f = dir.path().join("bar.mcap");
+    write_evt3(&f, &sweeping_bar(64, 48, 3100, 0), 64, 48);
+    let mut cfg = small_cfg();
+    cfg.scan.frames = 10;
+    let kept = Collect::default();
+    let src = McapSource::new(vec![f.clone()], None, 0.0);
+    let rep = pipeline::run(&cfg, Box::new(src), None, Box::new(evox::publish::Fanout::new(vec![Box::new(Failing), Box::new(kept.clone())])), &AtomicBool::new(false), &|| {});
+    assert_eq!((kept.scans.lock().unwrap().len() as u64, rep.scans), (62, 62), "the working sink got every scan");
+    assert!(!rep.clean());
+    assert!(rep.sink_error.as_deref().is_some_and(|e| e.contains("/full/out.mcap") && e.contains("No space left")), "{rep}");
+    // With no working sink left, the run stops at the first error.
+    let rep = run_file(&cfg, &f, Collect::default());
+    assert!(rep.clean());
+    let src = McapSource::new(vec![f.clone()], None, 0.0);
+    let rep = pipeline::run(&cfg, Box::new(src), None, Box::new(evox::publish::Fanout::new(vec![Box::new(Failing)])), &AtomicBool::new(false), &|| {});
+    assert!(rep.sink_error.is_some() && !rep.clean());
 }
 
 #[test]

@@ -81,29 +81,57 @@ pub trait PacketSink: Send {
     fn packet(&mut self, p: &crate::payload::SourcePacket) -> Result<()>;
 }
 
-/// Several sinks at once (`--sink mcap,ros2,shm`), each given every item in turn.
-pub struct Fanout(pub Vec<Box<dyn Sink>>);
+/// Several sinks at once (`--sink mcap,ros2,shm`), each given every item in turn. A sink that fails
+/// is set aside (its first error is kept) and the others go on; the error surfaces when they have
+/// all finished, or at once when no sink is left.
+pub struct Fanout {
+    sinks: Vec<Box<dyn Sink>>,
+    failed: Vec<Option<SinkError>>,
+}
+
+impl Fanout {
+    pub fn new(sinks: Vec<Box<dyn Sink>>) -> Self {
+        let failed = sinks.iter().map(|_| None).collect();
+        Self { sinks, failed }
+    }
+
+    /// Hands one item to every sink still working.
+    fn each(&mut self, mut f: impl FnMut(&mut dyn Sink) -> Result<()>) -> Result<()> {
+        for (s, failed) in self.sinks.iter_mut().zip(&mut self.failed) {
+            if failed.is_none()
+                && let Err(e) = f(s.as_mut())
+            {
+                tracing::error!("{e}; the other sinks go on");
+                *failed = Some(e);
+            }
+        }
+        if self.failed.iter().all(Option::is_some) {
+            return Err(self.failed.iter_mut().find_map(Option::take).expect("every sink failed"));
+        }
+        Ok(())
+    }
+}
 
 impl Sink for Fanout {
     fn frame(&mut self, frame: &EventFrame) -> Result<()> {
-        self.0.iter_mut().filter(|s| s.wants_frames()).try_for_each(|s| s.frame(frame))
+        self.each(|s| if s.wants_frames() { s.frame(frame) } else { Ok(()) })
     }
     fn wants_frames(&self) -> bool {
-        self.0.iter().any(|s| s.wants_frames())
+        self.sinks.iter().any(|s| s.wants_frames())
     }
     fn scan(&mut self, scan: &Scan) -> Result<()> {
-        self.0.iter_mut().try_for_each(|s| s.scan(scan))
+        self.each(|s| s.scan(scan))
     }
     fn voxels(&mut self, voxels: &Reconstruction) -> Result<()> {
-        self.0.iter_mut().try_for_each(|s| s.voxels(voxels))
+        self.each(|s| s.voxels(voxels))
     }
     fn dropped(&self) -> u64 {
-        self.0.iter().map(|s| s.dropped()).sum()
+        self.sinks.iter().map(|s| s.dropped()).sum()
     }
     fn finish(&mut self) -> Result<()> {
         // Every sink is finished, even after one fails; the first error is returned.
-        let mut first = Ok(());
-        for s in &mut self.0 {
+        let mut first = self.failed.iter_mut().find_map(Option::take).map_or(Ok(()), Err);
+        for s in &mut self.sinks {
             if let Err(e) = s.finish()
                 && first.is_ok()
             {
@@ -170,7 +198,7 @@ pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::sh
     let sink: Box<dyn Sink> = match sinks.len() {
         0 => Box::new(NullSink),
         1 => sinks.pop().expect("one sink"),
-        _ => Box::new(Fanout(sinks)),
+        _ => Box::new(Fanout::new(sinks)),
     };
     Ok((sink, places))
 }
