@@ -84,11 +84,14 @@ impl Framer {
         self.decoder.as_ref().map(|(_, a)| (a.width(), a.height()))
     }
 
-    /// Windows' ROS time: their end through the current sensor-to-ROS offset.
-    fn stamp(windows: &mut [EventWindow], offset: Option<u64>) {
+    /// Moves the windows the accumulator closed downstream, counted, with their ROS time: their
+    /// end through the current sensor-to-ROS offset.
+    fn hand_on(acc: &mut WindowAccumulator, offset: Option<u64>, windows: &mut u64, out: &mut Vec<EventWindow>) {
+        *windows += acc.out.len() as u64;
         if let Some(o) = offset {
-            windows.iter_mut().for_each(|w| w.stamp_ns = w.end_ns.wrapping_add(o));
+            acc.out.iter_mut().for_each(|w| w.stamp_ns = w.end_ns.wrapping_add(o));
         }
+        out.append(&mut acc.out);
     }
 
     fn refuse(p: &SourcePacket, e: &CodecError) {
@@ -111,9 +114,7 @@ impl Stage for Framer {
                     tracing::info!("{}: seq went back from {last} to {}; a new stream starts at the next scan", p.stream, p.seq);
                     if let Some((_, acc)) = &mut self.decoder {
                         acc.restart(self.scan_windows);
-                        self.report.windows += acc.out.len() as u64;
-                        Self::stamp(&mut acc.out, self.ros_offset);
-                        out.append(&mut acc.out);
+                        Self::hand_on(acc, self.ros_offset, &mut self.report.windows, out);
                     }
                     self.ros_offset = None;
                 }
@@ -154,9 +155,7 @@ impl Stage for Framer {
             let next = acc.resized(p.width, p.height, self.scan_windows);
             *acc = next;
             *dec = StreamDecoder::new(enc, p.width, p.height);
-            self.report.windows += acc.out.len() as u64;
-            Self::stamp(&mut acc.out, self.ros_offset);
-            out.append(&mut acc.out);
+            Self::hand_on(acc, self.ros_offset, &mut self.report.windows, out);
             self.ros_offset = None;
         }
         let (dec, acc) = self.decoder.get_or_insert_with(|| (StreamDecoder::new(enc, p.width, p.height), WindowAccumulator::new(p.width, p.height, self.window_ns)));
@@ -172,17 +171,13 @@ impl Stage for Framer {
         {
             self.ros_offset = Some(p.stamp_ns.wrapping_sub(first));
         }
-        self.report.windows += acc.out.len() as u64;
-        Self::stamp(&mut acc.out, self.ros_offset);
-        out.append(&mut acc.out);
+        Self::hand_on(acc, self.ros_offset, &mut self.report.windows, out);
     }
 
     fn finish(&mut self, out: &mut Vec<EventWindow>) {
         if let Some((_, acc)) = &mut self.decoder {
             acc.finish();
-            self.report.windows += acc.out.len() as u64;
-            Self::stamp(&mut acc.out, self.ros_offset);
-            out.append(&mut acc.out);
+            Self::hand_on(acc, self.ros_offset, &mut self.report.windows, out);
         }
     }
 }
