@@ -168,6 +168,20 @@ impl Config {
         if self.ros2.domain_id > 232 {
             return bad("ros2.domain_id", "must be -1 (ROS_DOMAIN_ID) or in 0..=232", self.ros2.domain_id.to_string());
         }
+        let o = &self.output;
+        let norm = o.grid_rotation.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !(norm.is_finite() && norm > 1e-6) {
+            return bad("output.grid_rotation", "must be a quaternion [x, y, z, w] of finite, nonzero length", format!("{:?}", o.grid_rotation));
+        }
+        if !o.grid_translation.iter().all(|v| v.is_finite()) {
+            return bad("output.grid_translation", "must be finite", format!("{:?}", o.grid_translation));
+        }
+        if o.frame_id.is_empty() || o.parent_frame == o.frame_id {
+            return bad("output.frame_id", "must be set and differ from output.parent_frame", format!("{:?} / {:?}", o.frame_id, o.parent_frame));
+        }
+        if self.ros2.linger_ms > 60_000 {
+            return bad("ros2.linger_ms", "must be in 0..=60000", self.ros2.linger_ms.to_string());
+        }
         if self.pipeline.capacity == 0 {
             return bad("pipeline.capacity", "must be > 0", "0".into());
         }

@@ -83,8 +83,12 @@ pub struct Ros2Config {
     pub events_topic: String,
     /// "event_camera_msgs/msg/EventPacket" or "dvs_msgs/msg/EventArray".
     pub events_type: String,
+    /// Topics: relative names resolve in `namespace` (one namespace per camera), absolute names
+    /// (leading `/`) are taken as they are.
     pub voxels_topic: String,
     pub points_topic: String,
+    /// visualization_msgs/msg/MarkerArray: a CUBE_LIST of the occupied voxels (RViz, Foxglove).
+    pub markers_topic: String,
     /// The voxel topics' reliability and durability (ROS 2's defaults).
     pub reliability: Reliability,
     pub durability: DurabilityKind,
@@ -100,6 +104,9 @@ pub struct Ros2Config {
     /// How long a reliable publish may wait for a lagging reader before the sample is dropped
     /// and counted (the pipeline never stalls longer).
     pub max_blocking_ms: u64,
+    /// At the end of a run that published, the voxel publishers wait this long before the
+    /// process ends, so that their last samples are sent and any lost ones repaired.
+    pub linger_ms: u64,
 }
 
 impl Default for Ros2Config {
@@ -109,10 +116,11 @@ impl Default for Ros2Config {
             namespace: "/".into(),
             domain_id: -1,
             localhost_only: false,
-            events_topic: "/event_camera/events".into(),
+            events_topic: "event_camera/events".into(),
             events_type: "event_camera_msgs/msg/EventPacket".into(),
-            voxels_topic: "/evox/voxels".into(),
-            points_topic: "/evox/voxels/points".into(),
+            voxels_topic: "evox/voxels".into(),
+            points_topic: "evox/voxels/points".into(),
+            markers_topic: "evox/voxels/markers".into(),
             reliability: Reliability::Reliable,
             durability: DurabilityKind::Volatile,
             events_reliability: Reliability::BestEffort,
@@ -120,6 +128,7 @@ impl Default for Ros2Config {
             depth: 10,
             events_depth: 1000,
             max_blocking_ms: 20,
+            linger_ms: 1000,
         }
     }
 }
@@ -140,9 +149,25 @@ impl Ros2Config {
         Ok(d as u16)
     }
 
+    /// The absolute name of `topic` for this node: relative names go under `namespace`, as
+    /// rclcpp resolves them.
+    pub fn resolve(&self, topic: &str) -> String {
+        if topic.starts_with('/') {
+            return topic.into();
+        }
+        let ns = self.namespace.trim_matches('/');
+        if ns.is_empty() { format!("/{topic}") } else { format!("/{ns}/{topic}") }
+    }
+
     pub fn loopback_only(&self) -> bool {
         let env = |k: &str| std::env::var(k).unwrap_or_default();
         self.localhost_only || env("ROS_LOCALHOST_ONLY") == "1" || env("ROS_AUTOMATIC_DISCOVERY_RANGE").eq_ignore_ascii_case("localhost")
+    }
+
+    /// /tf_static's QoS, as tf2's static broadcaster offers it: reliable, transient local, keep
+    /// last 1, so a listener that starts later still gets the transform.
+    pub fn tf_static_qos(&self) -> QosProfile {
+        self.profile(Reliability::Reliable, DurabilityKind::TransientLocal, 1)
     }
 
     /// The voxel topics' QoS.
@@ -255,6 +280,11 @@ pub fn qos_mismatch(wanted: (Reliability, DurabilityKind), offered: (Reliability
         ((_, DurabilityKind::TransientLocal), (_, DurabilityKind::Volatile)) => Some("the publisher is volatile and the reader transient-local (set ros2.events_durability = \"volatile\")"),
         _ => None,
     }
+}
+
+/// Host (ROS) time now, in nanoseconds since the epoch.
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// `pkg/msg/Type` -> the ROS 2 type name ros2-client wants.

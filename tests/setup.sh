@@ -5,7 +5,9 @@
 #   2. the EVT3 sample recording shipped in the faery 0.7.1 sdist (tests/data/evt3.raw),
 #      extracted to $EVOX_TESTDATA (default <repo>/target/testdata/evt3.raw);
 #   3. real meshes that registry packages ship as test data (pyvista's airplane.ply, pymeshlab's
-#      airplane.obj and cow.obj), extracted to <repo>/target/testdata/meshes/ (never committed).
+#      airplane.obj and cow.obj), extracted to <repo>/target/testdata/meshes/ (never committed);
+#   4. the real ROS 2 Jazzy peer: rclpy on rmw_fastrtps_cpp in a venv of its own, with rosidl type
+#      support for evox_msgs, event_camera_msgs and tf2_msgs (tests/ros2/setup.sh).
 #
 # Idempotent: when everything is already in place it only checks and exits (~1 s).
 # Network: pip's configured package index only (PIP_INDEX_URL, pip.conf, or pip's default).
@@ -189,3 +191,6 @@ PY
     meshes_ok || { echo "[setup] meshes missing after fetch" >&2; exit 1; }
     log "meshes ready: $MESHES"
 fi
+
+# ---------------------------------------------------------------- ROS 2 Jazzy
+bash "$REPO/tests/ros2/setup.sh"

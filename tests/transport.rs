@@ -1,5 +1,6 @@
-//! Live transports against independent peers, loopback only and bounded in time: Eclipse Cyclone
-//! DDS (Python `cyclonedds`) for ROS 2, the `iceoryx2` Python bindings for shared memory.
+//! Live transports against independent peers, loopback only and bounded in time: real ROS 2 Jazzy
+//! (rclpy on rmw_fastrtps_cpp, tests/ros2/setup.sh) and Eclipse Cyclone DDS (Python `cyclonedds`)
+//! for ROS 2, the `iceoryx2` Python bindings for shared memory.
 
 use crate::common::*;
 use serde_json::Value;
@@ -49,6 +50,19 @@ fn spawn_py(script: &str, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
     spawn(c)
 }
 
+/// A peer script run by the ROS 2 Jazzy venv's Python in its environment (tests/ros2/env).
+fn spawn_rclpy(script: &str, domain: u32, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
+    let venv = std::env::var_os("EVOX_ROS_VENV").map(std::path::PathBuf::from).unwrap_or_else(|| repo().join(".venv-ros2"));
+    let py = venv.join("bin/python");
+    assert!(py.exists(), "{} missing: run tests/setup.sh (or the README's test command)", py.display());
+    let mut c = Command::new(repo().join("tests/ros2/env"));
+    c.current_dir(repo()).env("ROS_DOMAIN_ID", domain.to_string()).arg(py).arg(repo().join("tests/py").join(script));
+    for a in args {
+        c.arg(a);
+    }
+    spawn(c)
+}
+
 /// Waits at most `limit` for the process; kills it after that. Returns (success, stdout, stderr).
 fn finish(mut p: Proc, limit: Duration) -> (bool, String, String) {
     let t = Instant::now();
@@ -81,8 +95,12 @@ fn json_lines(s: &str) -> Vec<Value> {
 
 /// (scan_seq, occupancy sha256) of every grid `evox run` writes offline for the shipped recording.
 fn offline_grids(dir: &Path) -> Vec<(u64, String)> {
+    offline_grids_of(dir, "recordings/default.mcap")
+}
+
+fn offline_grids_of(dir: &Path, recording: &str) -> Vec<(u64, String)> {
     let out = dir.join("offline.mcap");
-    let o = evox(&[&"run", &"--output", &out]);
+    let o = evox(&[&"run", &"--input", &recording, &"--output", &out]);
     assert!(o.status.success(), "{}", stderr(&o));
     let j: Value = serde_json::from_str(py("read_mcap.py", &[&out]).trim()).unwrap();
     j["grids"]["/evox/voxels"].as_array().unwrap().iter().map(|g| (g[0].as_u64().unwrap(), g[1].as_str().unwrap().to_string())).collect()
@@ -360,4 +378,91 @@ fn ctrl_c_ends_a_paced_replay_waiting_across_a_jump_in_log_time_within_a_second(
     assert!(ok, "{log}");
     assert!(took < Duration::from_millis(1500), "exit took {took:?}: {log}");
     assert!(log.contains("evox run:") && log.contains("packets           2 "), "{log}");
+}
+
+/// Two cameras on one domain, each with its own evox in its namespace, between real ROS 2 Jazzy
+/// nodes: rclpy drivers publishing with metavision_driver's QoS, one rclpy subscriber of every
+/// output. Each namespace gets exactly the grids of its own recording's offline run.
+#[test]
+fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
+    let dir = tmp();
+    let domain = 71;
+    let cams = [("cam1", "recordings/default.mcap"), ("cam2", "recordings/car.mcap")];
+    let want: Vec<Vec<(u64, String)>> = cams.iter().map(|(cam, rec)| {
+        let d = dir.path().join(cam);
+        std::fs::create_dir_all(&d).unwrap();
+        offline_grids_of(&d, rec)
+    }).collect();
+    assert_ne!(want[0], want[1], "the two recordings must reconstruct differently for the test to mean anything");
+    let (ready, matched) = (dir.path().join("ready"), dir.path().join("matched"));
+    let sub = spawn_rclpy("rclpy_sub.py", domain, &[&"--expect", &format!("/cam1={}", want[0].len()), &"--expect", &format!("/cam2={}", want[1].len()), &"--timeout", &"150", &"--ready", &ready, &"--matched", &matched, &"--node", &"/cam1/evox", &"--node", &"/cam1/evox_events", &"--node", &"/cam2/evox", &"--node", &"/cam2/evox_events"]);
+    wait_for(&ready);
+    let nodes: Vec<Proc> = cams.iter().map(|(cam, _)| {
+        let cfg = dir.path().join(format!("{cam}.toml"));
+        std::fs::write(&cfg, format!("[ros2]\ndomain_id = {domain}\nlocalhost_only = true\nlinger_ms = 3000\nnamespace = \"/{cam}\"\n\n[output]\nframe_id = \"{cam}_grid\"\n")).unwrap();
+        spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--sink", &"ros2", &"--idle-timeout", &"4"])
+    }).collect();
+    // The outputs are volatile, as ROS 2's default: the drivers start once the subscriber has them
+    // (and sees both evox nodes on the graph).
+    let t = Instant::now();
+    while !matched.exists() {
+        assert!(t.elapsed() < Duration::from_secs(60), "rclpy never saw both evox nodes and their topics: {}", std::fs::read_to_string(sub.out.path()).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let drivers: Vec<Proc> = cams.iter().map(|(cam, rec)| spawn_rclpy("rclpy_pub.py", domain, &[&repo().join(rec), &"--namespace", &format!("/{cam}"), &"--wait-subscriber", &"60"])).collect();
+    for d in drivers {
+        let (ok, out, err) = finish(d, Duration::from_secs(90));
+        assert!(ok && out.contains("\"sent\": "), "rclpy_pub: {out}\n{err}");
+    }
+    let mut logs = String::new();
+    for (n, (cam, _)) in nodes.into_iter().zip(&cams) {
+        let (ok, _, log) = finish(n, Duration::from_secs(60));
+        logs.push_str(&log);
+        assert!(ok, "{log}");
+        assert!(log.contains(" 0 lost (seq gaps)"), "best effort on loopback lost packets: {log}");
+        assert!(log.contains(&format!("ROS 2 /{cam}/evox/voxels, /{cam}/evox/voxels/points, /{cam}/evox/voxels/markers")), "{log}");
+    }
+    let (ok, out, err) = finish(sub, Duration::from_secs(30));
+    assert!(ok, "rclpy_sub: {out}\n{err}\nnodes: {logs}");
+    let lines = json_lines(&out);
+    for (k, (cam, _)) in cams.iter().enumerate() {
+        let ns = format!("/{cam}");
+        let mine = |t: &str| lines.iter().filter(|v| v["type"] == t && v["ns"] == ns.as_str()).collect::<Vec<_>>();
+        // Fast DDS' reader has been seen to hand a sample from RustDDS' writer over twice on a busy
+        // machine (same scan, same bytes); such copies are counted and shown, then set aside.
+        fn once<'a>(ns: &str, mut v: Vec<&'a Value>) -> Vec<&'a Value> {
+            let n = v.len();
+            v.dedup();
+            if v.len() < n {
+                eprintln!("{ns}: {} duplicate deliveries", n - v.len());
+            }
+            v
+        }
+        let grids = once(&ns, mine("VoxelGrid"));
+        let got: Vec<(u64, String)> = grids.iter().map(|v| (v["scan_seq"].as_u64().unwrap(), v["occupancy_sha256"].as_str().unwrap().to_string())).collect();
+        assert_eq!(got, want[k], "{ns} got its own recording's grids, as offline");
+        let (clouds, markers) = (once(&ns, mine("PointCloud2")), once(&ns, mine("Marker")));
+        assert_eq!((clouds.len(), markers.len()), (grids.len(), grids.len()));
+        for ((g, c), m) in grids.iter().zip(&clouds).zip(&markers) {
+            for v in [g, c, m] {
+                assert_eq!(v["frame_id"], format!("{cam}_grid").as_str());
+            }
+            assert_eq!(c["points"], g["occupied"]);
+            assert_eq!((m["points"].clone(), m["colors"].clone()), (g["occupied"].clone(), g["occupied"].clone()));
+            assert_eq!((m["marker_type"].as_i64(), m["action"].as_i64(), m["marker_ns"].as_str()), (Some(6), Some(0), Some("evox_voxels")));
+            assert_eq!(m["scale"], serde_json::json!([0.03125, 0.03125, 0.03125]));
+            assert!(m["colors_in_range"].as_bool().unwrap() && m["max_abs"].as_f64().unwrap() < 0.5, "{m}");
+        }
+        let tf: Vec<&Value> = lines.iter().filter(|v| v["type"] == "tf_static" && v["child"] == format!("{cam}_grid").as_str()).collect();
+        assert_eq!(tf.len(), 1, "{out}");
+        assert_eq!(tf[0]["parent"], "world");
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        assert_eq!(tf[0]["rotation"], serde_json::json!([h, 0.0, 0.0, h]), "y up to z up");
+    }
+    let graph = lines.iter().find(|v| v["type"] == "graph").expect("graph line");
+    for cam in ["/cam1", "/cam2"] {
+        for name in ["evox", "evox_events"] {
+            assert!(graph["nodes"].as_array().unwrap().contains(&serde_json::json!([cam, name])), "{cam}/{name} not in {graph}");
+        }
+    }
 }

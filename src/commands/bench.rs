@@ -197,7 +197,7 @@ fn time_node(a: &BenchArgs, spec: &crate::model::InputSpec, runs: usize, out: &s
     let mut wall = Duration::ZERO;
     for _ in 0..runs {
         let m = Model::load(&a.model, a.backend)?;
-        let sink = TimedSink { inner: McapSink::create(out, false, "evox")?, latencies: latencies.clone() };
+        let sink = TimedSink { inner: McapSink::create(out, &Default::default())?, latencies: latencies.clone() };
         let t = Instant::now();
         let report = crate::pipeline::run(&cfg, Box::new(McapSource::new(cfg.source.inputs.clone(), None, 0.0)), Some(Reconstructor::new(m, None)), Box::new(sink), &AtomicBool::new(false), &|| {});
         wall += t.elapsed();

@@ -2,6 +2,9 @@
 //! MCAP schemas generated from `msgs/`.
 
 pub mod schema;
+pub mod visualization;
+
+pub use visualization::{ColorRgba, Marker, MarkerArray, Quaternion, TfMessage, TransformStamped, Vector3};
 
 use serde::{Deserialize, Serialize};
 use std::borrow::Cow;

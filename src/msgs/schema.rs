@@ -16,6 +16,19 @@ const DEFINITIONS: &[(&str, &str)] = &[
     ("std_msgs/msg/Header", include_str!("../../msgs/upstream/std_msgs/msg/Header.msg")),
     ("builtin_interfaces/msg/Time", include_str!("../../msgs/upstream/builtin_interfaces/msg/Time.msg")),
     ("geometry_msgs/msg/Point", include_str!("../../msgs/upstream/geometry_msgs/msg/Point.msg")),
+    ("geometry_msgs/msg/Pose", include_str!("../../msgs/upstream/geometry_msgs/msg/Pose.msg")),
+    ("geometry_msgs/msg/Quaternion", include_str!("../../msgs/upstream/geometry_msgs/msg/Quaternion.msg")),
+    ("geometry_msgs/msg/Vector3", include_str!("../../msgs/upstream/geometry_msgs/msg/Vector3.msg")),
+    ("geometry_msgs/msg/Transform", include_str!("../../msgs/upstream/geometry_msgs/msg/Transform.msg")),
+    ("geometry_msgs/msg/TransformStamped", include_str!("../../msgs/upstream/geometry_msgs/msg/TransformStamped.msg")),
+    ("std_msgs/msg/ColorRGBA", include_str!("../../msgs/upstream/std_msgs/msg/ColorRGBA.msg")),
+    ("builtin_interfaces/msg/Duration", include_str!("../../msgs/upstream/builtin_interfaces/msg/Duration.msg")),
+    ("sensor_msgs/msg/CompressedImage", include_str!("../../msgs/upstream/sensor_msgs/msg/CompressedImage.msg")),
+    ("visualization_msgs/msg/MarkerArray", include_str!("../../msgs/upstream/visualization_msgs/msg/MarkerArray.msg")),
+    ("visualization_msgs/msg/Marker", include_str!("../../msgs/upstream/visualization_msgs/msg/Marker.msg")),
+    ("visualization_msgs/msg/UVCoordinate", include_str!("../../msgs/upstream/visualization_msgs/msg/UVCoordinate.msg")),
+    ("visualization_msgs/msg/MeshFile", include_str!("../../msgs/upstream/visualization_msgs/msg/MeshFile.msg")),
+    ("tf2_msgs/msg/TFMessage", include_str!("../../msgs/upstream/tf2_msgs/msg/TFMessage.msg")),
 ];
 
 const PRIMITIVES: &[&str] = &[
@@ -99,5 +112,10 @@ mod tests {
         let s = ros2msg("dvs_msgs/msg/EventArray").unwrap();
         assert!(s.contains("MSG: dvs_msgs/Event\n"));
         assert!(ros2msg("foo_msgs/msg/Nope").is_none());
+        let s = ros2msg("visualization_msgs/msg/MarkerArray").unwrap();
+        for dep in ["visualization_msgs/Marker", "visualization_msgs/UVCoordinate", "visualization_msgs/MeshFile", "geometry_msgs/Pose", "geometry_msgs/Quaternion", "std_msgs/ColorRGBA", "builtin_interfaces/Duration", "sensor_msgs/CompressedImage"] {
+            assert_eq!(s.matches(&format!("MSG: {dep}\n")).count(), 1, "{dep}");
+        }
+        assert!(ros2msg("tf2_msgs/msg/TFMessage").unwrap().contains("MSG: geometry_msgs/Transform\n"));
     }
 }

@@ -108,13 +108,14 @@ impl Ros2Listener {
     pub fn new(cfg: &Ros2Config) -> Result<Self> {
         let mut node = cfg.node("_listen")?;
         let qos = cfg.qos();
-        let create = create_error(&cfg.voxels_topic);
-        let tp = node.create_topic(&topic(&cfg.voxels_topic)?, type_name(VoxelGrid::NAME)?, &qos).map_err(&create)?;
+        let resolved = cfg.resolve(&cfg.voxels_topic);
+        let create = create_error(&resolved);
+        let tp = node.create_topic(&topic(&resolved)?, type_name(VoxelGrid::NAME)?, &qos).map_err(&create)?;
         let mut sub = node.create_subscription(&tp, Some(qos)).map_err(&create)?;
-        let poll_error = |source| Ros2Error::Poll { topic: cfg.voxels_topic.clone(), source };
+        let poll_error = |source| Ros2Error::Poll { topic: resolved.clone(), source };
         let poll = Poll::new().map_err(poll_error)?;
         poll.registry().register(&mut sub, Token(0), Interest::READABLE).map_err(poll_error)?;
-        Ok(Self { sub, poll, events: Events::with_capacity(4), topic: cfg.voxels_topic.clone(), _node: node })
+        Ok(Self { sub, poll, events: Events::with_capacity(4), topic: resolved.clone(), _node: node })
     }
 }
 

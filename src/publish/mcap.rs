@@ -4,7 +4,7 @@
 use super::{Sink, SinkError};
 use crate::payload::EventFrame;
 use crate::payload::Reconstruction;
-use crate::msgs::{Header, Image, PointCloud2, RosMessage, VoxelGrid, ns_to_time, schema, to_cdr};
+use crate::msgs::{Header, Image, MarkerArray, PointCloud2, RosMessage, TfMessage, VoxelGrid, ns_to_time, schema, to_cdr};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::BufWriter;
@@ -90,16 +90,23 @@ pub struct McapSink {
     frames: Option<u16>,
     voxels: u16,
     points: u16,
-    frame_id: String,
+    markers: u16,
+    /// /tf_static, until its one message is written (before the first grid, at its stamp).
+    tf_static: Option<u16>,
+    out: super::OutputConfig,
 }
 
 impl McapSink {
-    pub fn create(path: &Path, write_frames: bool, frame_id: &str) -> Result<Self, SinkError> {
+    /// The node's MCAP at `path`: frames if `out.frames`, the grid, its points and markers, and
+    /// the grid frame on /tf_static where `out.parent_frame` is set.
+    pub fn create(path: &Path, out: &super::OutputConfig) -> Result<Self, SinkError> {
         let mut writer = McapWriter::create(path)?;
-        let frames = if write_frames { Some(writer.channel::<Image>(FRAMES_TOPIC)?) } else { None };
+        let frames = if out.frames { Some(writer.channel::<Image>(FRAMES_TOPIC)?) } else { None };
         let voxels = writer.channel::<VoxelGrid>(super::VOXELS_TOPIC)?;
         let points = writer.channel::<PointCloud2>(super::POINTS_TOPIC)?;
-        Ok(Self { writer, frames, voxels, points, frame_id: frame_id.into() })
+        let markers = writer.channel::<MarkerArray>(super::MARKERS_TOPIC)?;
+        let tf_static = if out.parent_frame.is_empty() { None } else { Some(writer.channel::<TfMessage>(super::TF_STATIC_TOPIC)?) };
+        Ok(Self { writer, frames, voxels, points, markers, tf_static, out: out.clone() })
     }
 }
 
@@ -109,14 +116,20 @@ impl Sink for McapSink {
     }
     fn frame(&mut self, f: &EventFrame) -> Result<(), SinkError> {
         match self.frames {
-            Some(ch) => self.writer.write(ch, f.stamp_ns, &frame_to_image(f, &self.frame_id)),
+            Some(ch) => self.writer.write(ch, f.stamp_ns, &frame_to_image(f, &self.out.frame_id)),
             None => Ok(()),
         }
     }
     fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
-        let grid = super::voxel_grid(r, &self.frame_id);
+        if let Some(ch) = self.tf_static.take()
+            && let Some(tf) = super::grid_transform(&self.out, r.stamp_ns)
+        {
+            self.writer.write(ch, r.stamp_ns, &tf)?;
+        }
+        let grid = super::voxel_grid(r, &self.out.frame_id);
         self.writer.write(self.voxels, r.stamp_ns, &grid)?;
-        self.writer.write(self.points, r.stamp_ns, &grid.points())
+        self.writer.write(self.points, r.stamp_ns, &grid.points())?;
+        self.writer.write(self.markers, r.stamp_ns, &grid.markers())
     }
     fn finish(&mut self) -> Result<(), SinkError> {
         self.writer.finish()

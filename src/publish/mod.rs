@@ -20,6 +20,23 @@ use crate::payload::Scan;
 
 pub const VOXELS_TOPIC: &str = "/evox/voxels";
 pub const POINTS_TOPIC: &str = "/evox/voxels/points";
+pub const MARKERS_TOPIC: &str = "/evox/voxels/markers";
+/// tf2's static transforms (global, never namespaced).
+pub const TF_STATIC_TOPIC: &str = "/tf_static";
+
+/// y up (the grid's, ShapeNet's object convention) to z up (REP-103): a quarter turn about x.
+pub const Y_UP_TO_Z_UP: [f64; 4] = [std::f64::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2];
+
+/// The grid frame's pose in `output.parent_frame`, stamped `stamp_ns` (None when no parent is set).
+pub fn grid_transform(out: &OutputConfig, stamp_ns: u64) -> Option<crate::msgs::TfMessage> {
+    if out.parent_frame.is_empty() {
+        return None;
+    }
+    let [x, y, z, w] = out.grid_rotation;
+    let n = (x * x + y * y + z * z + w * w).sqrt();
+    let q = crate::msgs::Quaternion { x: x / n, y: y / n, z: z / n, w: w / n };
+    Some(crate::msgs::visualization::static_transform(&out.parent_frame, &out.frame_id, out.grid_translation, q, crate::msgs::ns_to_time(stamp_ns)))
+}
 
 /// The VoxelGrid message of a reconstruction.
 /// Stamped in ROS time (`r.stamp_ns`); `scan_start` / `scan_end` stay in sensor time.
@@ -162,13 +179,30 @@ pub struct OutputConfig {
     pub path: PathBuf,
     /// Also write every frame as sensor_msgs/msg/Image 32FC1 (32FC2 for sep) on /evox/frames.
     pub frames: bool,
-    /// frame_id of published headers.
+    /// frame_id of published headers: the grid frame, the object convention of the training data
+    /// (y up, unit cube centred on the origin).
     pub frame_id: String,
+    /// The frame the grid frame hangs from on /tf_static (a world, map or camera frame; "" = no
+    /// transform published).
+    pub parent_frame: String,
+    /// The grid frame's origin in `parent_frame`, in metres.
+    pub grid_translation: [f64; 3],
+    /// The grid frame's orientation in `parent_frame` (x, y, z, w). The default turns the grid's y
+    /// up into the parent's z up (REP-103).
+    pub grid_rotation: [f64; 4],
 }
 
 impl Default for OutputConfig {
     fn default() -> Self {
-        Self { sinks: vec![Transport::Mcap], path: PathBuf::new(), frames: false, frame_id: "evox".into() }
+        Self {
+            sinks: vec![Transport::Mcap],
+            path: PathBuf::new(),
+            frames: false,
+            frame_id: "evox".into(),
+            parent_frame: "world".into(),
+            grid_translation: [0.0; 3],
+            grid_rotation: Y_UP_TO_Z_UP,
+        }
     }
 }
 
@@ -181,13 +215,14 @@ pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::sh
         match kind {
             Transport::Mcap if out.path.as_os_str().is_empty() => continue,
             Transport::Mcap => {
-                sinks.push(Box::new(McapSink::create(&out.path, out.frames, &out.frame_id)?));
+                sinks.push(Box::new(McapSink::create(&out.path, out)?));
                 places.push(format!("MCAP {}", out.path.display()));
             }
             Transport::Ros2 => {
-                sinks.push(Box::new(Ros2Sink::new(ros2, &out.frame_id)?));
+                sinks.push(Box::new(Ros2Sink::new(ros2, out)?));
                 let c = ros2.config();
-                places.push(format!("ROS 2 {} and {} (domain {})", c.voxels_topic, c.points_topic, c.domain()?));
+                let topics = [&c.voxels_topic, &c.points_topic, &c.markers_topic].map(|t| c.resolve(t)).join(", ");
+                places.push(format!("ROS 2 {topics} (domain {})", c.domain()?));
             }
             Transport::Shm => {
                 sinks.push(Box::new(ShmSink::new(&shm.voxels_service)?));

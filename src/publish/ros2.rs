@@ -1,19 +1,22 @@
-//! The ROS 2 sink: evox_msgs/msg/VoxelGrid and sensor_msgs/msg/PointCloud2 on the configured
-//! topics. A reader that lags makes a reliable publish wait at most `ros2.max_blocking_ms`; the
+//! The ROS 2 sink: evox_msgs/msg/VoxelGrid, sensor_msgs/msg/PointCloud2 and
+//! visualization_msgs/msg/MarkerArray on the configured topics, and the grid frame on /tf_static. A reader that lags makes a reliable publish wait at most `ros2.max_blocking_ms`; the
 //! sample is then dropped and counted, so a slow subscriber never stalls the node.
 
-use super::{Sink, SinkError, voxel_grid};
+use super::{OutputConfig, Sink, SinkError, TF_STATIC_TOPIC, voxel_grid};
 use crate::payload::Reconstruction;
-use crate::msgs::{PointCloud2, RosMessage, VoxelGrid};
+use crate::msgs::{MarkerArray, PointCloud2, RosMessage, TfMessage, VoxelGrid};
 use crate::ros2::{OwnedEventPacket, Participant, Ros2Config, Ros2Error, create_error, topic, type_name};
 use ros2_client::{Node, Publisher};
 
 pub struct Ros2Sink {
     voxels: Publisher<VoxelGrid>,
     points: Publisher<PointCloud2>,
-    voxels_topic: String,
-    points_topic: String,
-    frame_id: String,
+    markers: Publisher<MarkerArray>,
+    /// Kept for the node's life: transient local, so late listeners still get the transform.
+    _tf_static: Option<Publisher<TfMessage>>,
+    topics: [String; 3],
+    out: OutputConfig,
+    linger: std::time::Duration,
     /// Samples dropped because a reliable reader stayed behind.
     pub dropped: u64,
     pub published: u64,
@@ -21,15 +24,29 @@ pub struct Ros2Sink {
 }
 
 impl Ros2Sink {
-    pub fn new(participant: &Participant, frame_id: &str) -> crate::ros2::Result<Self> {
+    /// Publishers of the grid, its points and markers on the configured topics (in the node's
+    /// namespace), and the grid frame's pose on /tf_static once, now.
+    pub fn new(participant: &Participant, out: &OutputConfig) -> Result<Self, SinkError> {
         let cfg = participant.config();
         let mut node = participant.node("")?;
         let qos = cfg.qos();
-        let vt = node.create_topic(&topic(&cfg.voxels_topic)?, type_name(VoxelGrid::NAME)?, &qos).map_err(create_error(&cfg.voxels_topic))?;
-        let pt = node.create_topic(&topic(&cfg.points_topic)?, type_name(PointCloud2::NAME)?, &qos).map_err(create_error(&cfg.points_topic))?;
-        let voxels = node.create_publisher(&vt, Some(qos.clone())).map_err(create_error(&cfg.voxels_topic))?;
-        let points = node.create_publisher(&pt, Some(qos)).map_err(create_error(&cfg.points_topic))?;
-        Ok(Self { voxels, points, voxels_topic: cfg.voxels_topic.clone(), points_topic: cfg.points_topic.clone(), frame_id: frame_id.into(), dropped: 0, published: 0, _node: node })
+        let topics = [&cfg.voxels_topic, &cfg.points_topic, &cfg.markers_topic].map(|t| cfg.resolve(t));
+        fn publisher<M: serde::Serialize>(node: &mut Node, name: &str, ty: &str, qos: &ros2_client::QosProfile) -> crate::ros2::Result<Publisher<M>> {
+            let t = node.create_topic(&topic(name)?, type_name(ty)?, qos).map_err(create_error(name))?;
+            node.create_publisher(&t, Some(qos.clone())).map_err(create_error(name))
+        }
+        let voxels = publisher(&mut node, &topics[0], VoxelGrid::NAME, &qos)?;
+        let points = publisher(&mut node, &topics[1], PointCloud2::NAME, &qos)?;
+        let markers = publisher(&mut node, &topics[2], MarkerArray::NAME, &qos)?;
+        let tf_static = match super::grid_transform(out, crate::ros2::now_ns()) {
+            Some(tf) => {
+                let p = publisher(&mut node, TF_STATIC_TOPIC, TfMessage::NAME, &cfg.tf_static_qos())?;
+                p.publish(tf).map_err(|e| Ros2Error::Publish { topic: TF_STATIC_TOPIC.into(), reason: e.to_string() })?;
+                Some(p)
+            }
+            None => None,
+        };
+        Ok(Self { voxels, points, markers, _tf_static: tf_static, topics, out: out.clone(), linger: std::time::Duration::from_millis(cfg.linger_ms), dropped: 0, published: 0, _node: node })
     }
 }
 
@@ -46,10 +63,11 @@ fn publish<M: serde::Serialize>(p: &Publisher<M>, topic: &str, m: M, dropped: &m
 
 impl Sink for Ros2Sink {
     fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
-        let grid = voxel_grid(r, &self.frame_id);
-        let points = grid.points();
-        publish(&self.voxels, &self.voxels_topic, grid, &mut self.dropped)?;
-        publish(&self.points, &self.points_topic, points, &mut self.dropped)?;
+        let grid = voxel_grid(r, &self.out.frame_id);
+        let (points, markers) = (grid.points(), grid.markers());
+        publish(&self.voxels, &self.topics[0], grid, &mut self.dropped)?;
+        publish(&self.points, &self.topics[1], points, &mut self.dropped)?;
+        publish(&self.markers, &self.topics[2], markers, &mut self.dropped)?;
         self.published += 1;
         Ok(())
     }
@@ -57,6 +75,12 @@ impl Sink for Ros2Sink {
         self.dropped
     }
     fn finish(&mut self) -> Result<(), SinkError> {
+        // publish() only queues a sample for RustDDS' event loop, and ros2-client exposes no wait for
+        // acknowledgements (nor matched readers without a spinning node): a process that ended at
+        // once would lose its last grids.
+        if self.published > 0 {
+            std::thread::sleep(self.linger);
+        }
         if self.dropped > 0 {
             tracing::warn!("ROS 2: {} samples dropped (a reliable reader stayed behind)", self.dropped);
         }
@@ -77,9 +101,10 @@ impl Ros2PacketSink {
     pub fn new(cfg: &Ros2Config, frame_id: &str) -> crate::ros2::Result<Self> {
         let mut node = cfg.node("_replay")?;
         let qos = cfg.events_writer_qos();
-        let t = node.create_topic(&topic(&cfg.events_topic)?, type_name(crate::msgs::EventPacket::NAME)?, &qos).map_err(create_error(&cfg.events_topic))?;
-        let publisher = node.create_publisher(&t, Some(qos)).map_err(create_error(&cfg.events_topic))?;
-        Ok(Self { publisher, topic: cfg.events_topic.clone(), frame_id: frame_id.into(), dropped: 0, _node: node })
+        let name = cfg.resolve(&cfg.events_topic);
+        let t = node.create_topic(&topic(&name)?, type_name(crate::msgs::EventPacket::NAME)?, &qos).map_err(create_error(&name))?;
+        let publisher = node.create_publisher(&t, Some(qos)).map_err(create_error(&name))?;
+        Ok(Self { publisher, topic: name, frame_id: frame_id.into(), dropped: 0, _node: node })
     }
 }
 

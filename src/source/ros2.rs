@@ -66,8 +66,9 @@ impl Ros2Source {
         let cfg = participant.config();
         let mut node = participant.node("_events")?;
         let qos = cfg.events_qos();
-        let name = topic(&cfg.events_topic)?;
-        let create = create_error(&cfg.events_topic);
+        let resolved = cfg.resolve(&cfg.events_topic);
+        let name = topic(&resolved)?;
+        let create = create_error(&resolved);
         let sub = match cfg.events_type.as_str() {
             t if t == EventPacket::NAME => {
                 let tp = node.create_topic(&name, type_name(t)?, &qos).map_err(&create)?;
@@ -80,12 +81,12 @@ impl Ros2Source {
             other => return Err(Ros2Error::EventsType { value: other.into() }),
         };
         let wanted = (cfg.events_reliability, cfg.events_durability);
-        Ok(Self { sub, topic: cfg.events_topic.clone(), idle_timeout, ctx: participant.context()?, wanted, _node: node })
+        Ok(Self { sub, topic: resolved.clone(), idle_timeout, ctx: participant.context()?, wanted, _node: node })
     }
 
     /// Takes every queued message; false when `out` wants no more.
     fn drain(&self, report: &mut SourceReport, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> (bool, bool) {
-        let now_ns = || std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+        let now_ns = crate::ros2::now_ns;
         let mut got = false;
         loop {
             let taken = match &self.sub {
