@@ -96,6 +96,14 @@ fn train_resume_eval_serve_and_render() {
     if let (Some(min), Some(max)) = (p["min"].as_array(), p["max"].as_array()) {
         assert!(min.iter().chain(max).all(|v| v.as_f64().unwrap().abs() < 0.5), "voxel centres inside the unit cube");
     }
+    // What RViz and Foxglove draw: a CUBE_LIST of the occupied voxels, and the grid frame in a
+    // z-up world frame.
+    let m = &j["first"]["/evox/voxels/markers"];
+    assert_eq!(j["topics"]["/evox/voxels/markers"]["count"], 1);
+    assert_eq!(m["markers"], serde_json::json!([{"type": 6, "action": 0, "ns": "evox_voxels", "points": g["occupied"], "colors": g["occupied"], "scale": [0.03125, 0.03125, 0.03125], "colors_in_range": true}]));
+    assert_eq!(m["frame_id"], "evox");
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    assert_eq!(j["first"]["/tf_static"]["transforms"], serde_json::json!([["world", "evox", [0.0, 0.0, 0.0], [h, 0.0, 0.0, h]]]));
 
     // Render: prediction vs ground truth PNGs.
     let png = dir.path().join("png");

@@ -20,6 +20,9 @@ where the summary is
     "probability_len", "occupied_at_threshold" (probabilities >= threshold, recomputed here);
   - sensor_msgs/msg/PointCloud2: width, height, point_step, field names/offsets/datatypes,
     "points" (count from data), "min"/"max" of x, y, z (decoded with numpy);
+  - visualization_msgs/msg/MarkerArray: per marker type, action, ns, "points", "colors", scale,
+    "colors_in_range" (every r, g, b, a in [0, 1]) (+ stamp_ns, frame_id of the first marker);
+  - tf2_msgs/msg/TFMessage: "transforms": [parent, child, translation, rotation (x, y, z, w)];
   - anything else: {"fields": [field names]}.
 Exits non-zero (message on stderr) on any error: unreadable file, bad chunk CRC, missing
 decoder / schema, schema that does not parse, CDR payload that does not decode or does not
@@ -96,6 +99,20 @@ def summarise(schema_name: str, msg) -> dict:
                "max": pts.max(axis=0).tolist() if len(pts) else None}
         out.update(header_summary(msg))
         return out
+    if schema_name == "visualization_msgs/msg/MarkerArray":
+        markers = [{"type": m.type, "action": m.action, "ns": m.ns, "points": len(m.points),
+                    "colors": len(m.colors), "scale": [m.scale.x, m.scale.y, m.scale.z],
+                    "colors_in_range": all(0.0 <= v <= 1.0 for c in m.colors for v in (c.r, c.g, c.b, c.a))}
+                   for m in msg.markers]
+        out = {"markers": markers}
+        if msg.markers:
+            out.update(header_summary(msg.markers[0]))
+        return out
+    if schema_name == "tf2_msgs/msg/TFMessage":
+        return {"transforms": [[t.header.frame_id, t.child_frame_id,
+                                [t.transform.translation.x, t.transform.translation.y, t.transform.translation.z],
+                                [t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z, t.transform.rotation.w]]
+                               for t in msg.transforms]}
     return {"fields": fields_of(msg)}
 
 
