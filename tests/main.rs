@@ -5,6 +5,7 @@ mod model;
 mod common;
 mod layers;
 mod libcaer;
+mod output;
 mod pipeline;
 mod real_evk4;
 mod sim;

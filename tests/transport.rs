@@ -9,7 +9,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// A node config on its own DDS domain and iceoryx2 service names, so tests can run in parallel.
-fn config(dir: &Path, domain: u32, tag: &str) -> std::path::PathBuf {
+pub(crate) fn config(dir: &Path, domain: u32, tag: &str) -> std::path::PathBuf {
     let p = dir.join("node.toml");
     std::fs::write(
         &p,
@@ -20,19 +20,19 @@ fn config(dir: &Path, domain: u32, tag: &str) -> std::path::PathBuf {
 }
 
 /// A child process whose output goes to files (a pipe nobody reads would block a chatty child).
-struct Proc {
-    child: Child,
-    out: tempfile::NamedTempFile,
-    err: tempfile::NamedTempFile,
+pub(crate) struct Proc {
+    pub(crate) child: Child,
+    pub(crate) out: tempfile::NamedTempFile,
+    pub(crate) err: tempfile::NamedTempFile,
 }
 
-fn spawn(mut c: Command) -> Proc {
+pub(crate) fn spawn(mut c: Command) -> Proc {
     let (out, err) = (tempfile::NamedTempFile::new().unwrap(), tempfile::NamedTempFile::new().unwrap());
     c.stdout(Stdio::from(out.reopen().unwrap())).stderr(Stdio::from(err.reopen().unwrap()));
     Proc { child: c.spawn().expect("spawning a peer"), out, err }
 }
 
-fn spawn_evox(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
+pub(crate) fn spawn_evox(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
     let mut c = Command::new(env!("CARGO_BIN_EXE_evox"));
     c.current_dir(repo());
     for a in args {
@@ -41,7 +41,7 @@ fn spawn_evox(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
     spawn(c)
 }
 
-fn spawn_py(script: &str, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
+pub(crate) fn spawn_py(script: &str, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
     let mut c = Command::new(python());
     c.current_dir(repo().join("tests/py")).arg(script);
     for a in args {
@@ -64,7 +64,7 @@ fn spawn_rclpy(script: &str, domain: u32, args: &[&dyn AsRef<std::ffi::OsStr>]) 
 }
 
 /// Waits at most `limit` for the process; kills it after that. Returns (success, stdout, stderr).
-fn finish(mut p: Proc, limit: Duration) -> (bool, String, String) {
+pub(crate) fn finish(mut p: Proc, limit: Duration) -> (bool, String, String) {
     let t = Instant::now();
     let ok = loop {
         if let Some(status) = p.child.try_wait().unwrap() {
@@ -81,7 +81,7 @@ fn finish(mut p: Proc, limit: Duration) -> (bool, String, String) {
     (ok, read(&p.out), read(&p.err))
 }
 
-fn wait_for(path: &Path) {
+pub(crate) fn wait_for(path: &Path) {
     let t = Instant::now();
     while !path.exists() {
         assert!(t.elapsed() < Duration::from_secs(30), "{} never appeared", path.display());
@@ -89,12 +89,12 @@ fn wait_for(path: &Path) {
     }
 }
 
-fn json_lines(s: &str) -> Vec<Value> {
+pub(crate) fn json_lines(s: &str) -> Vec<Value> {
     s.lines().filter(|l| l.starts_with('{')).map(|l| serde_json::from_str(l).unwrap()).collect()
 }
 
 /// (scan_seq, occupancy sha256) of every grid `evox run` writes offline for the shipped recording.
-fn offline_grids(dir: &Path) -> Vec<(u64, String)> {
+pub(crate) fn offline_grids(dir: &Path) -> Vec<(u64, String)> {
     offline_grids_of(dir, "recordings/default.mcap")
 }
 
@@ -106,7 +106,7 @@ fn offline_grids_of(dir: &Path, recording: &str) -> Vec<(u64, String)> {
     j["grids"]["/evox/voxels"].as_array().unwrap().iter().map(|g| (g[0].as_u64().unwrap(), g[1].as_str().unwrap().to_string())).collect()
 }
 
-fn grids_of(lines: &[Value], seq_key: &str) -> Vec<(u64, String)> {
+pub(crate) fn grids_of(lines: &[Value], seq_key: &str) -> Vec<(u64, String)> {
     lines.iter().filter(|v| v["occupancy_sha256"].is_string()).map(|v| (v[seq_key].as_u64().unwrap(), v["occupancy_sha256"].as_str().unwrap().to_string())).collect()
 }
 

@@ -7,36 +7,69 @@ use crate::payload::Reconstruction;
 use crate::msgs::{Header, Image, MarkerArray, PointCloud2, RosMessage, TfMessage, VoxelGrid, ns_to_time, schema, to_cdr};
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 
 /// Writes ROS 2 messages into an MCAP file (profile `ros2`, zstd chunks), the way rosbag2 does.
+///
+/// A regular file is written under `NAME.partial` beside it and renamed to its name when finished,
+/// so a reader never sees half a file under the name asked for. [`McapWriter::checkpoint`] closes
+/// the current chunk; after a write error [`McapWriter::salvage`] cuts the file back to the last
+/// checkpoint and ends it there, so what was written before the error stays readable.
+/// Devices and pipes (`/dev/full`, `/dev/stdout`) are written in place.
 pub struct McapWriter {
     path: PathBuf,
-    inner: mcap::Writer<BufWriter<std::fs::File>>,
+    /// Where the bytes go until `finish` renames it to `path` (== `path` when written in place).
+    partial: PathBuf,
+    /// None once finished or salvaged.
+    inner: Option<mcap::Writer<BufWriter<std::fs::File>>>,
+    /// A second handle on the file, for its length, sync and truncation.
+    file: std::fs::File,
+    /// File length at the last checkpoint: every byte before it is a complete record.
+    durable: u64,
     seq: BTreeMap<u16, u32>,
 }
 
 impl McapWriter {
     pub fn create(path: &Path) -> Result<Self, SinkError> {
-        let file = std::fs::File::create(path).map_err(|source| SinkError::Io { path: path.into(), source })?;
+        let in_place = std::fs::metadata(path).is_ok_and(|m| !m.is_file());
+        let partial = if in_place {
+            path.to_path_buf()
+        } else {
+            let mut name = path.file_name().unwrap_or_default().to_os_string();
+            name.push(".partial");
+            path.with_file_name(name)
+        };
+        let io = |source| SinkError::Io { path: partial.clone(), source };
+        let file = if in_place { std::fs::OpenOptions::new().write(true).open(&partial) } else { std::fs::File::create(&partial) }.map_err(io)?;
+        let handle = file.try_clone().map_err(io)?;
         let inner = mcap::WriteOptions::new()
             .profile("ros2")
             .library(concat!("evox ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(|source| SinkError::Mcap { path: path.into(), source })?;
-        Ok(Self { path: path.into(), inner, seq: BTreeMap::new() })
+        let mut w = Self { path: path.into(), partial, inner: Some(inner), file: handle, durable: 0, seq: BTreeMap::new() };
+        w.checkpoint()?; // the magic and header: a salvaged file starts with them
+        Ok(w)
     }
 
     fn err(&self) -> impl Fn(mcap::McapError) -> SinkError + '_ {
         |source| SinkError::Mcap { path: self.path.clone(), source }
     }
 
+    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<std::fs::File>>, SinkError> {
+        let path = self.path.clone();
+        self.inner.as_mut().ok_or(SinkError::Closed { path })
+    }
+
     /// Registers `topic` carrying messages of type `T`; returns its channel id.
     pub fn channel<T: RosMessage>(&mut self, topic: &str) -> Result<u16, SinkError> {
         let text = schema::ros2msg(T::NAME).ok_or(SinkError::NoSchema { name: T::NAME })?;
-        let sid = self.inner.add_schema(T::NAME, "ros2msg", text.as_bytes()).map_err(self.err())?;
-        self.inner.add_channel(sid, topic, "cdr", &BTreeMap::new()).map_err(self.err())
+        let path = self.path.clone();
+        let err = |source| SinkError::Mcap { path: path.clone(), source };
+        let w = self.writer()?;
+        let sid = w.add_schema(T::NAME, "ros2msg", text.as_bytes()).map_err(err)?;
+        w.add_channel(sid, topic, "cdr", &BTreeMap::new()).map_err(err)
     }
 
     /// Writes one message on a registered channel at `log_time_ns`.
@@ -45,18 +78,74 @@ impl McapWriter {
         *seq += 1;
         let header = mcap::records::MessageHeader { channel_id: channel, sequence: *seq, log_time: log_time_ns, publish_time: log_time_ns };
         let data = to_cdr(msg);
-        self.inner.write_to_known_channel(&header, &data).map_err(|source| SinkError::Mcap { path: self.path.clone(), source })
+        let path = self.path.clone();
+        self.writer()?.write_to_known_channel(&header, &data).map_err(|source| SinkError::Mcap { path, source })
     }
 
     /// Adds a metadata record (name + string map).
     pub fn metadata(&mut self, name: &str, fields: BTreeMap<String, String>) -> Result<(), SinkError> {
-        self.inner.write_metadata(&mcap::records::Metadata { name: name.into(), metadata: fields }).map_err(self.err())
+        let path = self.path.clone();
+        self.writer()?.write_metadata(&mcap::records::Metadata { name: name.into(), metadata: fields }).map_err(|source| SinkError::Mcap { path, source })
     }
 
-    /// Writes the summary and closes the file.
-    pub fn finish(&mut self) -> Result<(), SinkError> {
-        self.inner.finish().map(|_| ()).map_err(|source| SinkError::Mcap { path: self.path.clone(), source })
+    /// Ends the current chunk and hands it to the file: what was written so far survives a later
+    /// failure (see [`McapWriter::salvage`]).
+    pub fn checkpoint(&mut self) -> Result<(), SinkError> {
+        let path = self.path.clone();
+        self.writer()?.flush().map_err(|source| SinkError::Mcap { path, source })?;
+        self.durable = self.file.metadata().map_err(|source| SinkError::Io { path: self.partial.clone(), source })?.len();
+        Ok(())
     }
+
+    /// Writes the summary, syncs and gives the file its name.
+    pub fn finish(&mut self) -> Result<(), SinkError> {
+        let Some(mut w) = self.inner.take() else { return Ok(()) };
+        w.finish().map_err(self.err())?;
+        w.into_inner().flush().map_err(|source| SinkError::Io { path: self.partial.clone(), source })?;
+        self.publish_file()
+    }
+
+    /// After a write error: drops what is buffered, cuts the file back to the last checkpoint and
+    /// ends it there with a footer (no summary; readers scan it from the start), then gives it its
+    /// name. Returns the path of what was kept.
+    pub fn salvage(&mut self) -> Result<PathBuf, SinkError> {
+        if let Some(w) = self.inner.take() {
+            // into_inner writes nothing; into_parts drops the buffer unwritten.
+            drop(w.into_inner().into_parts());
+        }
+        let io = |source| SinkError::Io { path: self.partial.clone(), source };
+        if self.file.metadata().map_err(io)?.is_file() {
+            self.file.set_len(self.durable).map_err(io)?;
+        }
+        (&self.file).seek(std::io::SeekFrom::Start(self.durable)).map_err(io)?;
+        (&self.file).write_all(&footer_without_summary()).map_err(io)?;
+        self.publish_file()?;
+        Ok(self.path.clone())
+    }
+
+    fn publish_file(&mut self) -> Result<(), SinkError> {
+        let io = |path: &Path| { let path = path.to_path_buf(); move |source| SinkError::Io { path, source } };
+        if self.partial == self.path {
+            return Ok(());
+        }
+        self.file.sync_all().map_err(io(&self.partial))?;
+        std::fs::rename(&self.partial, &self.path).map_err(io(&self.path))
+    }
+}
+
+/// DataEnd, Footer (no summary section) and the closing magic: a valid end for an MCAP whose data
+/// section stops at a record boundary (MCAP spec: a zero CRC or offset means "not present").
+fn footer_without_summary() -> Vec<u8> {
+    let mut out = vec![0x0f];
+    out.extend_from_slice(&4u64.to_le_bytes());
+    out.extend_from_slice(&0u32.to_le_bytes()); // data_section_crc
+    out.push(0x02);
+    out.extend_from_slice(&20u64.to_le_bytes());
+    out.extend_from_slice(&0u64.to_le_bytes()); // summary_start
+    out.extend_from_slice(&0u64.to_le_bytes()); // summary_offset_start
+    out.extend_from_slice(&0u32.to_le_bytes()); // summary_crc
+    out.extend_from_slice(b"\x89MCAP0\r\n");
+    out
 }
 
 /// A frame as sensor_msgs/msg/Image: 32FC1 (32FC2, channels interleaved, for two-channel frames).
@@ -94,6 +183,8 @@ pub struct McapSink {
     /// /tf_static, until its one message is written (before the first grid, at its stamp).
     tf_static: Option<u16>,
     out: super::OutputConfig,
+    /// Scans whose messages are all in the file (up to the last checkpoint).
+    scans: u64,
 }
 
 impl McapSink {
@@ -106,21 +197,12 @@ impl McapSink {
         let points = writer.channel::<PointCloud2>(super::POINTS_TOPIC)?;
         let markers = writer.channel::<MarkerArray>(super::MARKERS_TOPIC)?;
         let tf_static = if out.parent_frame.is_empty() { None } else { Some(writer.channel::<TfMessage>(super::TF_STATIC_TOPIC)?) };
-        Ok(Self { writer, frames, voxels, points, markers, tf_static, out: out.clone() })
+        Ok(Self { writer, frames, voxels, points, markers, tf_static, out: out.clone(), scans: 0 })
     }
 }
 
-impl Sink for McapSink {
-    fn wants_frames(&self) -> bool {
-        self.frames.is_some()
-    }
-    fn frame(&mut self, f: &EventFrame) -> Result<(), SinkError> {
-        match self.frames {
-            Some(ch) => self.writer.write(ch, f.stamp_ns, &frame_to_image(f, &self.out.frame_id)),
-            None => Ok(()),
-        }
-    }
-    fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
+impl McapSink {
+    fn write_voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         if let Some(ch) = self.tf_static.take()
             && let Some(tf) = super::grid_transform(&self.out, r.stamp_ns)
         {
@@ -129,10 +211,51 @@ impl Sink for McapSink {
         let grid = super::voxel_grid(r, &self.out.frame_id);
         self.writer.write(self.voxels, r.stamp_ns, &grid)?;
         self.writer.write(self.points, r.stamp_ns, &grid.points())?;
-        self.writer.write(self.markers, r.stamp_ns, &grid.markers())
+        self.writer.write(self.markers, r.stamp_ns, &grid.markers())?;
+        // One chunk per scan: a later failure keeps every scan before it.
+        self.writer.checkpoint()?;
+        self.scans += 1;
+        Ok(())
+    }
+
+    /// Ends the file at its last complete scan after `e`, and says so in the error.
+    fn salvaged(&mut self, e: SinkError) -> SinkError {
+        match self.writer.salvage() {
+            Ok(kept) => {
+                tracing::error!("{e}: kept {} complete scan(s) in {}", self.scans, kept.display());
+                SinkError::Salvaged { source: Box::new(e), scans: self.scans, kept }
+            }
+            Err(again) => {
+                tracing::error!("{e}; ending the file after it failed too: {again}");
+                e
+            }
+        }
+    }
+}
+
+impl Sink for McapSink {
+    fn wants_frames(&self) -> bool {
+        self.frames.is_some()
+    }
+    fn frame(&mut self, f: &EventFrame) -> Result<(), SinkError> {
+        let Some(ch) = self.frames else { return Ok(()) };
+        let image = frame_to_image(f, &self.out.frame_id);
+        self.writer.write(ch, f.stamp_ns, &image).map_err(|e| self.salvaged(e))
+    }
+    fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
+        self.write_voxels(r).map_err(|e| self.salvaged(e))
     }
     fn finish(&mut self) -> Result<(), SinkError> {
-        self.writer.finish()
+        if self.writer.inner.is_none() {
+            return Ok(()); // salvaged after an error, which was returned then
+        }
+        match self.writer.finish() {
+            Ok(()) => {
+                tracing::info!("{}: {} scan(s)", self.writer.path.display(), self.scans);
+                Ok(())
+            }
+            Err(e) => Err(self.salvaged(e)),
+        }
     }
 }
 

@@ -50,7 +50,7 @@ pub fn voxel_grid(r: &Reconstruction, frame_id: &str) -> crate::msgs::VoxelGrid 
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SinkError {
-    #[error("{path}: {source}")]
+    #[error("{path}: {}", mcap_reason(source))]
     Mcap { path: std::path::PathBuf, source: ::mcap::McapError },
     #[error("{path}: {source}")]
     Io { path: std::path::PathBuf, source: std::io::Error },
@@ -63,9 +63,23 @@ pub enum SinkError {
     NoSchema { name: &'static str },
     #[error("{0:?} is not a live transport (ros2, shm)")]
     NotLive(Transport),
+    /// A write after the file was finished or salvaged.
+    #[error("{path}: already closed")]
+    Closed { path: std::path::PathBuf },
+    /// The MCAP output failed; what was written before is kept, ended where it was complete.
+    #[error("{source}; the {scans} scan(s) written before it are kept, readable, in {kept}")]
+    Salvaged { source: Box<SinkError>, scans: u64, kept: std::path::PathBuf },
 }
 
 pub type Result<T, E = SinkError> = std::result::Result<T, E>;
+
+/// An MCAP error with the I/O error under it spelled out ("No space left on device").
+fn mcap_reason(e: &::mcap::McapError) -> String {
+    match e {
+        ::mcap::McapError::Io(io) => format!("writing: {io}"),
+        other => other.to_string(),
+    }
+}
 
 /// Something that takes the node's results, in stream order.
 pub trait Sink: Send {
