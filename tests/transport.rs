@@ -428,15 +428,21 @@ fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
     for (k, (cam, _)) in cams.iter().enumerate() {
         let ns = format!("/{cam}");
         let mine = |t: &str| lines.iter().filter(|v| v["type"] == t && v["ns"] == ns.as_str()).collect::<Vec<_>>();
-        // Fast DDS' reader has been seen to hand a sample from RustDDS' writer over twice on a busy
-        // machine (same scan, same bytes); such copies are counted and shown, then set aside.
-        fn once<'a>(ns: &str, mut v: Vec<&'a Value>) -> Vec<&'a Value> {
-            let n = v.len();
-            v.dedup();
-            if v.len() < n {
-                eprintln!("{ns}: {} duplicate deliveries", n - v.len());
+        // Fast DDS' reader has been seen to hand samples from RustDDS' writer over a second time on
+        // a busy machine (the same scans, the same bytes, after the others: a re-match resending
+        // the writer's history, we think). Such copies are counted and shown, then set aside; a
+        // grid that differs is never set aside.
+        fn once<'a>(ns: &str, v: Vec<&'a Value>) -> Vec<&'a Value> {
+            let mut first: Vec<&Value> = Vec::new();
+            for m in &v {
+                if !first.contains(m) {
+                    first.push(m);
+                }
             }
-            v
+            if first.len() < v.len() {
+                eprintln!("{ns}: {} repeated deliveries", v.len() - first.len());
+            }
+            first
         }
         let grids = once(&ns, mine("VoxelGrid"));
         let got: Vec<(u64, String)> = grids.iter().map(|v| (v["scan_seq"].as_u64().unwrap(), v["occupancy_sha256"].as_str().unwrap().to_string())).collect();

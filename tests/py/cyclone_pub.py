@@ -14,6 +14,7 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.topic import Topic
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from pacing import Pacer
 
 from ros_types import EventPacket, Header, driver_qos, ns_to_time, participant, ros_qos, ros_topic
 
@@ -31,16 +32,12 @@ def main() -> int:
     qos = ros_qos(1000) if args.qos == "reliable" else driver_qos(1000)  # metavision_driver's send_queue_size
     w = DataWriter(dp, Topic(dp, ros_topic("/event_camera/events"), EventPacket, qos=qos), qos=qos)
     time.sleep(args.start_delay)  # discovery
-    sent, t0, first = 0, time.monotonic(), None
+    sent, pacer = 0, Pacer(args.rate)
     with open(args.mcap, "rb") as f:
         for schema, channel, message, p in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             if schema.name != "event_camera_msgs/msg/EventPacket":
                 continue
-            if args.rate > 0:
-                first = first if first is not None else message.log_time
-                delay = t0 + (message.log_time - first) / 1e9 / args.rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+            pacer.wait(message.log_time)
             w.write(EventPacket(header=Header(stamp=ns_to_time(p.header.stamp.sec * 10**9 + p.header.stamp.nanosec), frame_id=p.header.frame_id),
                                 height=p.height, width=p.width, seq=p.seq, time_base=p.time_base,
                                 encoding=p.encoding, is_bigendian=p.is_bigendian, events=bytes(p.events)))

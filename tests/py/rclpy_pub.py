@@ -15,6 +15,7 @@ import sys
 import time
 
 import rclpy
+from pacing import Pacer
 from event_camera_msgs.msg import EventPacket
 from mcap.reader import make_reader
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -41,16 +42,12 @@ def main() -> int:
             return 2
         time.sleep(0.05)
     time.sleep(0.5)  # the matched reader's side of discovery settles too
-    sent, t0, first = 0, time.monotonic(), None
+    sent, pacer = 0, Pacer(args.rate)
     with open(args.mcap, "rb") as f:
         for schema, _channel, message in make_reader(f).iter_messages():
             if schema is None or schema.name != "event_camera_msgs/msg/EventPacket":
                 continue
-            if args.rate > 0:
-                first = first if first is not None else message.log_time
-                delay = t0 + (message.log_time - first) / 1e9 / args.rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+            pacer.wait(message.log_time)
             pub.publish(deserialize_message(message.data, EventPacket))
             sent += 1
     time.sleep(0.5)

@@ -105,7 +105,7 @@ def main() -> int:
         open(args.ready, "w").close()
     deadline = time.monotonic() + args.timeout
     topics = [f"{ns.rstrip('/')}/evox/voxels{t}" for ns in expect for t in ("", "/points", "/markers")]
-    matched = False
+    matched, said = False, time.monotonic()
     while any(v < expect[ns] for (ns, _), v in counts.items()) or len(frames) < len(expect):
         if time.monotonic() > deadline:
             emit({"timeout": True, "counts": {f"{ns} {k}": v for (ns, k), v in counts.items()}, "tf": len(frames)})
@@ -113,6 +113,10 @@ def main() -> int:
         rclpy.spin_once(node, timeout_sec=0.05)
         graph.update(node.get_node_names_and_namespaces())
         nodes_seen = all((name, ns) in graph for ns, name in (n.rsplit("/", 1) for n in args.node))
+        if args.matched and not matched and time.monotonic() - said > 5:
+            said = time.monotonic()
+            emit({"waiting": {"nodes": sorted([ns, name] for name, ns in graph),
+                              "topics_without_publisher": [t for t in topics if node.count_publishers(t) == 0]}})
         if args.matched and not matched and nodes_seen and all(node.count_publishers(t) > 0 for t in topics):
             matched = True
             time.sleep(0.5)  # endpoint matching follows the graph by a moment
