@@ -234,7 +234,6 @@ impl Participant {
         }
         let dp = b.build().map_err(|source| Ros2Error::Participant { domain, source })?;
         let ctx = Context::from_domain_participant(dp).map_err(|source| Ros2Error::Context { domain, source })?;
-        announce_nodes_again(&ctx);
         Ok(self.ctx.get_or_init(|| ctx).clone())
     }
 
@@ -248,35 +247,6 @@ impl Participant {
         ctx.new_node(name, NodeOptions::new().enable_rosout(false)).map_err(|source| Ros2Error::Node { name: base, source })
     }
 
-}
-
-/// Publishes the participant's node list on `ros_discovery_info` again 1, 3, 7 and 15 s after
-/// start-up and then every 10 s, from a writer of its own. ros2-client announces the nodes only when they
-/// change (at start-up, before peers have matched), and Fast DDS' graph (rclpy, `ros2 node list`)
-/// was seen to miss that transient-local sample on a busy machine, so the evox nodes never showed.
-fn announce_nodes_again(ctx: &Context) {
-    use ros2_client::builtin_topics::ros_discovery::{QOS_PUB, TOPIC_NAME, TYPE_NAME};
-    use ros2_client::dds::rustdds::TopicKind;
-    let dp = ctx.domain_participant();
-    let writer = dp
-        .create_topic(TOPIC_NAME.into(), TYPE_NAME.into(), &QOS_PUB, TopicKind::NoKey)
-        .and_then(|topic| dp.create_publisher(&QOS_PUB).and_then(|p| p.create_datawriter_no_key_cdr::<ros2_client::entities_info::ParticipantEntitiesInfo>(&topic, None)));
-    let Ok(writer) = writer else {
-        tracing::debug!("ros_discovery_info: no second writer; the node list is announced once");
-        return;
-    };
-    let ctx = ctx.clone();
-    let spawned = std::thread::Builder::new().name("ros2-announce".into()).spawn(move || {
-        for k in 0u32.. {
-            std::thread::sleep(Duration::from_secs(if k < 4 { 1 << k } else { 10 }));
-            if writer.write(ctx.participant_entities_info(), None).is_err() {
-                return;
-            }
-        }
-    });
-    if let Err(e) = spawned {
-        tracing::debug!("ros_discovery_info: {e}");
-    }
 }
 
 /// The QoS (reliability, durability) of each publisher discovered on `topic` so far.

@@ -395,20 +395,23 @@ fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
     }).collect();
     assert_ne!(want[0], want[1], "the two recordings must reconstruct differently for the test to mean anything");
     let (ready, matched) = (dir.path().join("ready"), dir.path().join("matched"));
-    let sub = spawn_rclpy("rclpy_sub.py", domain, &[&"--expect", &format!("/cam1={}", want[0].len()), &"--expect", &format!("/cam2={}", want[1].len()), &"--timeout", &"150", &"--ready", &ready, &"--matched", &matched, &"--node", &"/cam1/evox", &"--node", &"/cam1/evox_events", &"--node", &"/cam2/evox", &"--node", &"/cam2/evox_events"]);
+    let sub = spawn_rclpy("rclpy_sub.py", domain, &[&"--expect", &format!("/cam1={}", want[0].len()), &"--expect", &format!("/cam2={}", want[1].len()), &"--timeout", &"150", &"--ready", &ready, &"--matched", &matched]);
     wait_for(&ready);
     let nodes: Vec<Proc> = cams.iter().map(|(cam, _)| {
         let cfg = dir.path().join(format!("{cam}.toml"));
         std::fs::write(&cfg, format!("[ros2]\ndomain_id = {domain}\nlocalhost_only = true\nlinger_ms = 3000\nnamespace = \"/{cam}\"\n\n[output]\nframe_id = \"{cam}_grid\"\n")).unwrap();
         spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--sink", &"ros2", &"--idle-timeout", &"4"])
     }).collect();
-    // The outputs are volatile, as ROS 2's default: the drivers start once the subscriber has them
-    // (and sees both evox nodes on the graph).
+    // The outputs are volatile, as ROS 2's default: the drivers start once the subscriber has them.
     let t = Instant::now();
     while !matched.exists() {
-        assert!(t.elapsed() < Duration::from_secs(60), "rclpy never saw both evox nodes and their topics: {}", std::fs::read_to_string(sub.out.path()).unwrap_or_default());
+        assert!(t.elapsed() < Duration::from_secs(60), "rclpy never saw the evox topics: {}", std::fs::read_to_string(sub.out.path()).unwrap_or_default());
         std::thread::sleep(Duration::from_millis(50));
     }
+    // `ros2 node list` as a user would run it, while both nodes wait for their drivers.
+    let graph = spawn_rclpy("rclpy_graph.py", domain, &[&"--node", &"/cam1/evox", &"--node", &"/cam1/evox_events", &"--node", &"/cam2/evox", &"--node", &"/cam2/evox_events", &"--timeout", &"30"]);
+    let (ok, gout, gerr) = finish(graph, Duration::from_secs(60));
+    assert!(ok, "rclpy's graph lacks an evox node: {gout}\n{gerr}");
     let drivers: Vec<Proc> = cams.iter().map(|(cam, rec)| spawn_rclpy("rclpy_pub.py", domain, &[&repo().join(rec), &"--namespace", &format!("/{cam}"), &"--wait-subscriber", &"60"])).collect();
     for d in drivers {
         let (ok, out, err) = finish(d, Duration::from_secs(90));
@@ -464,11 +467,5 @@ fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
         assert_eq!(tf[0]["parent"], "world");
         let h = std::f64::consts::FRAC_1_SQRT_2;
         assert_eq!(tf[0]["rotation"], serde_json::json!([h, 0.0, 0.0, h]), "y up to z up");
-    }
-    let graph = lines.iter().find(|v| v["type"] == "graph").expect("graph line");
-    for cam in ["/cam1", "/cam2"] {
-        for name in ["evox", "evox_events"] {
-            assert!(graph["nodes"].as_array().unwrap().contains(&serde_json::json!([cam, name])), "{cam}/{name} not in {graph}");
-        }
     }
 }

@@ -6,13 +6,11 @@ rosidl), NS/evox/voxels/points (sensor_msgs/msg/PointCloud2) and NS/evox/voxels/
 transient local).
 
 Usage (through tests/ros2/env): rclpy_sub.py --expect NS=N [--expect NS2=N2 ...] [--timeout S]
-    [--ready FILE] [--matched FILE] [--node NS/NAME ...]
+    [--ready FILE] [--matched FILE]
 --ready is written once subscribed, --matched once every output topic has a publisher on the graph
-(volatile topics give a reader only what is published after it matched) and every --node is on
-rclpy's graph by name and namespace. Waits for N grids (and as many clouds and marker arrays) in each namespace NS, and a transform per
+(volatile topics give a reader only what is published after it matched). Waits for N grids (and as many clouds and marker arrays) in each namespace NS, and a transform per
 namespace.
-Prints a JSON line per message, each with its namespace ("ns"), and at the end the ROS graph's
-node names and namespaces ({"type": "graph", ...}) as seen while the nodes ran. Exits 2 on timeout.
+Prints a JSON line per message, each with its namespace ("ns"). Exits 2 on timeout.
 """
 import argparse
 import hashlib
@@ -44,14 +42,12 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=60.0)
     ap.add_argument("--ready")
     ap.add_argument("--matched")
-    ap.add_argument("--node", action="append", default=[], help="NS/NAME expected on the graph")
     args = ap.parse_args()
     expect = {ns: int(n) for ns, n in (e.split("=") for e in args.expect)}
     rclpy.init()
     node = rclpy.create_node("evox_test_listener")
     counts = {(ns, k): 0 for ns in expect for k in ("VoxelGrid", "PointCloud2", "MarkerArray")}
     frames = set()
-    graph = set()
 
     def on_grid(ns):
         def cb(m):
@@ -111,17 +107,13 @@ def main() -> int:
             emit({"timeout": True, "counts": {f"{ns} {k}": v for (ns, k), v in counts.items()}, "tf": len(frames)})
             return 2
         rclpy.spin_once(node, timeout_sec=0.05)
-        graph.update(node.get_node_names_and_namespaces())
-        nodes_seen = all((name, ns) in graph for ns, name in (n.rsplit("/", 1) for n in args.node))
         if args.matched and not matched and time.monotonic() - said > 5:
             said = time.monotonic()
-            emit({"waiting": {"nodes": sorted([ns, name] for name, ns in graph),
-                              "topics_without_publisher": [t for t in topics if node.count_publishers(t) == 0]}})
-        if args.matched and not matched and nodes_seen and all(node.count_publishers(t) > 0 for t in topics):
+            emit({"waiting": {"topics_without_publisher": [t for t in topics if node.count_publishers(t) == 0]}})
+        if args.matched and not matched and all(node.count_publishers(t) > 0 for t in topics):
             matched = True
             time.sleep(0.5)  # endpoint matching follows the graph by a moment
             open(args.matched, "w").close()
-    emit({"type": "graph", "nodes": sorted([ns, name] for name, ns in graph)})
     node.destroy_node()
     rclpy.shutdown()
     return 0
