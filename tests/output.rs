@@ -92,3 +92,27 @@ fn a_disk_that_fills_keeps_the_complete_scans_readable_and_the_other_sinks_going
     assert!(ok, "iox_sub: {sout}\n{serr}");
     assert_eq!(grids_of(&json_lines(&sout), "seq"), want, "iceoryx2 got every grid while the disk was full");
 }
+
+/// `kill -9` after the first scan: no file appears under the name asked for; the `.partial` holds
+/// the complete first scan, which `evox info` lists before it reports the cut-off end.
+#[test]
+fn kill_9_leaves_only_the_partial_file_with_its_complete_scans() {
+    let dir = tmp();
+    let out = dir.path().join("out.mcap");
+    let partial = dir.path().join("out.mcap.partial");
+    let mut node = spawn_evox(&[&"run", &"--rate", &"1", &"--output", &out]);
+    let t = Instant::now();
+    while !std::fs::read_to_string(node.err.path()).unwrap_or_default().contains("scan 0:") {
+        assert!(t.elapsed() < Duration::from_secs(30), "no scan 0");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(100)); // the sink writes scan 0 just after the log line
+    node.child.kill().unwrap();
+    node.child.wait().unwrap();
+    assert!(!out.exists() && partial.exists());
+    let info = evox(&[&"info", &partial]);
+    let text = format!("{}{}", String::from_utf8_lossy(&info.stdout), stderr(&info));
+    let voxels = text.lines().find(|l| l.trim_start().starts_with("/evox/voxels ")).unwrap_or_else(|| panic!("{text}"));
+    assert_eq!(voxels.split_whitespace().nth(2), Some("1"), "{text}");
+    assert!(text.contains("ended in the middle of a record") || info.status.success(), "{text}");
+}
