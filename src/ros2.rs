@@ -288,19 +288,42 @@ pub fn now_ns() -> u64 {
 }
 
 /// `pkg/msg/Type` -> the ROS 2 type name ros2-client wants.
-pub fn type_name(ros_name: &str) -> Result<MessageTypeName> {
+fn type_name(ros_name: &str) -> Result<MessageTypeName> {
     match ros_name.split('/').collect::<Vec<_>>()[..] {
         [pkg, "msg", ty] => Ok(MessageTypeName::new(pkg, ty)),
         _ => Err(Ros2Error::TypeName { name: ros_name.into() }),
     }
 }
 
-pub fn topic(name: &str) -> Result<Name> {
+fn topic_name(name: &str) -> Result<Name> {
     Name::parse(name).map_err(|source| Ros2Error::TopicName { name: name.into(), source })
 }
 
+/// `name` resolved in `cfg.namespace` (see [`Ros2Config::resolve`]) as a topic of `node` carrying
+/// `ty` (`pkg/msg/Type`), with its resolved name for messages. Every ROS 2 endpoint evox makes goes
+/// through here, so every topic resolves the same way.
+pub fn node_topic(cfg: &Ros2Config, node: &Node, name: &str, ty: &str, qos: &QosProfile) -> Result<(ros2_client::dds::rustdds::Topic, String)> {
+    let resolved = cfg.resolve(name);
+    let t = node.create_topic(&topic_name(&resolved)?, type_name(ty)?, qos).map_err(create_error(&resolved))?;
+    Ok((t, resolved))
+}
+
+/// A publisher of `M` (`ty`) on `name`, resolved as [`node_topic`] does; with the resolved name.
+pub fn publisher<M: Serialize>(cfg: &Ros2Config, node: &mut Node, name: &str, ty: &str, qos: &QosProfile) -> Result<(ros2_client::Publisher<M>, String)> {
+    let (t, resolved) = node_topic(cfg, node, name, ty, qos)?;
+    let p = node.create_publisher(&t, Some(qos.clone())).map_err(create_error(&resolved))?;
+    Ok((p, resolved))
+}
+
+/// A subscription of `M` (`ty`) on `name`, resolved as [`node_topic`] does; with the resolved name.
+pub fn subscription<M: 'static>(cfg: &Ros2Config, node: &mut Node, name: &str, ty: &str, qos: &QosProfile) -> Result<(ros2_client::Subscription<M>, String)> {
+    let (t, resolved) = node_topic(cfg, node, name, ty, qos)?;
+    let s = node.create_subscription(&t, Some(qos.clone())).map_err(create_error(&resolved))?;
+    Ok((s, resolved))
+}
+
 /// The error of creating `topic`'s topic, publisher or subscription.
-pub fn create_error(topic: &str) -> impl Fn(CreateError) -> Ros2Error + '_ {
+fn create_error(topic: &str) -> impl Fn(CreateError) -> Ros2Error + '_ {
     move |source| Ros2Error::Create { topic: topic.into(), source }
 }
 

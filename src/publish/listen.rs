@@ -3,7 +3,7 @@
 //! times the hop with it, so receive times are CLOCK_MONOTONIC, comparable across processes.
 
 use crate::msgs::{RosMessage, VoxelGrid, time_to_ns};
-use crate::ros2::{Ros2Config, Ros2Error, create_error, topic, type_name};
+use crate::ros2::{Ros2Config, Ros2Error, subscription};
 use crate::shm::{ShmError, Svc, VoxelService, node, voxel_service};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::Node as IoxNode;
@@ -108,14 +108,11 @@ impl Ros2Listener {
     pub fn new(cfg: &Ros2Config) -> Result<Self> {
         let mut node = cfg.node("_listen")?;
         let qos = cfg.qos();
-        let resolved = cfg.resolve(&cfg.voxels_topic);
-        let create = create_error(&resolved);
-        let tp = node.create_topic(&topic(&resolved)?, type_name(VoxelGrid::NAME)?, &qos).map_err(&create)?;
-        let mut sub = node.create_subscription(&tp, Some(qos)).map_err(&create)?;
+        let (mut sub, resolved) = subscription(cfg, &mut node, &cfg.voxels_topic, VoxelGrid::NAME, &qos)?;
         let poll_error = |source| Ros2Error::Poll { topic: resolved.clone(), source };
         let poll = Poll::new().map_err(poll_error)?;
         poll.registry().register(&mut sub, Token(0), Interest::READABLE).map_err(poll_error)?;
-        Ok(Self { sub, poll, events: Events::with_capacity(4), topic: resolved.clone(), _node: node })
+        Ok(Self { sub, poll, events: Events::with_capacity(4), topic: resolved, _node: node })
     }
 }
 

@@ -5,17 +5,17 @@
 use super::{OutputConfig, Sink, SinkError, TF_STATIC_TOPIC, voxel_grid};
 use crate::payload::Reconstruction;
 use crate::msgs::{MarkerArray, PointCloud2, RosMessage, TfMessage, VoxelGrid};
-use crate::ros2::{OwnedEventPacket, Participant, Ros2Config, Ros2Error, create_error, topic, type_name};
+use crate::ros2::{OwnedEventPacket, Participant, Ros2Config, Ros2Error, publisher};
 use ros2_client::{Node, Publisher};
 
 pub struct Ros2Sink {
-    voxels: Publisher<VoxelGrid>,
-    points: Publisher<PointCloud2>,
-    markers: Publisher<MarkerArray>,
+    /// Each publisher with its resolved topic name.
+    voxels: (Publisher<VoxelGrid>, String),
+    points: (Publisher<PointCloud2>, String),
+    markers: (Publisher<MarkerArray>, String),
     /// Kept for the node's life: transient local, so late listeners still get the transform.
     _tf_static: Option<Publisher<TfMessage>>,
-    topics: [String; 3],
-    out: OutputConfig,
+    frame_id: String,
     linger: std::time::Duration,
     /// Samples dropped because a reliable reader stayed behind.
     pub dropped: u64,
@@ -30,44 +30,40 @@ impl Ros2Sink {
         let cfg = participant.config();
         let mut node = participant.node("")?;
         let qos = cfg.qos();
-        let topics = [&cfg.voxels_topic, &cfg.points_topic, &cfg.markers_topic].map(|t| cfg.resolve(t));
-        fn publisher<M: serde::Serialize>(node: &mut Node, name: &str, ty: &str, qos: &ros2_client::QosProfile) -> crate::ros2::Result<Publisher<M>> {
-            let t = node.create_topic(&topic(name)?, type_name(ty)?, qos).map_err(create_error(name))?;
-            node.create_publisher(&t, Some(qos.clone())).map_err(create_error(name))
-        }
-        let voxels = publisher(&mut node, &topics[0], VoxelGrid::NAME, &qos)?;
-        let points = publisher(&mut node, &topics[1], PointCloud2::NAME, &qos)?;
-        let markers = publisher(&mut node, &topics[2], MarkerArray::NAME, &qos)?;
+        let voxels = publisher(cfg, &mut node, &cfg.voxels_topic, VoxelGrid::NAME, &qos)?;
+        let points = publisher(cfg, &mut node, &cfg.points_topic, PointCloud2::NAME, &qos)?;
+        let markers = publisher(cfg, &mut node, &cfg.markers_topic, MarkerArray::NAME, &qos)?;
         let tf_static = match super::grid_transform(out, crate::ros2::now_ns()) {
             Some(tf) => {
-                let p = publisher(&mut node, TF_STATIC_TOPIC, TfMessage::NAME, &cfg.tf_static_qos())?;
+                let (p, _) = publisher(cfg, &mut node, TF_STATIC_TOPIC, TfMessage::NAME, &cfg.tf_static_qos())?;
                 p.publish(tf).map_err(|e| Ros2Error::Publish { topic: TF_STATIC_TOPIC.into(), reason: e.to_string() })?;
                 Some(p)
             }
             None => None,
         };
-        Ok(Self { voxels, points, markers, _tf_static: tf_static, topics, out: out.clone(), linger: std::time::Duration::from_millis(cfg.linger_ms), dropped: 0, published: 0, _node: node })
+        let linger = std::time::Duration::from_millis(cfg.linger_ms);
+        Ok(Self { voxels, points, markers, _tf_static: tf_static, frame_id: out.frame_id.clone(), linger, dropped: 0, published: 0, _node: node })
     }
 }
 
-fn publish<M: serde::Serialize>(p: &Publisher<M>, topic: &str, m: M, dropped: &mut u64) -> Result<(), SinkError> {
+fn publish<M: serde::Serialize>((p, topic): &(Publisher<M>, String), m: M, dropped: &mut u64) -> Result<(), SinkError> {
     match p.publish(m) {
         Ok(()) => Ok(()),
         Err(ros2_client::WriteError::WouldBlock { .. }) => {
             *dropped += 1;
             Ok(())
         }
-        Err(e) => Err(Ros2Error::Publish { topic: topic.into(), reason: e.to_string() }.into()),
+        Err(e) => Err(Ros2Error::Publish { topic: topic.clone(), reason: e.to_string() }.into()),
     }
 }
 
 impl Sink for Ros2Sink {
     fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
-        let grid = voxel_grid(r, &self.out.frame_id);
+        let grid = voxel_grid(r, &self.frame_id);
         let (points, markers) = (grid.points(), grid.markers());
-        publish(&self.voxels, &self.topics[0], grid, &mut self.dropped)?;
-        publish(&self.points, &self.topics[1], points, &mut self.dropped)?;
-        publish(&self.markers, &self.topics[2], markers, &mut self.dropped)?;
+        publish(&self.voxels, grid, &mut self.dropped)?;
+        publish(&self.points, points, &mut self.dropped)?;
+        publish(&self.markers, markers, &mut self.dropped)?;
         self.published += 1;
         Ok(())
     }
@@ -90,8 +86,8 @@ impl Sink for Ros2Sink {
 
 /// Publishes event packets as event_camera_msgs/msg/EventPacket (`evox replay --to ros2`).
 pub struct Ros2PacketSink {
-    publisher: Publisher<OwnedEventPacket>,
-    topic: String,
+    /// With its resolved topic name.
+    publisher: (Publisher<OwnedEventPacket>, String),
     frame_id: String,
     pub dropped: u64,
     _node: Node,
@@ -101,10 +97,8 @@ impl Ros2PacketSink {
     pub fn new(cfg: &Ros2Config, frame_id: &str) -> crate::ros2::Result<Self> {
         let mut node = cfg.node("_replay")?;
         let qos = cfg.events_writer_qos();
-        let name = cfg.resolve(&cfg.events_topic);
-        let t = node.create_topic(&topic(&name)?, type_name(crate::msgs::EventPacket::NAME)?, &qos).map_err(create_error(&name))?;
-        let publisher = node.create_publisher(&t, Some(qos)).map_err(create_error(&name))?;
-        Ok(Self { publisher, topic: name, frame_id: frame_id.into(), dropped: 0, _node: node })
+        let publisher = publisher(cfg, &mut node, &cfg.events_topic, crate::msgs::EventPacket::NAME, &qos)?;
+        Ok(Self { publisher, frame_id: frame_id.into(), dropped: 0, _node: node })
     }
 }
 
@@ -121,6 +115,6 @@ impl super::PacketSink for Ros2PacketSink {
             is_bigendian: p.big_endian,
             events: std::borrow::Cow::Owned(p.payload.clone()),
         };
-        publish(&self.publisher, &self.topic, OwnedEventPacket(msg), &mut self.dropped)
+        publish(&self.publisher, OwnedEventPacket(msg), &mut self.dropped)
     }
 }

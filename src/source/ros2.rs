@@ -4,7 +4,7 @@
 
 use super::{EventSource, SourcePacket, SourceReport};
 use crate::msgs::{DvsEventArray, EventPacket, RosMessage};
-use crate::ros2::{DurabilityKind, OwnedEventPacket, Participant, Reliability, Ros2Error, create_error, offered_qos, qos_mismatch, topic, type_name};
+use crate::ros2::{DurabilityKind, OwnedEventPacket, Participant, Reliability, Ros2Error, offered_qos, qos_mismatch, subscription};
 use ros2_client::Context;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::{Node, Subscription};
@@ -66,22 +66,19 @@ impl Ros2Source {
         let cfg = participant.config();
         let mut node = participant.node("_events")?;
         let qos = cfg.events_qos();
-        let resolved = cfg.resolve(&cfg.events_topic);
-        let name = topic(&resolved)?;
-        let create = create_error(&resolved);
-        let sub = match cfg.events_type.as_str() {
+        let (sub, resolved) = match cfg.events_type.as_str() {
             t if t == EventPacket::NAME => {
-                let tp = node.create_topic(&name, type_name(t)?, &qos).map_err(&create)?;
-                Sub::Packets(node.create_subscription(&tp, Some(qos)).map_err(&create)?)
+                let (s, name) = subscription(cfg, &mut node, &cfg.events_topic, t, &qos)?;
+                (Sub::Packets(s), name)
             }
             t if t == DvsEventArray::NAME => {
-                let tp = node.create_topic(&name, type_name(t)?, &qos).map_err(&create)?;
-                Sub::Dvs(node.create_subscription(&tp, Some(qos)).map_err(&create)?)
+                let (s, name) = subscription(cfg, &mut node, &cfg.events_topic, t, &qos)?;
+                (Sub::Dvs(s), name)
             }
             other => return Err(Ros2Error::EventsType { value: other.into() }),
         };
         let wanted = (cfg.events_reliability, cfg.events_durability);
-        Ok(Self { sub, topic: resolved.clone(), idle_timeout, ctx: participant.context()?, wanted, _node: node })
+        Ok(Self { sub, topic: resolved, idle_timeout, ctx: participant.context()?, wanted, _node: node })
     }
 
     /// Takes every queued message; false when `out` wants no more.
