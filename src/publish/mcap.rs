@@ -53,22 +53,28 @@ impl McapWriter {
         Ok(w)
     }
 
-    fn err(&self) -> impl Fn(mcap::McapError) -> SinkError + '_ {
-        |source| SinkError::Mcap { path: self.path.clone(), source }
+    /// The open writer, and how its errors name the file.
+    fn open(&mut self) -> Result<(&mut mcap::Writer<BufWriter<std::fs::File>>, impl Fn(mcap::McapError) -> SinkError + '_), SinkError> {
+        let path = &self.path;
+        let w = self.inner.as_mut().ok_or_else(|| SinkError::Closed { path: path.clone() })?;
+        Ok((w, move |source| SinkError::Mcap { path: path.clone(), source }))
     }
 
-    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<std::fs::File>>, SinkError> {
-        let path = self.path.clone();
-        self.inner.as_mut().ok_or(SinkError::Closed { path })
+    /// The I/O errors of the file being written.
+    fn io_err(&self) -> impl Fn(std::io::Error) -> SinkError + '_ {
+        |source| SinkError::Io { path: self.partial.clone(), source }
+    }
+
+    /// Written in place (a device or pipe), not under `.partial`.
+    fn in_place(&self) -> bool {
+        self.partial == self.path
     }
 
     /// Registers `topic` carrying messages of type `T`; returns its channel id.
     pub fn channel<T: RosMessage>(&mut self, topic: &str) -> Result<u16, SinkError> {
         let text = schema::ros2msg(T::NAME).ok_or(SinkError::NoSchema { name: T::NAME })?;
-        let path = self.path.clone();
-        let err = |source| SinkError::Mcap { path: path.clone(), source };
-        let w = self.writer()?;
-        let sid = w.add_schema(T::NAME, "ros2msg", text.as_bytes()).map_err(err)?;
+        let (w, err) = self.open()?;
+        let sid = w.add_schema(T::NAME, "ros2msg", text.as_bytes()).map_err(&err)?;
         w.add_channel(sid, topic, "cdr", &BTreeMap::new()).map_err(err)
     }
 
@@ -78,30 +84,30 @@ impl McapWriter {
         *seq += 1;
         let header = mcap::records::MessageHeader { channel_id: channel, sequence: *seq, log_time: log_time_ns, publish_time: log_time_ns };
         let data = to_cdr(msg);
-        let path = self.path.clone();
-        self.writer()?.write_to_known_channel(&header, &data).map_err(|source| SinkError::Mcap { path, source })
+        let (w, err) = self.open()?;
+        w.write_to_known_channel(&header, &data).map_err(err)
     }
 
     /// Adds a metadata record (name + string map).
     pub fn metadata(&mut self, name: &str, fields: BTreeMap<String, String>) -> Result<(), SinkError> {
-        let path = self.path.clone();
-        self.writer()?.write_metadata(&mcap::records::Metadata { name: name.into(), metadata: fields }).map_err(|source| SinkError::Mcap { path, source })
+        let (w, err) = self.open()?;
+        w.write_metadata(&mcap::records::Metadata { name: name.into(), metadata: fields }).map_err(err)
     }
 
     /// Ends the current chunk and hands it to the file: what was written so far survives a later
     /// failure (see [`McapWriter::salvage`]).
     pub fn checkpoint(&mut self) -> Result<(), SinkError> {
-        let path = self.path.clone();
-        self.writer()?.flush().map_err(|source| SinkError::Mcap { path, source })?;
-        self.durable = self.file.metadata().map_err(|source| SinkError::Io { path: self.partial.clone(), source })?.len();
+        let (w, err) = self.open()?;
+        w.flush().map_err(err)?;
+        self.durable = self.file.metadata().map_err(self.io_err())?.len();
         Ok(())
     }
 
     /// Writes the summary, syncs and gives the file its name.
     pub fn finish(&mut self) -> Result<(), SinkError> {
         let Some(mut w) = self.inner.take() else { return Ok(()) };
-        w.finish().map_err(self.err())?;
-        w.into_inner().flush().map_err(|source| SinkError::Io { path: self.partial.clone(), source })?;
+        w.finish().map_err(|source| SinkError::Mcap { path: self.path.clone(), source })?;
+        w.into_inner().flush().map_err(self.io_err())?;
         self.publish_file()
     }
 
@@ -113,23 +119,22 @@ impl McapWriter {
             // into_inner writes nothing; into_parts drops the buffer unwritten.
             drop(w.into_inner().into_parts());
         }
-        let io = |source| SinkError::Io { path: self.partial.clone(), source };
-        if self.file.metadata().map_err(io)?.is_file() {
-            self.file.set_len(self.durable).map_err(io)?;
+        if !self.in_place() {
+            self.file.set_len(self.durable).map_err(self.io_err())?;
         }
-        (&self.file).seek(std::io::SeekFrom::Start(self.durable)).map_err(io)?;
-        (&self.file).write_all(&footer_without_summary()).map_err(io)?;
+        (&self.file).seek(std::io::SeekFrom::Start(self.durable)).map_err(self.io_err())?;
+        (&self.file).write_all(&footer_without_summary()).map_err(self.io_err())?;
         self.publish_file()?;
         Ok(self.path.clone())
     }
 
+    /// Syncs `.partial` and renames it to the name asked for.
     fn publish_file(&mut self) -> Result<(), SinkError> {
-        let io = |path: &Path| { let path = path.to_path_buf(); move |source| SinkError::Io { path, source } };
-        if self.partial == self.path {
+        if self.in_place() {
             return Ok(());
         }
-        self.file.sync_all().map_err(io(&self.partial))?;
-        std::fs::rename(&self.partial, &self.path).map_err(io(&self.path))
+        self.file.sync_all().map_err(self.io_err())?;
+        std::fs::rename(&self.partial, &self.path).map_err(|source| SinkError::Io { path: self.path.clone(), source })
     }
 }
 
