@@ -149,18 +149,26 @@ impl VoxelGrid {
         }
     }
 
-    /// The centres of the occupied voxels as sensor_msgs/msg/PointCloud2 (x, y, z float32).
-    pub fn points(&self) -> PointCloud2 {
+    /// The centre and probability of every occupied voxel, in index order. A grid without
+    /// probabilities (ground truth) is certain.
+    pub fn occupied(&self) -> impl Iterator<Item = (Point, f32)> + '_ {
         let (ny, nz) = (self.size_y as usize, self.size_z as usize);
         let s = f64::from(self.voxel_size);
-        let mut data = Vec::new();
-        for (i, _) in self.occupancy.iter().enumerate().filter(|(_, v)| **v != 0) {
+        let centre = move |c: usize, o: f64| o + (c as f64 + 0.5) * s;
+        self.occupancy.iter().enumerate().filter(|(_, v)| **v != 0).map(move |(i, _)| {
             let (x, y, z) = (i / (ny * nz), (i / nz) % ny, i % nz);
-            for (c, o) in [(x, self.origin.x), (y, self.origin.y), (z, self.origin.z)] {
-                data.extend_from_slice(&((o + (c as f64 + 0.5) * s) as f32).to_le_bytes());
+            let p = Point { x: centre(x, self.origin.x), y: centre(y, self.origin.y), z: centre(z, self.origin.z) };
+            (p, self.probability.get(i).copied().unwrap_or(1.0))
+        })
+    }
+
+    /// The centres of the occupied voxels as sensor_msgs/msg/PointCloud2 (x, y, z float32).
+    pub fn points(&self) -> PointCloud2 {
+        let mut data = Vec::new();
+        for (c, p) in self.occupied() {
+            for v in [c.x as f32, c.y as f32, c.z as f32, p] {
+                data.extend_from_slice(&v.to_le_bytes());
             }
-            // A grid without probabilities (ground truth) is certain.
-            data.extend_from_slice(&self.probability.get(i).copied().unwrap_or(1.0).to_le_bytes());
         }
         let n = (data.len() / POINT_STEP as usize) as u32;
         let field = |name: &str, offset| PointField { name: name.into(), offset, datatype: PointField::FLOAT32, count: 1 };

@@ -169,17 +169,9 @@ impl VoxelGrid {
     /// The occupied voxels as one CUBE_LIST marker (cubes of the voxel size at their centres, in
     /// the grid's frame), coloured from the threshold (purple) to certainty (yellow).
     pub fn markers(&self) -> MarkerArray {
-        let (ny, nz) = (self.size_y as usize, self.size_z as usize);
         let s = f64::from(self.voxel_size);
         let lo = self.threshold.clamp(0.0, 1.0);
-        let (mut points, mut colors) = (Vec::new(), Vec::new());
-        for (i, _) in self.occupancy.iter().enumerate().filter(|(_, v)| **v != 0) {
-            let c = [i / (ny * nz), (i / nz) % ny, i % nz].map(|c| (c as f64 + 0.5) * s);
-            points.push(Point { x: self.origin.x + c[0], y: self.origin.y + c[1], z: self.origin.z + c[2] });
-            // A grid without probabilities (ground truth) is certain.
-            let p = self.probability.get(i).copied().unwrap_or(1.0);
-            colors.push(colormap(if lo < 1.0 { (p - lo) / (1.0 - lo) } else { 1.0 }));
-        }
+        let (points, colors) = self.occupied().map(|(c, p)| (c, colormap(if lo < 1.0 { (p - lo) / (1.0 - lo) } else { 1.0 }))).unzip();
         MarkerArray {
             markers: vec![Marker {
                 header: self.header.clone(),
