@@ -54,9 +54,7 @@ impl<T> EdgeSender<T> {
             }
         }
     }
-}
 
-impl<T> EdgeSender<T> {
     /// Like [`EdgeSender::send`], but a blocked send gives up when `stop` is set (Ctrl-C while a
     /// stalled stage holds the edge full): the item is dropped and `Disconnected` returned.
     pub fn send_unless_stopped(&self, mut item: T, stop: &AtomicBool) -> Result<(), Disconnected> {
