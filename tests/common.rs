@@ -10,7 +10,17 @@ pub fn repo() -> PathBuf {
 
 /// The test venv's Python (tests/setup.sh makes it).
 pub fn python() -> PathBuf {
-    let venv = std::env::var_os("EVOX_VENV").map(PathBuf::from).unwrap_or_else(|| repo().join(".venv"));
+    venv_python("EVOX_VENV", ".venv")
+}
+
+/// The ROS 2 Jazzy peer's Python (tests/ros2/setup.sh makes it; run it through tests/ros2/env).
+pub fn ros2_python() -> PathBuf {
+    venv_python("EVOX_ROS_VENV", ".venv-ros2")
+}
+
+/// `bin/python` of the venv named by `var`, else `default` in the repository.
+fn venv_python(var: &str, default: &str) -> PathBuf {
+    let venv = std::env::var_os(var).map(PathBuf::from).unwrap_or_else(|| repo().join(default));
     let py = venv.join("bin/python");
     assert!(py.exists(), "{} missing: run tests/setup.sh (or the README's test command)", py.display());
     py

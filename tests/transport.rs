@@ -52,11 +52,8 @@ pub(crate) fn spawn_py(script: &str, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Pr
 
 /// A peer script run by the ROS 2 Jazzy venv's Python in its environment (tests/ros2/env).
 fn spawn_rclpy(script: &str, domain: u32, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
-    let venv = std::env::var_os("EVOX_ROS_VENV").map(std::path::PathBuf::from).unwrap_or_else(|| repo().join(".venv-ros2"));
-    let py = venv.join("bin/python");
-    assert!(py.exists(), "{} missing: run tests/setup.sh (or the README's test command)", py.display());
     let mut c = Command::new(repo().join("tests/ros2/env"));
-    c.current_dir(repo()).env("ROS_DOMAIN_ID", domain.to_string()).arg(py).arg(repo().join("tests/py").join(script));
+    c.current_dir(repo()).env("ROS_DOMAIN_ID", domain.to_string()).arg(ros2_python()).arg(repo().join("tests/py").join(script));
     for a in args {
         c.arg(a);
     }
