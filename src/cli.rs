@@ -26,8 +26,10 @@ pub enum Command {
     Frames(FramesArgs),
     /// Summarise an MCAP file: topics, types, counts, duration, event rate.
     Info(InfoArgs),
-    /// Convert a Prophesee RAW (EVT 3.0) file into an MCAP of EventPackets.
+    /// Convert a Prophesee RAW (EVT 2.0 / 2.1 / 3.0) or AEDAT4 file into an MCAP of EventPackets.
     Convert(ConvertArgs),
+    /// Finish an MCAP that was cut off (the `.partial` a killed node leaves) into a readable copy.
+    Recover(RecoverArgs),
     /// Simulate a turntable event-camera scan of a procedural object into an MCAP recording.
     Simulate(SimulateArgs),
     /// Publish a recording's event packets live over ROS 2 or shared memory, like `ros2 bag play`.
@@ -216,7 +218,8 @@ pub struct RunArgs {
     /// TOML config (see config/default.toml); flags below override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Input MCAP files of one recording, replayed as one stream, e.g. a split bag (default:
+    /// Input MCAP files or rosbag2 directories (metadata.yaml + .mcap or .db3) of one recording,
+    /// replayed as one stream (default:
     /// source.inputs of the config, recordings/default.mcap).
     #[arg(long = "input", num_args = 1..)]
     pub inputs: Vec<PathBuf>,
@@ -349,8 +352,16 @@ pub struct InfoArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct RecoverArgs {
+    /// The unfinished MCAP (e.g. out.mcap.partial); it is not changed.
+    pub input: PathBuf,
+    /// Where the recovered copy goes (default: the input's name without `.partial`).
+    pub output: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
 pub struct ConvertArgs {
-    /// Prophesee RAW file (EVT 3.0).
+    /// Prophesee RAW (EVT 2.0, 2.1 or 3.0) or iniVation AEDAT4 file; told apart by its header.
     pub input: PathBuf,
     /// Output MCAP.
     pub output: PathBuf,
@@ -363,4 +374,14 @@ pub struct ConvertArgs {
     /// frame_id of the packets' headers.
     #[arg(long, default_value = "event_camera")]
     pub frame_id: String,
+    /// Sensor size WxH, for RAW files whose header does not give it (early EVT 2.0 cameras).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
+}
+
+/// `WxH`, both in 1..=32767.
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s.split_once('x').ok_or_else(|| format!("{s:?} is not WxH"))?;
+    let dim = |v: &str| v.parse::<u32>().ok().filter(|v| (1..=32767).contains(v)).ok_or_else(|| format!("{v:?} in {s:?} is not a size in 1..=32767"));
+    Ok((dim(w)?, dim(h)?))
 }

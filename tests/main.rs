@@ -3,6 +3,7 @@
 mod bad_input;
 mod model;
 mod common;
+mod formats;
 mod layers;
 mod libcaer;
 mod output;

@@ -94,7 +94,8 @@ fn a_disk_that_fills_keeps_the_complete_scans_readable_and_the_other_sinks_going
 }
 
 /// `kill -9` after the first scan: no file appears under the name asked for; the `.partial` holds
-/// the complete first scan, which `evox info` lists before it reports the cut-off end.
+/// the complete first scan, which `evox info` lists before it reports the cut-off end, and which
+/// `evox recover` turns into a finished file.
 #[test]
 fn kill_9_leaves_only_the_partial_file_with_its_complete_scans() {
     let dir = tmp();
@@ -115,4 +116,19 @@ fn kill_9_leaves_only_the_partial_file_with_its_complete_scans() {
     let voxels = text.lines().find(|l| l.trim_start().starts_with("/evox/voxels ")).unwrap_or_else(|| panic!("{text}"));
     assert_eq!(voxels.split_whitespace().nth(2), Some("1"), "{text}");
     assert!(text.contains("ended in the middle of a record") || info.status.success(), "{text}");
+
+    // `evox recover` finishes a copy that every reader takes, the partial file left as it was.
+    let before = std::fs::read(&partial).unwrap();
+    let o = evox(&[&"recover", &partial]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&partial).unwrap(), before);
+    let info = evox(&[&"info", &out]);
+    assert!(info.status.success(), "{}", stderr(&info));
+    let text = String::from_utf8_lossy(&info.stdout).into_owned();
+    let voxels = text.lines().find(|l| l.trim_start().starts_with("/evox/voxels ")).unwrap_or_else(|| panic!("{text}"));
+    assert_eq!(voxels.split_whitespace().nth(2), Some("1"), "{text}");
+    let j = py("read_mcap.py", &[&out]);
+    assert!(j.contains("evox_msgs/msg/VoxelGrid"), "{j}");
+    // It never overwrites.
+    assert_eq!(evox(&[&"recover", &partial]).status.code(), Some(2));
 }

@@ -7,7 +7,7 @@ use ndarray::{Array2, ArrayD};
 use std::sync::OnceLock;
 
 /// faery's decode of the file, (N, 4) int64 [t_us, x, y, p], written once per test run.
-fn faery_events() -> &'static (tempfile::TempDir, std::path::PathBuf) {
+pub fn faery_events() -> &'static (tempfile::TempDir, std::path::PathBuf) {
     static E: OnceLock<(tempfile::TempDir, std::path::PathBuf)> = OnceLock::new();
     E.get_or_init(|| {
         let dir = tmp();
@@ -31,7 +31,7 @@ fn converted() -> &'static (tempfile::TempDir, std::path::PathBuf) {
 
 #[test]
 fn decoder_matches_faery_event_for_event() {
-    let raw = RawFile::open(&evk4_raw()).unwrap();
+    let raw = RawFile::open(&evk4_raw(), None).unwrap();
     assert_eq!((raw.width, raw.height), (1280, 720));
     let (ours, stats) = evox::codec::evt3::decode_all(raw.data(), raw.width, raw.height);
     let theirs: Array2<i64> = ndarray_npy::read_npy(&faery_events().1).unwrap();

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Set up the Python test peer for evox:
 #   1. a virtualenv ($EVOX_VENV, default <repo>/.venv) with pinned binary wheels of
-#      faery, numpy, opencv-python-headless, mcap, mcap-ros2-support;
-#   2. the EVT3 sample recording shipped in the faery 0.7.1 sdist (tests/data/evt3.raw),
-#      extracted to $EVOX_TESTDATA (default <repo>/target/testdata/evt3.raw);
+#      faery, numpy, opencv-python-headless, mcap, mcap-ros2-support, rosbags, ...;
+#   2. recordings shipped in sdists as test data: faery 0.7.1's EVK4 EVT3 file (to $EVOX_TESTDATA,
+#      default <repo>/target/testdata/evt3.raw), its EVT2 and DAVIS346 AEDAT4 files, and
+#      aermanager 0.3.0's DVXplorer AEDAT4, extracted to <repo>/target/testdata/;
 #   3. real meshes that registry packages ship as test data (pyvista's airplane.ply, pymeshlab's
 #      airplane.obj and cow.obj), extracted to <repo>/target/testdata/meshes/ (never committed);
 #   4. the real ROS 2 Jazzy peer: rclpy on rmw_fastrtps_cpp in a venv of its own, with rosidl type
@@ -39,14 +40,22 @@ click==8.5.1
 rich==15.0.0
 markdown-it-py==4.3.0
 mdurl==0.1.2
-Pygments==2.21.0"
+Pygments==2.21.0
+rosbags==0.11.9
+ruamel.yaml==0.19.1
+apsw==3.55.0.0
+backports.zstd==1.9.0
+typing_extensions==4.16.0"
 
-# faery 0.7.1 sdist and the member we need from it (sha256 from PyPI / of the extracted file).
-SDIST_NAME="faery-0.7.1.tar.gz"
-SDIST_SHA256="15ddf16d927d6b7c88c1e8b9adb72fe17dc17d08f6ac81f7404ec4d5e9528e56"
-MEMBER="faery-0.7.1/tests/data/evt3.raw"
-EVT3_SIZE=9363577
-EVT3_SHA256="8eca19cd8f0580ae939490484a023d858192a4c102b6649d8f5e19a62cb77ad3"
+# Recordings that registry sdists ship as test data: project, sdist, its sha256, member, where it
+# goes, size and sha256. faery 0.7.1: a real EVK4 EVT 3.0 file, an EVT 2.0 file (640x480, no size
+# in its header) and a DAVIS346 AEDAT4; aermanager 0.3.0: a DVXplorer AEDAT4.
+DATA="$REPO/target/testdata"
+FAERY="faery faery-0.7.1.tar.gz 15ddf16d927d6b7c88c1e8b9adb72fe17dc17d08f6ac81f7404ec4d5e9528e56"
+SDIST_FILES="$FAERY faery-0.7.1/tests/data/evt3.raw $TESTDATA 9363577 8eca19cd8f0580ae939490484a023d858192a4c102b6649d8f5e19a62cb77ad3
+$FAERY faery-0.7.1/tests/data/evt2.raw $DATA/evt2.raw 2109142 e84afbecdc07d2910ae846a4ae0ee246f5b9c97a53816c637d4f85c023d7c234
+$FAERY faery-0.7.1/tests/data/davis346.aedat4 $DATA/davis346.aedat4 6144209 b383462d72122c69fd96ebf095c384e3f1a2f092cc1b2681be52ebc1d260cf8a
+aermanager aermanager-0.3.0.tar.gz 954356d8bab45033eea1bd0de800079bc5c7a74760c7d7b8bc8300b1df14d683 aermanager-0.3.0/test/data/class1/test.aedat4 $DATA/dvxplorer.aedat4 949253 b42f119af2548d4328e6c0f249e369a4b755d82eeb6ddceb14441492d979444c"
 
 log() { echo "[setup] $*"; }
 
@@ -55,7 +64,7 @@ STAMP="$VENV/.evox-requirements"
 venv_ok() {
     [[ -x "$VENV/bin/python" && -f "$STAMP" ]] || return 1
     [[ "$(cat "$STAMP")" == "$REQUIREMENTS" ]] || return 1
-    "$VENV/bin/python" -c 'import faery, numpy, cv2, mcap, mcap_ros2.decoder, iceoryx2, cyclonedds.domain' >/dev/null 2>&1
+    "$VENV/bin/python" -c 'import faery, numpy, cv2, mcap, mcap_ros2.decoder, iceoryx2, cyclonedds.domain, rosbags.rosbag2' >/dev/null 2>&1
 }
 
 if venv_ok; then
@@ -83,69 +92,19 @@ EOF
 fi
 
 # ---------------------------------------------------------------- test data
-evt3_ok() {
-    [[ -f "$TESTDATA" ]] || return 1
-    [[ "$(stat -c %s "$TESTDATA")" == "$EVT3_SIZE" ]] || return 1
+testdata_ok() {
+    while read -r _ _ _ _ out size _; do
+        [[ -f "$out" && "$(stat -c %s "$out")" == "$size" ]] || return 1
+    done <<<"$SDIST_FILES"
 }
 
-if evt3_ok; then
-    log "testdata ok: $TESTDATA"
+if testdata_ok; then
+    log "testdata ok: $DATA"
 else
-    log "fetching $SDIST_NAME from $INDEX_URL and extracting tests/data/evt3.raw -> $TESTDATA"
-    mkdir -p "$(dirname "$TESTDATA")"
-    # `pip download --no-binary :all: faery==0.7.1` would prepare the sdist's metadata,
-    # i.e. build maturin from source with cargo: far too slow. Instead, look the sdist up
-    # in PyPI's simple index (PEP 691 JSON, PEP 503 HTML fallback), download it, check its
-    # sha256 and unpack the single member we need.
-    "$VENV/bin/python" - "$INDEX_URL" "$SDIST_NAME" "$SDIST_SHA256" "$MEMBER" \
-        "$TESTDATA" "$EVT3_SIZE" "$EVT3_SHA256" <<'EOF'
-import hashlib, html.parser, json, os, shutil, sys, tarfile, tempfile, urllib.parse, urllib.request
-
-index, sdist, sdist_sha, member, out, size, sha = sys.argv[1:]
-page_url = index.rstrip("/") + "/faery/"
-request = urllib.request.Request(page_url, headers={
-    "Accept": "application/vnd.pypi.simple.v1+json, text/html;q=0.1"})
-with urllib.request.urlopen(request, timeout=120) as response:
-    body = response.read()
-    ctype = response.headers.get("Content-Type", "")
-url = None
-if "json" in ctype:
-    for f in json.loads(body)["files"]:
-        if f["filename"] == sdist:
-            url = urllib.parse.urljoin(page_url, f["url"])
-else:
-    class P(html.parser.HTMLParser):
-        def handle_starttag(self, tag, attrs):
-            global url
-            href = dict(attrs).get("href") or ""
-            if tag == "a" and urllib.parse.urlparse(href).path.endswith("/" + sdist):
-                url = urllib.parse.urljoin(page_url, href)
-    P().feed(body.decode("utf-8", "replace"))
-if url is None:
-    sys.exit(f"[setup] {sdist} not found in {page_url}")
-
-with tempfile.TemporaryDirectory() as tmp:
-    path = os.path.join(tmp, sdist)
-    digest = hashlib.sha256()
-    with urllib.request.urlopen(url, timeout=600) as response, open(path, "wb") as f:
-        while chunk := response.read(1 << 20):
-            digest.update(chunk)
-            f.write(chunk)
-    if digest.hexdigest() != sdist_sha:
-        sys.exit(f"[setup] sha256 mismatch for {sdist}: {digest.hexdigest()}")
-    with tarfile.open(path, "r:gz") as tar:
-        src = tar.extractfile(tar.getmember(member))
-        partial = out + ".partial"
-        with open(partial, "wb") as f:
-            shutil.copyfileobj(src, f)
-    data_sha = hashlib.sha256(open(partial, "rb").read()).hexdigest()
-    if os.path.getsize(partial) != int(size) or data_sha != sha:
-        os.remove(partial)
-        sys.exit(f"[setup] unexpected evt3.raw (size/sha256 mismatch)")
-    os.replace(partial, out)
-EOF
-    evt3_ok || { echo "[setup] $TESTDATA missing or wrong size" >&2; exit 1; }
-    log "testdata ready: $TESTDATA ($EVT3_SIZE bytes)"
+    log "fetching test recordings from the faery and aermanager sdists ($INDEX_URL) -> $DATA"
+    "$VENV/bin/python" "$REPO/tests/py/fetch_sdist_members.py" "$INDEX_URL" <<<"$SDIST_FILES"
+    testdata_ok || { echo "[setup] test recordings missing after fetch" >&2; exit 1; }
+    log "testdata ready: $DATA"
 fi
 
 

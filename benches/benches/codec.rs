@@ -44,7 +44,7 @@ fn dense() -> Stream {
 
 fn real() -> Option<Stream> {
     let path = std::env::var_os("EVOX_TESTDATA").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../target/testdata/evt3.raw")));
-    let raw = RawFile::open(&path).ok()?;
+    let raw = RawFile::open(&path, None).ok()?;
     let bytes = raw.data()[..raw.data().len() & !1].to_vec();
     let (evs, _) = evox::codec::evt3::decode_all(&bytes, raw.width, raw.height);
     Some(Stream { name: "evk4-real", width: raw.width, height: raw.height, bytes, events: evs.len() as u64 })

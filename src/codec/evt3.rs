@@ -52,16 +52,10 @@ fn popcount12(m: u32) -> u32 {
 /// Time-high ticks in one wrap of the 24-bit clock.
 const TIME_HIGH_RANGE: u64 = 1 << 12;
 
-/// The extended time-high tick of TIME_HIGH word `w` after tick `prev` (extended over wraps): a
-/// value that falls back by more than half the range is a wrap. Also says whether it stepped back
-/// without wrapping.
+/// The extended time-high tick of TIME_HIGH word `w` after tick `prev` (extended over wraps of the
+/// 12-bit field), and whether it stepped back without wrapping.
 pub(crate) fn extend_time_high(prev: u64, w: u16) -> (u64, bool) {
-    let ext = ((prev >> 12) << 12) | u64::from(w & 0xFFF);
-    match ext < prev {
-        true if prev - ext > TIME_HIGH_RANGE / 2 => (ext + TIME_HIGH_RANGE, false),
-        true => (ext, true),
-        false => (ext, false),
-    }
+    super::extend_counter(prev, u64::from(w & 0xFFF), 12)
 }
 
 /// Stateful EVT 3.0 decoder for one stream.

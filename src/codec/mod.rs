@@ -4,12 +4,15 @@
 //! of up to 12 events), so a frame accumulator can sit directly behind them at > 1 Gev/s.
 //! Sensor time is carried in nanoseconds everywhere in evox.
 
+pub mod aedat4;
 pub mod dvs;
+pub mod evt2;
 pub mod evt3;
 pub mod libcaer;
 pub mod mono;
 pub mod raw;
 
+pub use evt2::{Evt2Decoder, Evt21Decoder};
 pub use evt3::{Evt3Decoder, Evt3Encoder};
 pub use libcaer::{LibcaerCmpDecoder, LibcaerDecoder};
 pub use mono::MonoDecoder;
@@ -127,6 +130,18 @@ impl TimeTracker {
             self.last_t = Some(t);
             sink.time(t);
         }
+    }
+}
+
+/// Extends a `bits`-wide counter `value` that follows the extended count `prev`: a value that falls
+/// back by more than half the range is a wrap. Also says whether it stepped back without wrapping.
+pub(crate) fn extend_counter(prev: u64, value: u64, bits: u32) -> (u64, bool) {
+    let range = 1u64 << bits;
+    let ext = ((prev >> bits) << bits) | (value & (range - 1));
+    match ext < prev {
+        true if prev - ext > range / 2 => (ext + range, false),
+        true => (ext, true),
+        false => (ext, false),
     }
 }
 

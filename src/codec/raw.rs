@@ -1,6 +1,9 @@
-//! Prophesee RAW files: text header lines starting with `% `, ended by `% end`, then EVT 3.0 words.
+//! Prophesee RAW files: text header lines starting with `% `, ended by `% end` (or by the first
+//! line that does not start with `%`), then EVT 2.0, 2.1 or 3.0 words.
 //!
-//! The sensor size comes from `% format EVT3;height=H;width=W` (Metavision 4+) or `% geometry WxH`.
+//! The format comes from `% format EVT3;height=H;width=W` (Metavision 4+; `EVT21` may add
+//! `endianness=legacy`, the IMX636's word order) or `% evt 2.0|2.1|3.0`; the sensor size from the
+//! `format` line or `% geometry WxH`. Files without a size (early EVT 2.0 cameras) need one given.
 
 use std::path::{Path, PathBuf};
 
@@ -10,16 +13,28 @@ use std::path::{Path, PathBuf};
 pub enum RawError {
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: header does not say the sensor size (no `% format ...;width=;height=` or `% geometry WxH` line)")]
+    #[error("{path}: header does not say the sensor size (no `% format ...;width=;height=` or `% geometry WxH` line): give it (evox convert --size WxH)")]
     NoGeometry { path: PathBuf },
-    #[error("{path}: format {format:?} is not EVT 3.0")]
-    NotEvt3 { path: PathBuf, format: String },
+    #[error("{path}: format {format:?} is not EVT 2.0, 2.1 or 3.0")]
+    UnknownFormat { path: PathBuf, format: String },
+    #[error("{path}: header names no format (no `% format` or `% evt` line)")]
+    NoFormat { path: PathBuf },
+}
+
+/// The word format after the header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RawFormat {
+    Evt2,
+    /// `halves_swapped`: the upper 32-bit half of each word comes first (IMX636, `endianness=legacy`).
+    Evt21 { halves_swapped: bool },
+    Evt3,
 }
 
 /// A memory-mapped RAW recording.
 pub struct RawFile {
     map: memmap2::Mmap,
     data_start: usize,
+    pub format: RawFormat,
     pub width: u32,
     pub height: u32,
     /// Header lines without the leading `% `.
@@ -27,7 +42,8 @@ pub struct RawFile {
 }
 
 impl RawFile {
-    pub fn open(path: &Path) -> Result<Self, RawError> {
+    /// `size` is used when the header does not give the sensor size.
+    pub fn open(path: &Path, size: Option<(u32, u32)>) -> Result<Self, RawError> {
         let io = |source| RawError::Io { path: path.to_path_buf(), source };
         let file = std::fs::File::open(path).map_err(io)?;
         // SAFETY: read-only map of a file we do not modify; a concurrent writer could change bytes
@@ -44,15 +60,16 @@ impl RawFile {
             }
             header.push(line);
         }
-        let (mut width, mut height, mut format) = (None, None, None);
+        let (mut width, mut height, mut format, mut legacy) = (None, None, None, false);
         for line in &header {
             if let Some(rest) = line.strip_prefix("format ") {
                 let mut parts = rest.split(';');
-                format = parts.next().map(str::to_string);
+                format = parts.next().map(|f| f.trim().to_ascii_uppercase());
                 for kv in parts {
-                    match kv.split_once('=') {
-                        Some(("width", v)) => width = v.trim().parse().ok(),
-                        Some(("height", v)) => height = v.trim().parse().ok(),
+                    match kv.split_once('=').map(|(k, v)| (k.trim(), v.trim())) {
+                        Some(("width", v)) => width = v.parse().ok(),
+                        Some(("height", v)) => height = v.parse().ok(),
+                        Some(("endianness", v)) => legacy = v == "legacy",
                         _ => {}
                     }
                 }
@@ -62,21 +79,23 @@ impl RawFile {
                     height = height.or(h.parse().ok());
                 }
             } else if let Some(e) = line.strip_prefix("evt ") {
-                format = format.or(Some(format!("EVT{}", e.trim().replace(".0", ""))));
+                format = format.or(Some(format!("EVT{}", e.trim().trim_end_matches(".0").replace('.', ""))));
             }
         }
-        if let Some(f) = &format
-            && !f.eq_ignore_ascii_case("EVT3")
-        {
-            return Err(RawError::NotEvt3 { path: path.to_path_buf(), format: f.clone() });
-        }
-        let (Some(width), Some(height)) = (width, height) else {
+        let format = match format.as_deref() {
+            Some("EVT2") => RawFormat::Evt2,
+            Some("EVT21") => RawFormat::Evt21 { halves_swapped: legacy },
+            Some("EVT3") => RawFormat::Evt3,
+            Some(other) => return Err(RawError::UnknownFormat { path: path.to_path_buf(), format: other.to_string() }),
+            None => return Err(RawError::NoFormat { path: path.to_path_buf() }),
+        };
+        let Some((width, height)) = width.zip(height).filter(|&(w, h)| w > 0 && h > 0).or(size) else {
             return Err(RawError::NoGeometry { path: path.to_path_buf() });
         };
-        Ok(Self { map, data_start: pos, width, height, header })
+        Ok(Self { map, data_start: pos, format, width, height, header })
     }
 
-    /// The EVT 3.0 payload after the header.
+    /// The words after the header.
     pub fn data(&self) -> &[u8] {
         &self.map[self.data_start..]
     }

@@ -5,6 +5,7 @@ mod convert;
 mod eval;
 mod frames;
 mod info;
+mod recover;
 mod listen;
 mod run;
 mod render;
@@ -18,6 +19,7 @@ pub use eval::eval;
 pub use frames::frames;
 pub use crate::recording::McapInfo;
 pub use info::info;
+pub use recover::recover;
 pub use listen::listen;
 pub use run::run;
 pub use render::render;
@@ -107,6 +109,7 @@ pub fn dispatch(cmd: Command) -> ExitCode {
             }
         }),
         Command::Convert(a) => convert(a),
+        Command::Recover(a) => recover(a),
         Command::Simulate(a) => simulate(a),
         Command::Replay(a) => replay(a),
         Command::Train(a) => train(a),

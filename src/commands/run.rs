@@ -87,7 +87,7 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
     // One DDS participant for the run's source and sinks.
     let participant = crate::ros2::Participant::new(&cfg.ros2);
     let (source, expected) = crate::source::open(&cfg.source, &participant, &cfg.shm).map_err(|e| match e {
-        e @ SourceError::MissingInput { .. } => CommandError::Usage(e.to_string()),
+        e @ (SourceError::MissingInput { .. } | SourceError::Bag(_)) => CommandError::Usage(e.to_string()),
         e => CommandError::Source(e),
     })?;
     let stop = stop_on_signals()?;

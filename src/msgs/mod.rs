@@ -50,13 +50,18 @@ pub struct EventPacket<'a> {
 impl<'a> EventPacket<'a> {
     /// An EVT3 packet whose first event is at sensor time `t_ns` (stamp and time base).
     pub fn evt3(t_ns: u64, frame_id: &str, width: u32, height: u32, seq: u64, events: Cow<'a, [u8]>) -> Self {
+        Self::encoded("evt3", t_ns, frame_id, width, height, seq, events)
+    }
+
+    /// A packet of `encoding` with stamp and time base `t_ns`.
+    pub fn encoded(encoding: &str, t_ns: u64, frame_id: &str, width: u32, height: u32, seq: u64, events: Cow<'a, [u8]>) -> Self {
         Self {
             header: Header { stamp: ns_to_time(t_ns), frame_id: frame_id.into() },
             height,
             width,
             seq,
             time_base: t_ns,
-            encoding: "evt3".into(),
+            encoding: encoding.into(),
             is_bigendian: false,
             events,
         }

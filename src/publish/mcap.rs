@@ -140,7 +140,7 @@ impl McapWriter {
 
 /// DataEnd, Footer (no summary section) and the closing magic: a valid end for an MCAP whose data
 /// section stops at a record boundary (MCAP spec: a zero CRC or offset means "not present").
-fn footer_without_summary() -> Vec<u8> {
+pub(crate) fn footer_without_summary() -> Vec<u8> {
     let mut out = vec![0x0f];
     out.extend_from_slice(&4u64.to_le_bytes());
     out.extend_from_slice(&0u32.to_le_bytes()); // data_section_crc

@@ -1,10 +1,14 @@
 //! Reading MCAP recordings: one reader for every place that reads them (the MCAP source,
-//! `evox info`, the dataset). Files are memory-mapped and messages borrowed from the map where
+//! `evox info`, the dataset), and rosbag2 directories of MCAP or SQLite files ([`bag`]). Files are memory-mapped and messages borrowed from the map where
 //! they are not compressed, so replay copies each payload once, into its packet.
 //!
 //! The writer side is [`crate::publish::McapWriter`].
 
+pub mod bag;
 pub mod inspect;
+pub mod recover;
+
+pub use bag::{Bag, BagStorage};
 
 pub use inspect::{McapInfo, TopicInfo, inspect};
 
@@ -26,6 +30,11 @@ pub enum RecordingError {
     /// The file broke off or is corrupt after `messages` good messages.
     #[error("{path}: stopped reading after {messages} messages: {source}")]
     Read { path: PathBuf, messages: u64, source: mcap::McapError },
+    /// A rosbag2 directory that cannot be replayed as it is (metadata, a missing file, SQLite).
+    #[error("{path}: rosbag2: {reason}")]
+    Bag { path: PathBuf, reason: String },
+    #[error("{path}: cannot recover: {reason}")]
+    Recover { path: PathBuf, reason: String },
 }
 
 pub type Result<T, E = RecordingError> = std::result::Result<T, E>;

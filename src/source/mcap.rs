@@ -1,10 +1,12 @@
-//! Replays MCAP recordings: one or more files in order, event channels picked by schema name
-//! (`event_camera_msgs/msg/EventPacket`, `dvs_msgs/msg/EventArray`) or by topic. As fast as
-//! possible by default, or at `rate` times recorded time.
+//! Replays MCAP recordings and rosbag2 directories (MCAP or SQLite storage): one or more inputs in
+//! order, event channels picked by schema name (`event_camera_msgs/msg/EventPacket`,
+//! `dvs_msgs/msg/EventArray`) or by topic. As fast as possible by default, or at `rate` times
+//! recorded time.
 
 use super::{EventSource, SourcePacket, SourceReport};
 use crate::msgs::{DvsEventArray, EventPacket, RosMessage};
-use crate::recording::{EventSchema, McapFile, Message, message_to_packets};
+use crate::recording::bag::{Db3Message, for_each_db3_message};
+use crate::recording::{Bag, BagStorage, EventSchema, McapFile, message_to_packets};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -38,6 +40,12 @@ impl McapSource {
     pub fn expected_messages(&self) -> Option<u64> {
         let mut total = 0;
         for path in &self.inputs {
+            if Bag::is_bag(path) {
+                let bag = Bag::open(path).ok()?;
+                let wanted = |t: &crate::recording::bag::BagTopic| self.topic.as_ref().map_or(EventSchema::from_name(&t.type_name).is_some(), |name| *name == t.name);
+                total += bag.topics.iter().filter(|t| wanted(t)).map(|t| t.messages).sum::<u64>();
+                continue;
+            }
             let summary = McapFile::open(path).ok()?.summary()?;
             let stats = summary.stats.as_ref()?;
             for (id, ch) in &summary.channels {
@@ -59,6 +67,9 @@ struct Replayer<'a> {
     clock: Option<(Instant, u64)>,
     rep: SourceReport,
     stop: &'a AtomicBool,
+    /// Messages read from the current file (names a bad one).
+    seen: u64,
+    event_topics_seen: bool,
 }
 
 impl Replayer<'_> {
@@ -82,7 +93,7 @@ impl Replayer<'_> {
                 return Replay::Continue;
             }
         };
-        let mut event_topics_seen = false;
+        (self.seen, self.event_topics_seen) = (0, false);
         for m in messages {
             if self.stop.load(Ordering::Relaxed) {
                 return Replay::Ended;
@@ -94,39 +105,95 @@ impl Replayer<'_> {
                     break;
                 }
             };
-            self.rep.messages += 1;
-            let Some(schema) = self.select(path, &m) else {
-                self.rep.skipped_messages += 1;
-                continue;
-            };
-            event_topics_seen = true;
-            if let Replay::Ended = self.pace(m.log_time) {
-                return Replay::Ended;
-            }
-            if let Replay::Ended = self.deliver(path, schema, &m, out) {
+            if let Replay::Ended = self.message(path, m.topic(), m.schema(), m.log_time, &m.data, out) {
                 return Replay::Ended;
             }
         }
-        if !event_topics_seen {
-            tracing::warn!("{}: no event messages (looked for {} / {})", path.display(), EventPacket::NAME, DvsEventArray::NAME);
+        self.warn_if_no_events(path);
+        Replay::Continue
+    }
+
+    /// One input: an MCAP file, or each file of a rosbag2 directory.
+    fn input(&mut self, path: &Path, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> Replay {
+        if !Bag::is_bag(path) {
+            return self.file(path, out);
+        }
+        let bag = match Bag::open(path) {
+            Ok(bag) => bag,
+            Err(e) => {
+                self.error(e.to_string());
+                return Replay::Continue;
+            }
+        };
+        for file in &bag.files {
+            let replay = match bag.storage {
+                BagStorage::Mcap => self.file(file, out),
+                BagStorage::Sqlite3 => self.db3(file, out),
+            };
+            if let Replay::Ended = replay {
+                return Replay::Ended;
+            }
         }
         Replay::Continue
     }
 
+    /// A rosbag2 SQLite file: its messages in time order, through the same path as MCAP's.
+    fn db3(&mut self, path: &Path, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> Replay {
+        (self.seen, self.event_topics_seen) = (0, false);
+        let mut replay = Replay::Continue;
+        let read = for_each_db3_message(path, |m: Db3Message<'_>| {
+            if self.stop.load(Ordering::Relaxed) {
+                replay = Replay::Ended;
+                return ControlFlow::Break(());
+            }
+            replay = self.message(path, m.topic, m.type_name, m.log_time, m.data, out);
+            match replay {
+                Replay::Ended => ControlFlow::Break(()),
+                Replay::Continue => ControlFlow::Continue(()),
+            }
+        });
+        if let Err(e) = read {
+            self.error(e.to_string());
+        }
+        self.warn_if_no_events(path);
+        replay
+    }
+
+    fn warn_if_no_events(&self, path: &Path) {
+        if !self.event_topics_seen {
+            tracing::warn!("{}: no event messages (looked for {} / {})", path.display(), EventPacket::NAME, DvsEventArray::NAME);
+        }
+    }
+
+    /// One recorded message: counted, and delivered if it is on the replayed event topic.
+    fn message(&mut self, path: &Path, topic: &str, schema: &str, log_time: u64, data: &[u8], out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> Replay {
+        self.rep.messages += 1;
+        self.seen += 1;
+        let Some(schema) = self.select(path, topic, schema) else {
+            self.rep.skipped_messages += 1;
+            return Replay::Continue;
+        };
+        self.event_topics_seen = true;
+        if let Replay::Ended = self.pace(log_time) {
+            return Replay::Ended;
+        }
+        self.deliver(path, schema, topic, log_time, data, out)
+    }
+
     /// The message's event schema if it is on the replayed topic: the configured one, else the
     /// first channel with an event schema.
-    fn select(&mut self, path: &Path, m: &Message<'_>) -> Option<EventSchema> {
-        let schema = EventSchema::from_name(m.schema());
+    fn select(&mut self, path: &Path, topic: &str, schema_name: &str) -> Option<EventSchema> {
+        let schema = EventSchema::from_name(schema_name);
         match (&self.chosen, schema) {
-            (Some(t), _) if t != m.topic() => None,
+            (Some(t), _) if t != topic => None,
             (Some(_), None) => {
-                self.error(format!("{}: topic {} has schema {:?}, not an event type", path.display(), m.topic(), m.schema()));
+                self.error(format!("{}: topic {topic} has schema {schema_name:?}, not an event type", path.display()));
                 None
             }
             (None, None) => None,
             (None, Some(_)) => {
-                tracing::info!("{}: reading events from {} ({})", path.display(), m.topic(), m.schema());
-                self.chosen = Some(m.topic().to_string());
+                tracing::info!("{}: reading events from {topic} ({schema_name})", path.display());
+                self.chosen = Some(topic.to_string());
                 schema
             }
             (Some(_), Some(_)) => schema,
@@ -149,12 +216,12 @@ impl Replayer<'_> {
         Replay::Continue
     }
 
-    fn deliver(&mut self, path: &Path, schema: EventSchema, m: &Message<'_>, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> Replay {
-        let packets = match message_to_packets(schema, m.topic(), &m.data, m.log_time) {
+    fn deliver(&mut self, path: &Path, schema: EventSchema, topic: &str, log_time: u64, data: &[u8], out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> Replay {
+        let packets = match message_to_packets(schema, topic, data, log_time) {
             Ok(p) => p,
             Err(e) => {
                 self.rep.bad_messages += 1;
-                tracing::warn!("{}: {} message #{} (log time {}): {e}", path.display(), m.topic(), m.sequence, m.log_time);
+                tracing::warn!("{}: {topic} message #{} of the file (log time {log_time}): {e}", path.display(), self.seen);
                 return Replay::Continue;
             }
         };
@@ -171,9 +238,9 @@ impl Replayer<'_> {
 
 impl EventSource for McapSource {
     fn run(&mut self, stop: &AtomicBool, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> SourceReport {
-        let mut replay = Replayer { rate: self.rate, chosen: self.topic.clone(), clock: None, rep: SourceReport::default(), stop };
+        let mut replay = Replayer { rate: self.rate, chosen: self.topic.clone(), clock: None, rep: SourceReport::default(), stop, seen: 0, event_topics_seen: false };
         for path in &self.inputs {
-            if let Replay::Ended = replay.file(path, out) {
+            if let Replay::Ended = replay.input(path, out) {
                 break;
             }
         }

@@ -49,7 +49,7 @@ pub struct SourceConfig {
     /// Live sources (ros2, shm): end the stream after this many seconds without a packet, once
     /// one has come; 0 = run until stopped.
     pub idle_timeout_s: f64,
-    /// MCAP recordings to replay, in order.
+    /// MCAP recordings or rosbag2 directories to replay, in order.
     pub inputs: Vec<PathBuf>,
     /// Only this topic; empty = the first channel with an event schema.
     pub topic: String,
@@ -69,6 +69,9 @@ impl Default for SourceConfig {
 pub enum SourceError {
     #[error("input {} does not exist (source.inputs)", path.display())]
     MissingInput { path: PathBuf },
+    /// A rosbag2 directory that cannot be replayed (its metadata, or a file it names).
+    #[error(transparent)]
+    Bag(#[from] crate::recording::RecordingError),
     #[error(transparent)]
     Ros2(#[from] crate::ros2::Ros2Error),
     #[error(transparent)]
@@ -85,6 +88,9 @@ pub fn open(cfg: &SourceConfig, ros2: &crate::ros2::Participant, shm: &crate::sh
         Transport::Mcap => {
             if let Some(path) = cfg.inputs.iter().find(|p| !p.exists()) {
                 return Err(SourceError::MissingInput { path: path.clone() });
+            }
+            for dir in cfg.inputs.iter().filter(|p| p.is_dir()) {
+                crate::recording::Bag::open(dir)?;
             }
             let topic = (!cfg.topic.is_empty()).then(|| cfg.topic.clone());
             let s = McapSource::new(cfg.inputs.clone(), topic, cfg.rate);
