@@ -137,6 +137,11 @@ pub struct BenchArgs {
     /// 0 skips the transport figures.
     #[arg(long, default_value_t = 200)]
     pub transport_grids: usize,
+    /// Instead: run the node this many minutes on every recording beside --input, in a loop at
+    /// recorded speed, through all three sinks into two subscriber processes, printing RSS, fds,
+    /// threads, latency and deliveries every minute, then the RSS slope.
+    #[arg(long, value_name = "MINUTES")]
+    pub soak: Option<f64>,
 }
 
 /// Dataset sizes `evox simulate --preset` knows.

@@ -210,6 +210,9 @@ fn time_node(a: &BenchArgs, spec: &crate::model::InputSpec, runs: usize, out: &s
 }
 
 pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
+    if let Some(minutes) = a.soak {
+        return super::soak::soak(&a, minutes);
+    }
     let load_started = Instant::now();
     let model = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;
     let load = load_started.elapsed();

@@ -11,6 +11,7 @@ mod run;
 mod render;
 mod replay;
 mod simulate;
+mod soak;
 mod train;
 
 pub use bench::bench;
