@@ -18,25 +18,42 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// The node's MCAP sink, timing scan complete -> VoxelGrid + PointCloud2 written.
-struct TimedSink {
-    inner: McapSink,
-    latencies: Arc<Mutex<Vec<Duration>>>,
+/// A sink that times scan complete -> handed to the sink it wraps, in ms (the bench's MCAP sink,
+/// the soak's three).
+pub(super) struct TimedSink {
+    pub inner: Box<dyn Sink>,
+    pub latencies: Arc<Mutex<Vec<f64>>>,
 }
 
 impl Sink for TimedSink {
     fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         self.inner.voxels(r)?;
-        self.latencies.lock().expect("latencies").push(r.scan_complete.elapsed());
+        self.latencies.lock().expect("latencies").push(r.scan_complete.elapsed().as_secs_f64() * 1e3);
         Ok(())
+    }
+    fn frame(&mut self, f: &crate::payload::EventFrame) -> Result<(), SinkError> {
+        self.inner.frame(f)
+    }
+    fn wants_frames(&self) -> bool {
+        self.inner.wants_frames()
+    }
+    fn scan(&mut self, s: &crate::payload::Scan) -> Result<(), SinkError> {
+        self.inner.scan(s)
+    }
+    fn dropped(&self) -> u64 {
+        self.inner.dropped()
     }
     fn finish(&mut self) -> Result<(), SinkError> {
         self.inner.finish()
     }
 }
 
-fn percentile(sorted_ms: &[f64], q: f64) -> f64 {
-    sorted_ms[((sorted_ms.len() - 1) as f64 * q).round() as usize]
+/// The q-quantile of sorted values (NaN for none).
+pub(super) fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 fn row(name: &str, mut ms: Vec<f64>) -> String {
@@ -197,7 +214,7 @@ fn time_node(a: &BenchArgs, spec: &crate::model::InputSpec, runs: usize, out: &s
     let mut wall = Duration::ZERO;
     for _ in 0..runs {
         let m = Model::load(&a.model, a.backend)?;
-        let sink = TimedSink { inner: McapSink::create(out, &Default::default())?, latencies: latencies.clone() };
+        let sink = TimedSink { inner: Box::new(McapSink::create(out, &Default::default())?), latencies: latencies.clone() };
         let t = Instant::now();
         let report = crate::pipeline::run(&cfg, Box::new(McapSource::new(cfg.source.inputs.clone(), None, 0.0)), Some(Reconstructor::new(m, None)), Box::new(sink), &AtomicBool::new(false), &|| {});
         wall += t.elapsed();
@@ -205,7 +222,7 @@ fn time_node(a: &BenchArgs, spec: &crate::model::InputSpec, runs: usize, out: &s
             return Err(anyhow::anyhow!("bench run failed:\n{report}").into());
         }
     }
-    let node = latencies.lock().expect("latencies").iter().map(|d| d.as_secs_f64() * 1e3).collect();
+    let node = latencies.lock().expect("latencies").clone();
     Ok((node, wall / runs as u32))
 }
 

@@ -5,11 +5,11 @@
 //! at the end, the RSS slope. A benchmark, not a test: it only reports.
 
 use super::CommandError;
+use super::bench::{TimedSink, percentile};
 use crate::cli::BenchArgs;
 use crate::config::Config;
 use crate::model::Model;
-use crate::model::reconstruct::{Reconstruction, Reconstructor};
-use crate::publish::{Sink, SinkError};
+use crate::model::reconstruct::Reconstructor;
 use crate::source::{EventSource, McapSource, SourcePacket, SourceReport};
 use crate::transport::Transport;
 use anyhow::Context;
@@ -67,35 +67,6 @@ impl EventSource for LoopingSource {
     }
 }
 
-/// Times scan complete -> handed to every sink.
-struct TimedSink {
-    inner: Box<dyn Sink>,
-    latencies: Arc<Mutex<Vec<f64>>>,
-}
-
-impl Sink for TimedSink {
-    fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
-        self.inner.voxels(r)?;
-        self.latencies.lock().expect("latencies").push(r.scan_complete.elapsed().as_secs_f64() * 1e3);
-        Ok(())
-    }
-    fn frame(&mut self, f: &crate::payload::EventFrame) -> Result<(), SinkError> {
-        self.inner.frame(f)
-    }
-    fn wants_frames(&self) -> bool {
-        self.inner.wants_frames()
-    }
-    fn scan(&mut self, s: &crate::payload::Scan) -> Result<(), SinkError> {
-        self.inner.scan(s)
-    }
-    fn dropped(&self) -> u64 {
-        self.inner.dropped()
-    }
-    fn finish(&mut self) -> Result<(), SinkError> {
-        self.inner.finish()
-    }
-}
-
 /// This process's resident set (MiB), open fds and threads, from /proc/self.
 fn process_sample() -> (f64, usize, usize) {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
@@ -122,13 +93,6 @@ fn listener(from: &str, cfg: &std::path::Path, received: Arc<AtomicU64>) -> anyh
         }
     });
     Ok(child)
-}
-
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 /// Least-squares slope of (minute, MiB), in MiB per hour.
