@@ -198,9 +198,10 @@ impl fmt::Display for RunReport {
         let b: Vec<String> = ["source", "framer", "renderer", "scans", "reconstruct", "sink"]
             .iter()
             .zip(&self.busy)
-            .map(|(n, t)| format!("{n} {:.3}", t.as_secs_f64()))
+            .map(|(n, t)| format!("{n} {:.3} ({:.1}%)", t.as_secs_f64(), 100.0 * t.as_secs_f64() / self.elapsed.as_secs_f64().max(1e-9)))
             .collect();
-        writeln!(f, "  busy (s)          {}", b.join(", "))?;
+        // Each stage is one thread: a share near 100% of the wall time is a stage that cannot keep up.
+        writeln!(f, "  busy s (% wall)   {}", b.join(", "))?;
         for err in &s.input_errors {
             writeln!(f, "  input error       {err}")?;
         }
