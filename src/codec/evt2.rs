@@ -62,21 +62,48 @@ impl Clock {
     }
 }
 
-/// Stateful EVT 2.0 decoder for one stream.
+/// Which of the two word formats a stream has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Evt2Version {
+    /// EVT 2.0: 32-bit words.
+    V20,
+    /// EVT 2.1: 64-bit words; `halves_swapped`: the upper 32-bit half comes first (IMX636,
+    /// `endianness=legacy`).
+    V21 { halves_swapped: bool },
+}
+
+impl Evt2Version {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::V20 => "EVT 2.0",
+            Self::V21 { .. } => "EVT 2.1",
+        }
+    }
+}
+
+/// Stateful EVT 2.0 / 2.1 decoder for one stream.
 #[derive(Debug, Clone)]
 pub struct Evt2Decoder {
     sensor: (u32, u32),
+    version: Evt2Version,
     clock: Clock,
     pub stats: DecodeStats,
 }
 
 impl Evt2Decoder {
-    pub fn new(width: u32, height: u32) -> Self {
-        Self { sensor: (width, height), clock: Clock::default(), stats: DecodeStats::default() }
+    pub fn new(width: u32, height: u32, version: Evt2Version) -> Self {
+        Self { sensor: (width, height), version, clock: Clock::default(), stats: DecodeStats::default() }
     }
 
-    /// Decodes whole 4-byte words; trailing bytes are counted and reported.
+    /// Decodes whole words (4 bytes for EVT 2.0, 8 for 2.1); trailing bytes are counted and reported.
     pub fn decode<S: EventSink>(&mut self, bytes: &[u8], sink: &mut S) -> Result<(), super::CodecError> {
+        match self.version {
+            Evt2Version::V20 => self.decode_20(bytes, sink),
+            Evt2Version::V21 { halves_swapped } => self.decode_21(bytes, halves_swapped, sink),
+        }
+    }
+
+    fn decode_20<S: EventSink>(&mut self, bytes: &[u8], sink: &mut S) -> Result<(), super::CodecError> {
         for b in bytes.as_chunks::<4>().0 {
             let w = u64::from(u32::from_le_bytes(*b));
             match w >> 28 {
@@ -94,28 +121,11 @@ impl Evt2Decoder {
         }
         whole_words("evt2", bytes.len(), 4, &mut self.stats)
     }
-}
 
-/// Stateful EVT 2.1 decoder for one stream.
-#[derive(Debug, Clone)]
-pub struct Evt21Decoder {
-    sensor: (u32, u32),
-    /// Upper 32-bit half first (IMX636).
-    halves_swapped: bool,
-    clock: Clock,
-    pub stats: DecodeStats,
-}
-
-impl Evt21Decoder {
-    pub fn new(width: u32, height: u32, halves_swapped: bool) -> Self {
-        Self { sensor: (width, height), halves_swapped, clock: Clock::default(), stats: DecodeStats::default() }
-    }
-
-    /// Decodes whole 8-byte words; trailing bytes are counted and reported.
-    pub fn decode<S: EventSink>(&mut self, bytes: &[u8], sink: &mut S) -> Result<(), super::CodecError> {
+    fn decode_21<S: EventSink>(&mut self, bytes: &[u8], halves_swapped: bool, sink: &mut S) -> Result<(), super::CodecError> {
         for b in bytes.as_chunks::<8>().0 {
             let (first, second) = (u64::from(u32::from_le_bytes([b[0], b[1], b[2], b[3]])), u64::from(u32::from_le_bytes([b[4], b[5], b[6], b[7]])));
-            let w = if self.halves_swapped { (first << 32) | second } else { (second << 32) | first };
+            let w = if halves_swapped { (first << 32) | second } else { (second << 32) | first };
             match w >> 60 {
                 t @ (CD_OFF | CD_ON) => self.vector(w, t == CD_ON, sink),
                 TIME_HIGH => self.clock.set_high((w >> 32) & 0xFFF_FFFF, &mut self.stats),
@@ -169,7 +179,7 @@ mod tests {
     fn evt2_times_coordinates_and_counts() {
         let words = [evt2_cd(true, 1, 5, 6), evt2_high(640), evt2_cd(true, 3, 10, 20), evt2_cd(false, 3, 11, 21), (0xA << 28), (0xE << 28), evt2_cd(true, 4, 700, 2), evt2_high(1280), evt2_cd(false, 0, 1, 1)];
         let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-        let mut d = Evt2Decoder::new(640, 480);
+        let mut d = Evt2Decoder::new(640, 480, Evt2Version::V20);
         let mut v = EventVec::new();
         // Split mid-word: the tail of the first call is reported, the decoder state carries.
         assert!(matches!(d.decode(&bytes[..10], &mut v), Err(CodecError::Truncated { .. })));
@@ -184,7 +194,7 @@ mod tests {
         let late = (1u64 << 34) - 64;
         let words = [evt2_high(late), evt2_cd(true, 0, 1, 1), evt2_high(0), evt2_cd(true, 0, 2, 2)];
         let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-        let mut d = Evt2Decoder::new(64, 64);
+        let mut d = Evt2Decoder::new(64, 64, Evt2Version::V20);
         let mut v = EventVec::new();
         d.decode(&bytes, &mut v).unwrap();
         assert_eq!(v.events[1].t - v.events[0].t, 64_000);
@@ -201,7 +211,7 @@ mod tests {
         for swapped in [false, true] {
             let bytes: Vec<u8> = words.iter().flat_map(|w| if swapped { [((w >> 32) as u32).to_le_bytes(), (*w as u32).to_le_bytes()].concat() } else { w.to_le_bytes().to_vec() }).collect();
             // 80 px wide: the second vector's last 16 pixels are outside.
-            let mut d = Evt21Decoder::new(80, 10, swapped);
+            let mut d = Evt2Decoder::new(80, 10, Evt2Version::V21 { halves_swapped: swapped });
             let mut v = EventVec::new();
             d.decode(&bytes, &mut v).unwrap();
             let xs: Vec<u16> = v.events.iter().map(|e| e.x).collect();

@@ -12,7 +12,7 @@ pub mod libcaer;
 pub mod mono;
 pub mod raw;
 
-pub use evt2::{Evt2Decoder, Evt21Decoder};
+pub use evt2::{Evt2Decoder, Evt2Version};
 pub use evt3::{Evt3Decoder, Evt3Encoder};
 pub use libcaer::{LibcaerCmpDecoder, LibcaerDecoder};
 pub use mono::MonoDecoder;

@@ -24,9 +24,7 @@ pub enum RawError {
 /// The word format after the header.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RawFormat {
-    Evt2,
-    /// `halves_swapped`: the upper 32-bit half of each word comes first (IMX636, `endianness=legacy`).
-    Evt21 { halves_swapped: bool },
+    Evt2(super::Evt2Version),
     Evt3,
 }
 
@@ -83,8 +81,8 @@ impl RawFile {
             }
         }
         let format = match format.as_deref() {
-            Some("EVT2") => RawFormat::Evt2,
-            Some("EVT21") => RawFormat::Evt21 { halves_swapped: legacy },
+            Some("EVT2") => RawFormat::Evt2(super::Evt2Version::V20),
+            Some("EVT21") => RawFormat::Evt2(super::Evt2Version::V21 { halves_swapped: legacy }),
             Some("EVT3") => RawFormat::Evt3,
             Some(other) => return Err(RawError::UnknownFormat { path: path.to_path_buf(), format: other.to_string() }),
             None => return Err(RawError::NoFormat { path: path.to_path_buf() }),

@@ -2,7 +2,7 @@ use super::{CommandError, progress_bar};
 use crate::cli::ConvertArgs;
 use crate::codec::aedat4::{Aedat4Decoder, Aedat4File};
 use crate::codec::raw::{RawFile, RawFormat, split_by_time};
-use crate::codec::{CodecError, DecodeStats, Event, EventVec, Evt2Decoder, Evt21Decoder, mono};
+use crate::codec::{DecodeStats, Event, EventVec, Evt2Decoder, Evt2Version, mono};
 use crate::msgs::EventPacket;
 use crate::publish::McapWriter;
 use anyhow::Context;
@@ -29,8 +29,7 @@ pub fn convert(a: ConvertArgs) -> Result<(), CommandError> {
         let raw = RawFile::open(&a.input, a.size).context("reading RAW file")?;
         match raw.format {
             RawFormat::Evt3 => evt3(&a, &raw)?,
-            RawFormat::Evt2 => raw_events(&a, &raw, "EVT 2.0", Evt2Decoder::new(raw.width, raw.height))?,
-            RawFormat::Evt21 { halves_swapped } => raw_events(&a, &raw, "EVT 2.1", Evt21Decoder::new(raw.width, raw.height, halves_swapped))?,
+            RawFormat::Evt2(version) => raw_events(&a, &raw, version)?,
         }
     } else {
         return Err(CommandError::Usage(format!("{}: neither a Prophesee RAW file (`% ` header lines) nor AEDAT4 (`#!AER-DAT4.0`)", a.input.display())));
@@ -74,32 +73,10 @@ fn evt3(a: &ConvertArgs, raw: &RawFile) -> anyhow::Result<u64> {
     Ok(u64::from(data.len() % 2 != 0))
 }
 
-/// The RAW word decoders that are transcoded to `mono`.
-trait RawDecoder {
-    fn decode(&mut self, bytes: &[u8], sink: &mut EventVec) -> Result<(), CodecError>;
-    fn stats(&self) -> DecodeStats;
-}
-
-impl RawDecoder for Evt2Decoder {
-    fn decode(&mut self, bytes: &[u8], sink: &mut EventVec) -> Result<(), CodecError> {
-        Evt2Decoder::decode(self, bytes, sink)
-    }
-    fn stats(&self) -> DecodeStats {
-        self.stats
-    }
-}
-
-impl RawDecoder for Evt21Decoder {
-    fn decode(&mut self, bytes: &[u8], sink: &mut EventVec) -> Result<(), CodecError> {
-        Evt21Decoder::decode(self, bytes, sink)
-    }
-    fn stats(&self) -> DecodeStats {
-        self.stats
-    }
-}
-
 /// EVT 2.0 / 2.1: decoded a chunk at a time into `mono` packets.
-fn raw_events(a: &ConvertArgs, raw: &RawFile, format: &str, mut decoder: impl RawDecoder) -> anyhow::Result<u64> {
+fn raw_events(a: &ConvertArgs, raw: &RawFile, version: Evt2Version) -> anyhow::Result<u64> {
+    let format = version.name();
+    let mut decoder = Evt2Decoder::new(raw.width, raw.height, version);
     let (w, ch) = create(a, format, (raw.width, raw.height), &[("raw_header", raw.header.join("\n"))])?;
     let mut out = MonoPackets::new(a, w, ch, (raw.width, raw.height));
     let data = raw.data();
@@ -116,7 +93,7 @@ fn raw_events(a: &ConvertArgs, raw: &RawFile, format: &str, mut decoder: impl Ra
         pb.inc(chunk.len() as u64);
     }
     pb.finish_and_clear();
-    out.finish(format, &decoder.stats())?;
+    out.finish(format, &decoder.stats)?;
     Ok(losses)
 }
 
