@@ -367,3 +367,23 @@ fn outputs_are_stamped_in_ros_time_from_the_packets_header_stamps() {
     run_file(&cfg, &plain, got.clone());
     assert!(got.scans.lock().unwrap().iter().all(|s| s.stamp_ns.abs_diff(s.end_ns) <= 1_000_000));
 }
+
+/// At a rate, each of several recordings whose log time starts over is paced from its own start,
+/// not found overdue and replayed at once.
+#[test]
+fn paced_replay_paces_each_recording_that_starts_over() {
+    use evox::source::EventSource;
+    let inputs = vec![repo().join("recordings/car.mcap"), repo().join("recordings/airplane.mcap")];
+    let span_s = |p: &Path| {
+        let file = evox::recording::McapFile::open(p).unwrap();
+        let times: Vec<u64> = file.messages().unwrap().map(|m| m.unwrap().log_time).collect();
+        (times.iter().max().unwrap() - times.iter().min().unwrap()) as f64 * 1e-9
+    };
+    let rate = 2.0;
+    let want = inputs.iter().map(|p| span_s(p)).sum::<f64>() / rate;
+    let t = std::time::Instant::now();
+    let rep = McapSource::new(inputs, None, rate).run(&AtomicBool::new(false), &mut |_| std::ops::ControlFlow::Continue(()));
+    let took = t.elapsed().as_secs_f64();
+    assert!(rep.packets > 0 && rep.input_errors.is_empty(), "{rep:?}");
+    assert!(took >= 0.95 * want, "replayed in {took:.3} s, the recordings span {want:.3} s at {rate}x");
+}

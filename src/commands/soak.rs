@@ -45,21 +45,15 @@ impl EventSource for LoopingSource {
                 ended |= r.is_break();
                 r
             };
-            // One source per file: each recording's log time starts again, and is paced from it.
-            for input in &self.inputs {
-                let rep = McapSource::new(vec![input.clone()], None, 1.0).run(stop, &mut guarded);
-                total.messages += rep.messages;
-                total.packets += rep.packets;
-                total.bytes += rep.bytes;
-                total.bad_messages += rep.bad_messages;
-                total.skipped_messages += rep.skipped_messages;
-                // One pass's errors are enough to name the problem; a loop must not grow a list.
-                if total.input_errors.is_empty() {
-                    total.input_errors = rep.input_errors;
-                }
-                if stop.load(Ordering::Relaxed) || Instant::now() >= self.until {
-                    break;
-                }
+            let rep = McapSource::new(self.inputs.clone(), None, 1.0).run(stop, &mut guarded);
+            total.messages += rep.messages;
+            total.packets += rep.packets;
+            total.bytes += rep.bytes;
+            total.bad_messages += rep.bad_messages;
+            total.skipped_messages += rep.skipped_messages;
+            // One pass's errors are enough to name the problem; a loop must not grow a list.
+            if total.input_errors.is_empty() {
+                total.input_errors = rep.input_errors;
             }
             self.passes.fetch_add(1, Ordering::Relaxed);
         }

@@ -64,7 +64,8 @@ impl McapSource {
 struct Replayer<'a> {
     rate: f64,
     chosen: Option<String>,
-    clock: Option<(Instant, u64)>,
+    /// Replay clock: (when, log time it maps to, last log time paced).
+    clock: Option<(Instant, u64, u64)>,
     rep: SourceReport,
     stop: &'a AtomicBool,
     /// Messages read from the current file (names a bad one).
@@ -204,7 +205,14 @@ impl Replayer<'_> {
     /// stop request (Ctrl-C) ends even a wait across a jump in log time at once.
     fn pace(&mut self, log_time: u64) -> Replay {
         if self.rate > 0.0 {
-            let (t0, l0) = *self.clock.get_or_insert((Instant::now(), log_time));
+            // A log time before the last one is a recording starting over (the next input is
+            // another recording): it is paced from its own start, not found overdue at once.
+            if self.clock.is_none_or(|(_, _, last)| log_time < last) {
+                self.clock = Some((Instant::now(), log_time, log_time));
+            }
+            let (t0, l0, last) = self.clock.as_mut().expect("set above");
+            *last = log_time;
+            let (t0, l0) = (*t0, *l0);
             let due = Duration::from_secs_f64(log_time.saturating_sub(l0) as f64 * 1e-9 / self.rate);
             while let Some(wait) = due.checked_sub(t0.elapsed()) {
                 if self.stop.load(Ordering::Relaxed) {
