@@ -64,6 +64,13 @@ pub struct TrainArgs {
     /// Continue from the checkpoint in the model directory.
     #[arg(long)]
     pub resume: bool,
+    /// Start from the weights of this model directory, with a fresh optimiser and schedule
+    /// (overrides `init`).
+    #[arg(long, value_name = "MODEL_DIR")]
+    pub init: Option<PathBuf>,
+    /// Copies of the network sharing each batch, one thread each (overrides `replicas`).
+    #[arg(long)]
+    pub replicas: Option<usize>,
     /// burn backend (default: the config's, flex).
     #[arg(long, value_enum)]
     pub backend: Option<BackendKind>,

@@ -27,6 +27,8 @@ pub struct SourcePacket {
     /// first event; 0 where the transport has no header (shared memory, datasets).
     pub stamp_ns: u64,
     pub big_endian: bool,
+    /// The first packet of another publisher's stream: what came before it is another stream.
+    pub new_stream: bool,
     pub payload: Vec<u8>,
 }
 
@@ -43,6 +45,7 @@ impl SourcePacket {
             log_time_ns,
             stamp_ns: crate::msgs::time_to_ns(&p.header.stamp),
             big_endian: p.is_bigendian,
+            new_stream: false,
             payload: p.events.into_owned(),
         }
     }
@@ -62,6 +65,7 @@ impl SourcePacket {
                 log_time_ns: if stamp > 0 { stamp } else { log_time_ns },
                 stamp_ns: stamp,
                 big_endian: false,
+                new_stream: false,
                 payload,
             })
             .collect()

@@ -154,6 +154,9 @@ impl fmt::Display for RunReport {
             writeln!(f, "  sensor            {w}x{h}")?;
         }
         writeln!(f, "  messages          {} read, {} skipped (other topics), {} undecodable", s.messages, s.skipped_messages, s.bad_messages)?;
+        if s.other_publisher > 0 {
+            writeln!(f, "  second publisher  {} packets refused (another publisher sent on the topic while the followed one did)", s.other_publisher)?;
+        }
         writeln!(f, "  packets           {} ({} bytes), {} lost (seq gaps)", r.packets, r.bytes, r.lost_packets)?;
         writeln!(f, "  packets refused   {} unknown encoding, {} truncated, {} bad sensor size, {} big-endian", r.unknown_encoding, r.truncated_packets, r.bad_sensor_size, r.big_endian)?;
         writeln!(f, "  events            {} ({:.1} Mev/s wall)", d.events, d.events as f64 / secs / 1e6)?;
@@ -166,7 +169,7 @@ impl fmt::Display for RunReport {
             writeln!(f, "  sensor changes    {} (size or encoding changed: a new stream began at the next scan)", r.sensor_changes)?;
         }
         if r.stream_restarts > 0 {
-            writeln!(f, "  stream restarts   {} (seq went back: the publisher restarted; a new scan began)", r.stream_restarts)?;
+            writeln!(f, "  stream restarts   {} (seq went back or another publisher took over: a new scan began)", r.stream_restarts)?;
         }
         if r.time_jumps > 0 {
             writeln!(f, "  time jumps        {} (forward gaps over 60 s: window grid restarted)", r.time_jumps)?;

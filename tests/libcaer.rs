@@ -157,6 +157,7 @@ fn the_node_frames_libcaer_cmp_exactly_as_the_same_events_in_mono() {
         log_time_ns: 0,
         stamp_ns: 0,
         big_endian: false,
+        new_stream: false,
         payload,
     };
     let cmp: Vec<SourcePacket> = libcaer_cmp_packets(&events, 4096).into_iter().enumerate().map(|p| packet(p, "libcaer_cmp")).collect();

@@ -3,6 +3,7 @@
 mod bad_input;
 mod model;
 mod common;
+mod faults;
 mod formats;
 mod layers;
 mod libcaer;

@@ -51,6 +51,7 @@ impl EventSource for LoopingSource {
             total.bytes += rep.bytes;
             total.bad_messages += rep.bad_messages;
             total.skipped_messages += rep.skipped_messages;
+            total.other_publisher += rep.other_publisher;
             // One pass's errors are enough to name the problem; a loop must not grow a list.
             if total.input_errors.is_empty() {
                 total.input_errors = rep.input_errors;

@@ -17,10 +17,16 @@ pub fn train(a: TrainArgs) -> Result<(), CommandError> {
     if let Some(b) = a.backend {
         cfg.backend = b;
     }
+    if let Some(r) = a.replicas {
+        cfg.replicas = r;
+    }
+    if a.init.is_some() {
+        cfg.init = a.init;
+    }
     cfg.validate().map_err(|e| CommandError::Usage(format!("{}: {e}", a.config.display())))?;
     let model = cfg.model_config().map_err(|e| CommandError::Usage(e.to_string()))?;
     eprintln!(
-        "training {} ({}, ResNet-{}, ECA {}, {:?} {:?}) on {} -> {}, {} epochs, batch {}, lr {}",
+        "training {} ({}, ResNet-{}, ECA {}, {:?} {:?}) on {} -> {}, {} epochs, batch {} over {} replicas, lr {}{}",
         model.name,
         cfg.preset,
         model.depth,
@@ -31,7 +37,9 @@ pub fn train(a: TrainArgs) -> Result<(), CommandError> {
         cfg.out.display(),
         cfg.epochs,
         cfg.batch,
-        cfg.lr
+        cfg.replicas,
+        cfg.lr,
+        cfg.init.as_ref().map_or(String::new(), |d| format!(", from the weights of {}", d.display()))
     );
     let pb = Mutex::new(progress_bar(None, "loading"));
     let report = |ev: TrainEvent| {

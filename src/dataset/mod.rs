@@ -429,6 +429,7 @@ pub fn events_to_packets(events: &[Event], width: u32, height: u32) -> Vec<crate
             log_time_ns: base,
             stamp_ns: 0,
             big_endian: false,
+            new_stream: false,
             payload,
         })
         .collect()

@@ -94,6 +94,17 @@ impl Framer {
         out.append(&mut acc.out);
     }
 
+    /// The stream starts over (its publisher restarted or another one took over): the partial
+    /// scan is closed off and the ROS time offset forgotten.
+    fn restart(&mut self, out: &mut Vec<EventWindow>) {
+        self.report.stream_restarts += 1;
+        if let Some((_, acc)) = &mut self.decoder {
+            acc.restart(self.scan_windows);
+            Self::hand_on(acc, self.ros_offset, &mut self.report.windows, out);
+        }
+        self.ros_offset = None;
+    }
+
     fn refuse(p: &SourcePacket, e: &CodecError) {
         tracing::warn!("{} packet seq {} ({} bytes): {e}", p.stream, p.seq, p.payload.len());
     }
@@ -107,16 +118,16 @@ impl Stage for Framer {
         self.report.packets += 1;
         self.report.bytes += p.payload.len() as u64;
         // seq 0 on every packet means "not numbered"; numbering that goes back means a restart.
+        // A packet that begins another publisher's stream restarts the same way.
+        if p.new_stream {
+            self.last_seq = None;
+            self.restart(out);
+        }
         if p.seq != 0 || self.last_seq.is_some() {
             match self.last_seq {
                 Some(last) if p.seq < last => {
-                    self.report.stream_restarts += 1;
                     tracing::info!("{}: seq went back from {last} to {}; a new stream starts at the next scan", p.stream, p.seq);
-                    if let Some((_, acc)) = &mut self.decoder {
-                        acc.restart(self.scan_windows);
-                        Self::hand_on(acc, self.ros_offset, &mut self.report.windows, out);
-                    }
-                    self.ros_offset = None;
+                    self.restart(out);
                 }
                 Some(last) if p.seq > last + 1 => self.report.lost_packets += p.seq - last - 1,
                 _ => {}

@@ -217,3 +217,43 @@ fn cosine_schedule_runs_from_lr_to_lr_min() {
     let constant = train::TrainConfig { schedule: train::Schedule::Constant, ..cfg };
     assert_eq!(constant.lr_at(0.9), constant.lr);
 }
+
+/// Collects the largest gradient difference between two gradient sets, parameter by parameter.
+struct GradientGap<'a> {
+    a: &'a burn::optim::GradientsParams,
+    b: &'a burn::optim::GradientsParams,
+    compared: usize,
+    worst: f32,
+}
+
+impl burn::module::ModuleVisitor for GradientGap<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        let (Some(a), Some(b)) = (self.a.get::<D>(param.id), self.b.get::<D>(param.id)) else { return };
+        let (a, b) = (a.into_data().to_vec::<f32>().unwrap(), b.into_data().to_vec::<f32>().unwrap());
+        let scale = a.iter().fold(1e-6f32, |m, v| m.max(v.abs()));
+        self.worst = a.iter().zip(&b).fold(self.worst, |m, (x, y)| m.max((x - y).abs() / scale));
+        self.compared += 1;
+    }
+}
+
+#[test]
+fn two_replicas_give_the_gradients_of_one_network() {
+    let _turn = one_at_a_time();
+    // Dropout off, and a batch of one sample twice: each replica's share then has the whole
+    // batch's batch-norm statistics, so the summed gradients must equal one network's.
+    let cfg = ModelConfig { dropout: 0.0, ..tiny(10) };
+    let device = Device::flex().autodiff();
+    device.seed(3);
+    let net = cfg.init(&device).unwrap();
+    let x = input(&cfg, 1, 5);
+    let y: Vec<u8> = (0..VOXELS).map(|i| u8::from(i % 7 == 0)).collect();
+    let batch = [(x.as_slice(), y.as_slice()), (x.as_slice(), y.as_slice())];
+    let loss = FocalLoss::default();
+    let (one, g1) = train::data_parallel_step(&net, &cfg, &loss, &batch, 1, &device);
+    let (two, g2) = train::data_parallel_step(&net, &cfg, &loss, &batch, 2, &device);
+    assert!((one - two).abs() <= 1e-5 * one.abs(), "loss {one} with one network, {two} with two replicas");
+    let mut gap = GradientGap { a: &g1, b: &g2, compared: 0, worst: 0.0 };
+    net.visit(&mut gap);
+    assert!(gap.compared > 10 && gap.compared == g1.len() && g1.len() == g2.len(), "{} of {} / {} gradients compared", gap.compared, g1.len(), g2.len());
+    assert!(gap.worst < 1e-3, "largest gradient difference {} of the parameter's largest gradient", gap.worst);
+}

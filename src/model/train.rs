@@ -13,7 +13,7 @@ use super::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, 
 use crate::dataset::{Dataset, Split};
 use crate::frame::{FrameMode, Representation};
 use crate::sim::Rng;
-use burn::module::Module;
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
@@ -48,6 +48,13 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Data-loading threads.
     pub workers: usize,
+    /// Copies of the network that each take an even share of every batch on their own thread;
+    /// their gradients are summed into one step. One run's single-threaded stretches (small ops,
+    /// the autodiff bookkeeping) then overlap, so both cores stay busy. 1 = no copies.
+    pub replicas: usize,
+    /// Start from the weights of this model directory (fine-tuning) instead of a fresh network,
+    /// with a fresh optimiser and schedule; ignored when `--resume` finds a checkpoint.
+    pub init: Option<PathBuf>,
     /// At most this many samples per split (0 = all): for smoke runs and tests.
     pub limit: usize,
     pub loss: FocalLoss,
@@ -73,6 +80,8 @@ impl Default for TrainConfig {
             beta_2: 0.999,
             seed: 1,
             workers: 2,
+            replicas: 2,
+            init: None,
             limit: 0,
             loss: FocalLoss::default(),
             backend: BackendKind::Flex,
@@ -100,8 +109,8 @@ impl TrainConfig {
     /// Checks the schedule and the model; call again after overriding fields.
     pub fn validate(&self) -> Result<(), ModelError> {
         let m = self.model_config()?;
-        if self.epochs == 0 || self.batch == 0 || !(self.lr > 0.0) || !(self.lr_min >= 0.0 && self.lr_min <= self.lr) {
-            return Err(ModelError::Config("epochs, batch and lr must be positive, and 0 <= lr_min <= lr".into()));
+        if self.epochs == 0 || self.batch == 0 || self.replicas == 0 || !(self.lr > 0.0) || !(self.lr_min >= 0.0 && self.lr_min <= self.lr) {
+            return Err(ModelError::Config("epochs, batch, replicas and lr must be positive, and 0 <= lr_min <= lr".into()));
         }
         if self.augment_quarter_turns && !quarter_turns_divide(&m.input) {
             return Err(ModelError::Config(format!(
@@ -207,17 +216,69 @@ pub fn batch_forward(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, batch:
     (logits.clone(), loss.forward(logits, y))
 }
 
-/// Validation: one forward pass per batch gives both the mean loss and the probabilities.
+/// Validation: one forward pass per batch gives both the mean loss and the probabilities. The
+/// batches run side by side on rayon's pool (inference needs no copies of the network).
 pub fn validate(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, samples: &[Sample], batch: usize, device: &Device) -> (f64, Vec<Vec<f32>>) {
-    let (mut total, mut probs) = (0.0, Vec::with_capacity(samples.len()));
-    for chunk in samples.chunks(batch.max(1)) {
-        let pairs: Vec<(&[f32], &[u8])> = chunk.iter().map(|s| (s.input.as_slice(), s.target.as_slice())).collect();
-        let (logits, l) = batch_forward(net, cfg, loss, &pairs, device);
-        total += f64::from(l.into_scalar::<f32>()) * chunk.len() as f64;
-        let p = burn::tensor::activation::sigmoid(logits).into_data().try_to_vec::<f32>().expect("f32 output");
-        probs.extend(p.chunks(VOXELS).map(<[f32]>::to_vec));
+    use rayon::prelude::*;
+    let parts: Vec<(f64, Vec<f32>)> = samples
+        .par_chunks(batch.max(1))
+        .map(|chunk| {
+            let pairs: Vec<(&[f32], &[u8])> = chunk.iter().map(|s| (s.input.as_slice(), s.target.as_slice())).collect();
+            let (logits, l) = batch_forward(net, cfg, loss, &pairs, device);
+            let p = burn::tensor::activation::sigmoid(logits).into_data().try_to_vec::<f32>().expect("f32 output");
+            (f64::from(l.into_scalar::<f32>()) * chunk.len() as f64, p)
+        })
+        .collect();
+    let total: f64 = parts.iter().map(|p| p.0).sum();
+    (total / samples.len().max(1) as f64, parts.iter().flat_map(|p| p.1.chunks(VOXELS).map(<[f32]>::to_vec)).collect())
+}
+
+/// One training step's loss and gradients, the batch shared out among `replicas` copies of `net`
+/// on their own threads. Each copy's loss is weighted by its share of the batch, so the summed
+/// gradients are those of the whole batch's mean loss (batch-norm statistics are per share, and
+/// burn's `RunningState` averages the copies' running statistics).
+pub(crate) fn data_parallel_step(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, batch: &[(&[f32], &[u8])], replicas: usize, device: &Device) -> (f64, GradientsParams) {
+    use rayon::prelude::*;
+    let share = batch.len().div_ceil(replicas.clamp(1, batch.len().max(1)));
+    // On rayon's pool, so that each copy's thread also runs the kernels it splits up: no more
+    // threads than cores, and no core idles while one copy is in a single-threaded stretch.
+    let parts: Vec<(f64, GradientsParams)> = batch
+        .par_chunks(share)
+        .map(|part| {
+            // A fork has its own autodiff leaves (same parameter ids), so the copies' graphs stay apart.
+            let replica = net.clone().fork(device);
+            let weight = part.len() as f64 / batch.len() as f64;
+            let (_, l) = batch_forward(&replica, cfg, loss, part, device);
+            let value = f64::from(l.clone().into_scalar::<f32>()) * weight;
+            let grads = GradientsParams::from_grads((l * weight as f32).backward(), &replica);
+            (value, grads)
+        })
+        .collect();
+    let mut parts = parts.into_iter();
+    let (mut value, mut grads) = parts.next().expect("a batch has at least one sample");
+    for (v, mut g) in parts {
+        value += v;
+        net.visit(&mut SumGradients { into: &mut grads, from: &mut g });
     }
-    (total / samples.len().max(1) as f64, probs)
+    (value, grads)
+}
+
+/// Adds one copy's gradients into another's, parameter by parameter.
+struct SumGradients<'a> {
+    into: &'a mut GradientsParams,
+    from: &'a mut GradientsParams,
+}
+
+impl ModuleVisitor for SumGradients<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.from.remove::<D>(param.id) {
+            let sum = match self.into.remove::<D>(param.id) {
+                Some(a) => a + g,
+                None => g,
+            };
+            self.into.register(param.id, sum);
+        }
+    }
 }
 
 /// Probabilities for every sample, in batches.
@@ -324,9 +385,7 @@ impl Run<'_> {
                 })
                 .collect();
             let pairs: Vec<(&[f32], &[u8])> = turned.iter().map(|(i, t)| (i.as_slice(), t.as_slice())).collect();
-            let (_, loss) = batch_forward(&net, self.model_cfg, &cfg.loss, &pairs, self.device);
-            let value = f64::from(loss.clone().into_scalar::<f32>());
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            let (value, grads) = data_parallel_step(&net, self.model_cfg, &cfg.loss, &pairs, cfg.replicas, self.device);
             lr = cfg.lr_at((epoch * batches_per_epoch + b) as f64 / total_batches);
             net = optim.step(lr, net, grads);
             total += value * idx.len() as f64;
@@ -354,6 +413,9 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
     let device = cfg.backend.device().autodiff();
     device.seed(cfg.seed);
     let mut net = model_cfg.init(&device)?;
+    if let Some(dir) = &cfg.init {
+        net = load_weights(net, &dir.join(super::WEIGHTS))?;
+    }
     let mut optim = AdamConfig::new().with_beta_1(cfg.beta_1).with_beta_2(cfg.beta_2).init();
     let mut state = State::default();
     let mut metrics = Vec::new();

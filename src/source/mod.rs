@@ -27,8 +27,74 @@ pub struct SourceReport {
     pub bad_messages: u64,
     /// Messages on other topics (not events, or a second event stream), skipped.
     pub skipped_messages: u64,
+    /// Packets of a second publisher on the topic, refused while the followed one was sending
+    /// (see [`PublisherFollower`]).
+    pub other_publisher: u64,
     /// Inputs that could not be read to their end, with the reason (named by file).
     pub input_errors: Vec<String>,
+}
+
+/// Which publisher of a topic the node follows. Two cameras (or a camera and a replay) on one
+/// topic interleave two streams that make no scan, so one publisher is followed at a time and the
+/// packets of another are refused, counted, while it sends. The next publisher that sends is
+/// followed, as a new stream, once the followed one is gone: no longer connected (a restarted
+/// driver's iceoryx2 node removes the crashed one), or silent for [`PublisherFollower::HANDOVER`].
+#[derive(Debug)]
+pub struct PublisherFollower<Id> {
+    followed: Option<(Id, std::time::Instant)>,
+    /// Publishers refused so far, warned about once each.
+    refused: Vec<Id>,
+}
+
+/// What to do with a packet, by its publisher.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Follow {
+    /// The followed publisher (or the first one).
+    Take,
+    /// Another publisher took over: its packet begins a new stream.
+    TakeOver,
+    /// A second publisher while the followed one sends.
+    Refuse,
+}
+
+impl<Id: PartialEq + Copy + std::fmt::Debug> PublisherFollower<Id> {
+    /// Silence after which a publisher that is still connected counts as gone.
+    pub const HANDOVER: std::time::Duration = std::time::Duration::from_secs(1);
+
+    pub fn new() -> Self {
+        Self { followed: None, refused: Vec::new() }
+    }
+
+    /// Decides for a packet from `id` received at `now`; `connected` tells whether a publisher is
+    /// still on the topic (asked only when another one sends).
+    pub fn admit(&mut self, id: Id, now: std::time::Instant, topic: &str, connected: impl FnOnce(Id) -> bool) -> Follow {
+        let verdict = match self.followed {
+            None => Follow::Take,
+            Some((f, _)) if f == id => Follow::Take,
+            Some((f, last)) if now.duration_since(last) < Self::HANDOVER && connected(f) => Follow::Refuse,
+            Some(_) => Follow::TakeOver,
+        };
+        match verdict {
+            Follow::Refuse => {
+                if !self.refused.contains(&id) {
+                    self.refused.push(id);
+                    tracing::warn!("{topic}: a second publisher ({id:?}) sends while {:?} does; its packets are refused until that one stops", self.followed.map(|f| f.0));
+                }
+            }
+            Follow::TakeOver => {
+                tracing::info!("{topic}: publisher {id:?} takes over from {:?}; a new stream starts at the next scan", self.followed.map(|f| f.0));
+                self.followed = Some((id, now));
+            }
+            Follow::Take => self.followed = Some((id, now)),
+        }
+        verdict
+    }
+}
+
+impl<Id: PartialEq + Copy + std::fmt::Debug> Default for PublisherFollower<Id> {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 /// Something that produces event packets.
@@ -100,4 +166,25 @@ pub fn open(cfg: &SourceConfig, ros2: &crate::ros2::Participant, shm: &crate::sh
         Transport::Ros2 => (Box::new(Ros2Source::new(ros2, idle)?), None),
         Transport::Shm => (Box::new(ShmSource::new(&shm.events_service, idle)?), None),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Follow, PublisherFollower};
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn one_publisher_is_followed_until_it_leaves_or_goes_quiet() {
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let mut f = PublisherFollower::new();
+        assert_eq!(f.admit(1, at(0), "t", |_| true), Follow::Take);
+        assert_eq!(f.admit(2, at(10), "t", |_| true), Follow::Refuse, "a second publisher while the first sends");
+        assert_eq!(f.admit(1, at(900), "t", |_| true), Follow::Take);
+        assert_eq!(f.admit(2, at(1800), "t", |_| true), Follow::Refuse, "900 ms of silence is not yet a handover");
+        assert_eq!(f.admit(2, at(1950), "t", |id| id != 1), Follow::TakeOver, "the first one disconnected");
+        assert_eq!(f.admit(2, at(1960), "t", |_| true), Follow::Take);
+        assert_eq!(f.admit(1, at(1970), "t", |_| true), Follow::Refuse, "the old one is now the second");
+        assert_eq!(f.admit(3, at(2960), "t", |_| true), Follow::TakeOver, "1 s of silence hands over even while connected");
+    }
 }

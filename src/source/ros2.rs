@@ -2,12 +2,12 @@
 //! dvs_msgs/msg/EventArray on `ros2.events_topic`, as metavision_driver and libcaer_driver
 //! publish. Sensor time comes from the packets; lost packets show as `seq` gaps in the framer.
 
-use super::{EventSource, SourcePacket, SourceReport};
+use super::{EventSource, Follow, PublisherFollower, SourcePacket, SourceReport};
 use crate::msgs::{DvsEventArray, EventPacket, RosMessage};
 use crate::ros2::{DurabilityKind, OwnedEventPacket, Participant, Reliability, Ros2Error, offered_qos, qos_mismatch, subscription};
 use ros2_client::Context;
 use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
-use ros2_client::{Node, Subscription};
+use ros2_client::{Gid, Node, Subscription};
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -23,6 +23,7 @@ pub struct Ros2Source {
     idle_timeout: Option<Duration>,
     ctx: Context,
     wanted: (Reliability, DurabilityKind),
+    follower: PublisherFollower<Gid>,
     _node: Node,
 }
 
@@ -78,20 +79,20 @@ impl Ros2Source {
             other => return Err(Ros2Error::EventsType { value: other.into() }),
         };
         let wanted = (cfg.events_reliability, cfg.events_durability);
-        Ok(Self { sub, topic: resolved, idle_timeout, ctx: participant.context()?, wanted, _node: node })
+        Ok(Self { sub, topic: resolved, idle_timeout, ctx: participant.context()?, wanted, follower: PublisherFollower::new(), _node: node })
     }
 
     /// Takes every queued message; false when `out` wants no more.
-    fn drain(&self, report: &mut SourceReport, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> (bool, bool) {
+    fn drain(&mut self, report: &mut SourceReport, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> (bool, bool) {
         let now_ns = crate::ros2::now_ns;
         let mut got = false;
         loop {
             let taken = match &self.sub {
-                Sub::Packets(s) => s.take().map(|m| m.map(|(OwnedEventPacket(p), _)| vec![SourcePacket::from_event_packet(&self.topic, p, now_ns())])),
-                Sub::Dvs(s) => s.take().map(|m| m.map(|(a, _)| SourcePacket::from_dvs(&self.topic, &a, now_ns()))),
+                Sub::Packets(s) => s.take().map(|m| m.map(|(OwnedEventPacket(p), info)| (vec![SourcePacket::from_event_packet(&self.topic, p, now_ns())], info.publisher_gid()))),
+                Sub::Dvs(s) => s.take().map(|m| m.map(|(a, info)| (SourcePacket::from_dvs(&self.topic, &a, now_ns()), info.publisher_gid()))),
             };
-            let packets = match taken {
-                Ok(Some(packets)) => packets,
+            let (mut packets, publisher) = match taken {
+                Ok(Some(taken)) => taken,
                 Ok(None) => break,
                 Err(e) => {
                     report.bad_messages += 1;
@@ -101,6 +102,15 @@ impl Ros2Source {
             };
             got = true;
             report.messages += 1;
+            // DDS tells no more than that a writer went quiet, so a publisher hands over after silence.
+            match self.follower.admit(publisher, Instant::now(), &self.topic, |_| true) {
+                Follow::Refuse => {
+                    report.other_publisher += packets.len() as u64;
+                    continue;
+                }
+                Follow::TakeOver => packets.iter_mut().take(1).for_each(|p| p.new_stream = true),
+                Follow::Take => {}
+            }
             for p in packets {
                 report.packets += 1;
                 report.bytes += p.payload.len() as u64;

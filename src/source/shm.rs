@@ -1,9 +1,10 @@
 //! The iceoryx2 source: event packets from a driver process on `evox/events` (a slice of EVT3 or
-//! mono bytes with an [`EventPacketHeader`]). Publishers may come and go; each sample is copied
-//! out and released at once.
+//! mono bytes with an [`EventPacketHeader`]). Publishers may come and go, one is followed at a time
+//! ([`PublisherFollower`]); each sample is copied out and released at once.
 
-use super::{EventSource, SourcePacket, SourceReport};
+use super::{EventSource, Follow, PublisherFollower, SourcePacket, SourceReport};
 use crate::shm::{EventPacketHeader, EventService, ShmError, Svc, event_service, node, qos};
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::ops::ControlFlow;
@@ -14,7 +15,8 @@ pub struct ShmSource {
     subscriber: Subscriber<Svc, [u8], EventPacketHeader>,
     service_name: String,
     idle_timeout: Option<Duration>,
-    _service: EventService,
+    follower: PublisherFollower<UniquePublisherId>,
+    service: EventService,
     _node: Node<Svc>,
 }
 
@@ -23,7 +25,7 @@ impl ShmSource {
         let node = node("evox_events")?;
         let svc = event_service(&node, service)?;
         let subscriber = svc.subscriber_builder().buffer_size(qos::EV_SUB_BUFFER).create().map_err(|source| ShmError::Subscriber { service: service.into(), source })?;
-        Ok(Self { subscriber, service_name: service.into(), idle_timeout, _service: svc, _node: node })
+        Ok(Self { subscriber, service_name: service.into(), idle_timeout, follower: PublisherFollower::new(), service: svc, _node: node })
     }
 }
 
@@ -45,6 +47,20 @@ impl EventSource for ShmSource {
                 got = true;
                 report.messages += 1;
                 let h = *sample.user_header();
+                let service = &self.service;
+                let connected = |id: UniquePublisherId| {
+                    let mut found = false;
+                    service.dynamic_config().list_publishers(|p| {
+                        found |= p.publisher_id == id;
+                        CallbackProgression::Continue
+                    });
+                    found
+                };
+                let follow = self.follower.admit(sample.header().publisher_id(), Instant::now(), &self.service_name, connected);
+                if follow == Follow::Refuse {
+                    report.other_publisher += 1;
+                    continue;
+                }
                 let Some(encoding) = h.encoding_name() else {
                     report.bad_messages += 1;
                     tracing::warn!("{}: packet seq {} has unknown encoding code {}", self.service_name, h.seq, h.encoding);
@@ -60,6 +76,7 @@ impl EventSource for ShmSource {
                     log_time_ns: 0,
                     stamp_ns: 0,
                     big_endian: h.flags & 1 != 0,
+                    new_stream: follow == Follow::TakeOver,
                     payload: sample.payload().to_vec(),
                 };
                 drop(sample);

@@ -3,12 +3,18 @@
 on the iceoryx2 service evox/events, as a camera driver process would: a slice of the packet's
 bytes with an evox::EventPacketHeader user header. An independent peer of evox's Rust subscriber.
 
-Usage: iox_pub.py FILE.mcap [--wait-subscriber S] [--rate R] [--service evox/events]
-Prints {"sent": n} on success.
+Usage: iox_pub.py FILE.mcap [FILE.mcap ...] [--wait-subscriber S] [--rate R] [--service evox/events]
+                  [--kill-self-after N]
+Several files are sent one after another as one stream: seq keeps counting up across them (so a
+second file of another sensor size is a size change mid-stream, not a restart).
+Prints {"sent": n} on success. With --kill-self-after N it prints {"sent": N} after the N-th packet
+and then SIGKILLs itself (no clean-up: what a crashed driver leaves behind).
 """
 import argparse
 import ctypes
 import json
+import os
+import signal
 import sys
 import time
 
@@ -21,10 +27,11 @@ from iox_common import ENCODING_EVT3, ENCODING_MONO, events_service, node
 
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("mcap")
+    ap.add_argument("mcap", nargs="+")
     ap.add_argument("--wait-subscriber", type=float, default=20.0)
     ap.add_argument("--service", default="evox/events")
     ap.add_argument("--rate", type=float, default=0.0, help="x recorded time; 0 = as fast as the buffer allows")
+    ap.add_argument("--kill-self-after", type=int, default=0)
     args = ap.parse_args()
     n = node("evox_test_pub")
     svc = events_service(n, args.service)
@@ -37,28 +44,34 @@ def main() -> int:
             return 2
         time.sleep(0.02)
     pub.update_connections()
-    sent, t0, first = 0, time.monotonic(), None
-    with open(args.mcap, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, p in reader.iter_decoded_messages():
-            if schema.name != "event_camera_msgs/msg/EventPacket":
-                continue
-            data = bytes(p.events)
-            if args.rate > 0:
-                first = first if first is not None else message.log_time
-                delay = t0 + (message.log_time - first) / 1e9 / args.rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-            s = pub.loan_slice_uninit(len(data))
-            h = s.user_header().contents
-            h.encoding = {"evt3": ENCODING_EVT3, "mono": ENCODING_MONO}[p.encoding]
-            h.width, h.height, h.flags = p.width, p.height, int(p.is_bigendian)
-            h.time_base, h.seq = p.time_base, p.seq
-            ctypes.memmove(s.payload().as_ptr(), data, len(data))
-            s.assume_init().send()
-            sent += 1
-            if args.rate == 0 and sent % 256 == 0:
-                time.sleep(0.002)  # let the subscriber drain its 1024-sample buffer
+    sent, seq = 0, 0
+    for path in args.mcap:
+        t0, first = time.monotonic(), None  # each file is paced from its own start
+        with open(path, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for schema, channel, message, p in reader.iter_decoded_messages():
+                if schema.name != "event_camera_msgs/msg/EventPacket":
+                    continue
+                data = bytes(p.events)
+                if args.rate > 0:
+                    first = first if first is not None else message.log_time
+                    delay = t0 + (message.log_time - first) / 1e9 / args.rate - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                seq = p.seq if len(args.mcap) == 1 else seq + 1
+                s = pub.loan_slice_uninit(len(data))
+                h = s.user_header().contents
+                h.encoding = {"evt3": ENCODING_EVT3, "mono": ENCODING_MONO}[p.encoding]
+                h.width, h.height, h.flags = p.width, p.height, int(p.is_bigendian)
+                h.time_base, h.seq = p.time_base, seq
+                ctypes.memmove(s.payload().as_ptr(), data, len(data))
+                s.assume_init().send()
+                sent += 1
+                if sent == args.kill_self_after:
+                    print(json.dumps({"sent": sent}), flush=True)
+                    os.kill(os.getpid(), signal.SIGKILL)
+                if args.rate == 0 and sent % 256 == 0:
+                    time.sleep(0.002)  # let the subscriber drain its 1024-sample buffer
     time.sleep(0.2)
     pub.delete()
     print(json.dumps({"sent": sent}))
