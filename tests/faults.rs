@@ -6,7 +6,6 @@ use crate::common::*;
 use crate::transport::{Proc, config, finish, grids_of, json_lines, offline_grids, spawn_evox, spawn_py, wait_for};
 use serde_json::Value;
 use std::path::Path;
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 /// A node run's packet counters, read from its report.
