@@ -3,7 +3,7 @@
 //! its packet ledger, sent = processed + refused + dropped + lost, and asserts it.
 
 use crate::common::*;
-use crate::transport::{Proc, config, finish, grids_of, json_lines, offline_grids, spawn_evox, spawn_py, wait_for};
+use crate::transport::{Proc, config, finish, grids_of, iox_subscriber, json_lines, offline_grids, spawn_evox, spawn_py};
 use serde_json::Value;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -53,6 +53,11 @@ fn shas(g: &[(u64, String)]) -> Vec<String> {
     g.iter().map(|(_, s)| s.clone()).collect()
 }
 
+/// The occupancy hashes of several runs' grids, one run after another.
+fn shas_of(runs: &[&[(u64, String)]]) -> Vec<String> {
+    runs.iter().flat_map(|g| shas(g)).collect()
+}
+
 fn sigkill(p: &mut Proc) {
     p.child.kill().unwrap();
     p.child.wait().unwrap();
@@ -77,11 +82,8 @@ fn a_driver_and_a_subscriber_killed_mid_stream_leave_the_node_serving_the_rest()
     let dir = tmp();
     let cfg = config(dir.path(), 0, "k1");
     let want = offline_grids(dir.path());
-    let (survivor_ready, victim_ready) = (dir.path().join("survivor"), dir.path().join("victim"));
-    let survivor = spawn_py("iox_sub.py", &[&"--count", &"3", &"--timeout", &"120", &"--ready", &survivor_ready, &"--service", &"evox-test/k1/voxels"]);
-    let mut victim = spawn_py("iox_sub.py", &[&"--count", &"100", &"--timeout", &"120", &"--ready", &victim_ready, &"--service", &"evox-test/k1/voxels"]);
-    wait_for(&survivor_ready);
-    wait_for(&victim_ready);
+    let survivor = iox_subscriber(dir.path(), "k1", "survivor", 3, 120);
+    let mut victim = iox_subscriber(dir.path(), "k1", "victim", 100, 120);
     let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"shm", &"--idle-timeout", &"5"]);
     // The driver dies by SIGKILL after 600 of the recording's 1,001 packets: one whole scan and part of the next.
     let crashed = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--kill-self-after", &"600", &"--service", &"evox-test/k1/events"]);
@@ -102,7 +104,7 @@ fn a_driver_and_a_subscriber_killed_mid_stream_leave_the_node_serving_the_rest()
     let (ok, out, err) = finish(survivor, Duration::from_secs(30));
     assert!(ok, "iox_sub: {out}\n{err}");
     let got = grids_of(&json_lines(&out), "seq");
-    assert_eq!(shas(&got), [&want[..1], &want[..]].concat().iter().map(|g| g.1.clone()).collect::<Vec<_>>(), "the crashed driver's whole scan, then the restarted driver's two");
+    assert_eq!(shas(&got), shas_of(&[&want[..1], &want]), "the crashed driver's whole scan, then the restarted driver's two");
 }
 
 #[test]
@@ -110,9 +112,7 @@ fn evox_killed_and_restarted_reopens_its_services_and_leaves_nothing_stale() {
     let dir = tmp();
     let cfg = config(dir.path(), 0, "k2");
     let want = offline_grids(dir.path());
-    let ready = dir.path().join("ready");
-    let sub = spawn_py("iox_sub.py", &[&"--count", &"3", &"--timeout", &"120", &"--ready", &ready, &"--service", &"evox-test/k2/voxels"]);
-    wait_for(&ready);
+    let sub = iox_subscriber(dir.path(), "k2", "sub", 3, 120);
     let mut first = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"shm"]);
     let pid = first.child.id();
     let t = Instant::now();
@@ -145,7 +145,7 @@ fn evox_killed_and_restarted_reopens_its_services_and_leaves_nothing_stale() {
     balance("evox restarted", sent(&out), &ledger(&log));
     let (ok, out, err) = finish(sub, Duration::from_secs(30));
     assert!(ok, "iox_sub: {out}\n{err}");
-    assert_eq!(shas(&grids_of(&json_lines(&out), "seq")), [&want[..1], &want[..]].concat().iter().map(|g| g.1.clone()).collect::<Vec<_>>());
+    assert_eq!(shas(&grids_of(&json_lines(&out), "seq")), shas_of(&[&want[..1], &want]));
     // Nothing of the killed process is left: no node, and no shared memory of its ports.
     assert_eq!(iox_nodes(pid), vec![], "the restarted node cleaned up the killed one");
     let stale: Vec<String> = std::fs::read_dir("/dev/shm").unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|f| ports.iter().any(|p| f.contains(p.as_str()))).collect();
@@ -174,9 +174,7 @@ fn a_sensor_that_changes_size_mid_stream_starts_a_new_stream_at_its_own_size() {
     let want = offline_grids(dir.path());
     let (other, want_other) = other_size_recording(dir.path());
     assert_eq!(want_other.len(), 1);
-    let ready = dir.path().join("ready");
-    let sub = spawn_py("iox_sub.py", &[&"--count", &"3", &"--timeout", &"120", &"--ready", &ready, &"--service", &"evox-test/k3/voxels"]);
-    wait_for(&ready);
+    let sub = iox_subscriber(dir.path(), "k3", "sub", 3, 120);
     let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"shm", &"--idle-timeout", &"3"]);
     // One driver, one stream: 256x256 packets, then 192x192 ones, seq counting on.
     let driver = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &other, &"--service", &"evox-test/k3/events"]);
@@ -188,7 +186,7 @@ fn a_sensor_that_changes_size_mid_stream_starts_a_new_stream_at_its_own_size() {
     assert!(log.contains("sensor changes    1") && !log.contains("stream restarts"), "{log}");
     let (ok, out, err) = finish(sub, Duration::from_secs(30));
     assert!(ok, "iox_sub: {out}\n{err}");
-    assert_eq!(shas(&grids_of(&json_lines(&out), "seq")), [want, want_other].concat().iter().map(|g| g.1.clone()).collect::<Vec<_>>(), "each size's scans reconstruct as its own recording offline");
+    assert_eq!(shas(&grids_of(&json_lines(&out), "seq")), shas_of(&[&want, &want_other]), "each size's scans reconstruct as its own recording offline");
 }
 
 #[test]
@@ -196,23 +194,23 @@ fn two_publishers_on_one_topic_are_followed_one_at_a_time_and_the_other_counted(
     let dir = tmp();
     let cfg = config(dir.path(), 0, "k4");
     let want = offline_grids(dir.path());
-    let ready = dir.path().join("ready");
-    let sub = spawn_py("iox_sub.py", &[&"--count", &"2", &"--timeout", &"60", &"--ready", &ready, &"--service", &"evox-test/k4/voxels"]);
-    wait_for(&ready);
+    let sub = iox_subscriber(dir.path(), "k4", "sub", 2, 60);
     let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"shm", &"--idle-timeout", &"4"]);
-    // Two drivers of the same recording at recorded speed, the second 0.3 s after the first.
-    let a = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"1", &"--service", &"evox-test/k4/events"]);
-    std::thread::sleep(Duration::from_millis(300));
+    // Two drivers of the same recording: the first at a fifth of recorded speed (5 s), the second
+    // at recorded speed (1 s) once the first is sending, so it starts and ends inside the first.
+    let a_ready = dir.path().join("a.ready");
+    let a = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"0.2", &"--ready", &a_ready, &"--service", &"evox-test/k4/events"]);
+    crate::transport::wait_for(&a_ready);
     let b = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"1", &"--service", &"evox-test/k4/events"]);
-    let (ok_a, out_a, err_a) = finish(a, Duration::from_secs(60));
     let (ok_b, out_b, err_b) = finish(b, Duration::from_secs(60));
+    let (ok_a, out_a, err_a) = finish(a, Duration::from_secs(60));
     assert!(ok_a && ok_b, "iox_pub: {out_a}\n{err_a}\n{out_b}\n{err_b}");
     let (ok, _, log) = finish(node, Duration::from_secs(60));
     assert!(ok, "{log}");
     let l = ledger(&log);
     balance("two publishers", sent(&out_a) + sent(&out_b), &l);
-    assert!(l.refused > 0 && l.lost == 0, "the second publisher's packets are refused while the first sends, never taken as seq gaps: {l:?}\n{log}");
-    assert!(log.contains("scans             2"), "the first driver's two scans, and only a part of one from the second after it left: {log}");
+    assert_eq!((l.processed, l.refused, l.lost), (sent(&out_a), sent(&out_b), 0), "the second publisher's packets are refused while the first sends, never taken as seq gaps: {log}");
+    assert!(log.contains("scans             2") && !log.contains("stream restarts"), "the first driver's two scans: {log}");
     let (ok, out, err) = finish(sub, Duration::from_secs(30));
     assert!(ok, "iox_sub: {out}\n{err}");
     // The first driver's scans are whole and reconstruct as offline: none is a mix of both.

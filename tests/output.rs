@@ -2,7 +2,7 @@
 //! write error ends it at its last complete scan (readable), and the other sinks go on.
 
 use crate::common::*;
-use crate::transport::{config, finish, grids_of, json_lines, offline_grids, spawn, spawn_evox, spawn_py, wait_for};
+use crate::transport::{config, finish, grids_of, iox_subscriber, json_lines, offline_grids, spawn, spawn_evox};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -49,9 +49,7 @@ fn a_disk_that_fills_keeps_the_complete_scans_readable_and_the_other_sinks_going
     let dir = tmp();
     let cfg = config(dir.path(), 69, "full");
     let want = offline_grids(dir.path());
-    let ready = dir.path().join("ready");
-    let sub = spawn_py("iox_sub.py", &[&"--count", &"2", &"--timeout", &"60", &"--ready", &ready, &"--service", &"evox-test/full/voxels"]);
-    wait_for(&ready);
+    let sub = iox_subscriber(dir.path(), "full", "sub", 2, 60);
     let disk = dir.path().join("disk");
     std::fs::create_dir(&disk).unwrap();
     let evox_bin = env!("CARGO_BIN_EXE_evox");

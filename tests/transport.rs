@@ -78,6 +78,16 @@ pub(crate) fn finish(mut p: Proc, limit: Duration) -> (bool, String, String) {
     (ok, read(&p.out), read(&p.err))
 }
 
+/// A Python iceoryx2 subscriber of `evox-test/{tag}/voxels` that takes `count` grids (at most
+/// `timeout_s`), started and subscribed before this returns.
+pub(crate) fn iox_subscriber(dir: &Path, tag: &str, name: &str, count: usize, timeout_s: u32) -> Proc {
+    let ready = dir.join(format!("{name}.ready"));
+    let service = format!("evox-test/{tag}/voxels");
+    let p = spawn_py("iox_sub.py", &[&"--count", &count.to_string(), &"--timeout", &timeout_s.to_string(), &"--ready", &ready, &"--service", &service]);
+    wait_for(&ready);
+    p
+}
+
 pub(crate) fn wait_for(path: &Path) {
     let t = Instant::now();
     while !path.exists() {
@@ -115,9 +125,7 @@ fn shm_sink_serves_python_iceoryx2_and_shm_source_takes_its_packets() {
     assert_eq!(want.len(), 2);
     // Python publishes the recording's packets into evox/events; evox reconstructs from shared
     // memory and publishes VoxelFrame32 on evox/voxels to a Python subscriber.
-    let ready = dir.path().join("ready");
-    let sub = spawn_py("iox_sub.py", &[&"--count", &"2", &"--timeout", &"90", &"--ready", &ready, &"--service", &"evox-test/a/voxels"]);
-    wait_for(&ready);
+    let sub = iox_subscriber(dir.path(), "a", "sub", 2, 90);
     let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"shm", &"--idle-timeout", &"3"]);
     let publisher = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"1", &"--service", &"evox-test/a/events"]);
     let (ok, out, err) = finish(publisher, Duration::from_secs(60));

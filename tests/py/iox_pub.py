@@ -4,11 +4,12 @@ on the iceoryx2 service evox/events, as a camera driver process would: a slice o
 bytes with an evox::EventPacketHeader user header. An independent peer of evox's Rust subscriber.
 
 Usage: iox_pub.py FILE.mcap [FILE.mcap ...] [--wait-subscriber S] [--rate R] [--service evox/events]
-                  [--kill-self-after N]
+                  [--kill-self-after N] [--ready FILE]
 Several files are sent one after another as one stream: seq keeps counting up across them (so a
 second file of another sensor size is a size change mid-stream, not a restart).
 Prints {"sent": n} on success. With --kill-self-after N it prints {"sent": N} after the N-th packet
-and then SIGKILLs itself (no clean-up: what a crashed driver leaves behind).
+and then SIGKILLs itself (no clean-up: what a crashed driver leaves behind). FILE is touched when
+the subscriber is connected, just before the first packet.
 """
 import argparse
 import ctypes
@@ -32,6 +33,7 @@ def main() -> int:
     ap.add_argument("--service", default="evox/events")
     ap.add_argument("--rate", type=float, default=0.0, help="x recorded time; 0 = as fast as the buffer allows")
     ap.add_argument("--kill-self-after", type=int, default=0)
+    ap.add_argument("--ready")
     args = ap.parse_args()
     n = node("evox_test_pub")
     svc = events_service(n, args.service)
@@ -44,6 +46,8 @@ def main() -> int:
             return 2
         time.sleep(0.02)
     pub.update_connections()
+    if args.ready:
+        open(args.ready, "w").close()
     sent, seq = 0, 0
     for path in args.mcap:
         t0, first = time.monotonic(), None  # each file is paced from its own start
