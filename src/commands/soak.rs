@@ -46,12 +46,7 @@ impl EventSource for LoopingSource {
                 r
             };
             let rep = McapSource::new(self.inputs.clone(), None, 1.0).run(stop, &mut guarded);
-            total.messages += rep.messages;
-            total.packets += rep.packets;
-            total.bytes += rep.bytes;
-            total.bad_messages += rep.bad_messages;
-            total.skipped_messages += rep.skipped_messages;
-            total.other_publisher += rep.other_publisher;
+            total.add_counts(&rep);
             // One pass's errors are enough to name the problem; a loop must not grow a list.
             if total.input_errors.is_empty() {
                 total.input_errors = rep.input_errors;

@@ -48,9 +48,9 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Data-loading threads.
     pub workers: usize,
-    /// Copies of the network that each take an even share of every batch on their own thread;
-    /// their gradients are summed into one step. One run's single-threaded stretches (small ops,
-    /// the autodiff bookkeeping) then overlap, so both cores stay busy. 1 = no copies.
+    /// Copies of the network that each take an even share of every batch, side by side on rayon's
+    /// pool; their gradients are summed into one step. One copy's single-threaded stretches (small
+    /// ops, the autodiff bookkeeping) then overlap another's work, so both cores stay busy. 1 = no copies.
     pub replicas: usize,
     /// Start from the weights of this model directory (fine-tuning) instead of a fresh network,
     /// with a fresh optimiser and schedule; ignored when `--resume` finds a checkpoint.
@@ -234,7 +234,7 @@ pub fn validate(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, samples: &[
 }
 
 /// One training step's loss and gradients, the batch shared out among `replicas` copies of `net`
-/// on their own threads. Each copy's loss is weighted by its share of the batch, so the summed
+/// running side by side on rayon's pool. Each copy's loss is weighted by its share of the batch, so the summed
 /// gradients are those of the whole batch's mean loss (batch-norm statistics are per share, and
 /// burn's `RunningState` averages the copies' running statistics).
 pub(crate) fn data_parallel_step(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, batch: &[(&[f32], &[u8])], replicas: usize, device: &Device) -> (f64, GradientsParams) {

@@ -34,6 +34,18 @@ pub struct SourceReport {
     pub input_errors: Vec<String>,
 }
 
+impl SourceReport {
+    /// Adds another run's counters (input errors are left to the caller).
+    pub fn add_counts(&mut self, o: &SourceReport) {
+        self.messages += o.messages;
+        self.packets += o.packets;
+        self.bytes += o.bytes;
+        self.bad_messages += o.bad_messages;
+        self.skipped_messages += o.skipped_messages;
+        self.other_publisher += o.other_publisher;
+    }
+}
+
 /// Which publisher of a topic the node follows. Two cameras (or a camera and a replay) on one
 /// topic interleave two streams that make no scan, so one publisher is followed at a time and the
 /// packets of another are refused, counted, while it sends. The next publisher that sends is
