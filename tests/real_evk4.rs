@@ -47,6 +47,41 @@ fn decoder_matches_faery_event_for_event() {
     assert!(ours.last().unwrap().t > 16_777_216_000);
 }
 
+/// Every decode path this CPU has gives the same events, counts and 5 ms windows on the real file,
+/// whole and cut into packets at word boundaries (even byte counts, some mid-block).
+#[test]
+fn every_decode_path_gives_the_same_windows_on_the_real_file() {
+    use evox::codec::evt3::{DecodePath, Evt3Decoder};
+    use evox::frame::WindowAccumulator;
+    let raw = RawFile::open(&evk4_raw(), None).unwrap();
+    let bytes = &raw.data()[..raw.data().len() & !1];
+    let paths = DecodePath::available();
+    eprintln!("decode paths on this CPU: {paths:?}");
+    let mut reference = None;
+    for &path in &paths {
+        for packet in [bytes.len(), 1_000_000, 4_098, 34] {
+            let mut d = Evt3Decoder::with_path(raw.width, raw.height, path);
+            let mut acc = WindowAccumulator::new(raw.width, raw.height, 5_000_000);
+            let mut windows = Vec::new();
+            for chunk in bytes.chunks(packet) {
+                d.decode(chunk, &mut acc).unwrap();
+                windows.append(&mut acc.out);
+            }
+            acc.finish();
+            windows.append(&mut acc.out);
+            let got = (windows, d.stats, acc.late_events);
+            match &reference {
+                None => reference = Some(got),
+                Some(r) => assert!(r == &got, "{path:?} in packets of {packet} bytes differs from {:?} whole", paths[0]),
+            }
+        }
+    }
+    let (windows, stats, _) = reference.unwrap();
+    assert_eq!(stats.events, 1_218_618);
+    assert_eq!(windows.iter().map(|w| w.events).sum::<u64>(), 1_218_618);
+    assert!(windows.len() > 2_000, "{} windows", windows.len());
+}
+
 #[test]
 fn decoder_state_survives_the_converted_packets() {
     let (_, mcap) = converted();

@@ -1,9 +1,11 @@
 //! EVT3 decode, and decode + 5 ms Pos windows (+ Sobel frames at the model's 256x256 input, as the
 //! node makes them), in events per second on one core, on the
 //! real Prophesee EVK4 recording (fetched by tests/setup.sh) and on a dense synthetic stream; the
-//! `evt3` crate decodes the same bytes in the same run for comparison.
+//! `evt3` crate decodes the same bytes in the same run for comparison. evox runs on each decode path
+//! the CPU has (`portable`, `avx2`).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use evox::codec::evt3::DecodePath;
 use evox::codec::{EventVec, Evt3Decoder};
 use evox::frame::{FrameMode, FrameRenderer, Representation, WindowAccumulator};
 use evox_bench::{WINDOW_NS, streams};
@@ -16,14 +18,16 @@ fn bench(c: &mut Criterion) {
     for s in &streams {
         g.throughput(Throughput::Elements(s.events));
         let mut sink = EventVec::new();
-        g.bench_with_input(BenchmarkId::new("evox", s.name), s, |b, s| {
-            b.iter(|| {
-                sink.events.clear();
-                let mut d = Evt3Decoder::new(s.width, s.height);
-                d.decode(&s.bytes, &mut sink).unwrap();
-                black_box(sink.events.len())
-            })
-        });
+        for path in DecodePath::available() {
+            g.bench_with_input(BenchmarkId::new(format!("evox-{}", path.name()), s.name), s, |b, s| {
+                b.iter(|| {
+                    sink.events.clear();
+                    let mut d = Evt3Decoder::with_path(s.width, s.height, path);
+                    d.decode(&s.bytes, &mut sink).unwrap();
+                    black_box(sink.events.len())
+                })
+            });
+        }
         let (mut cd, mut trig) = (Vec::new(), Vec::new());
         g.bench_with_input(BenchmarkId::new("evt3-crate", s.name), s, |b, s| {
             b.iter(|| {
@@ -41,18 +45,20 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10);
     for s in &streams {
         g.throughput(Throughput::Elements(s.events));
-        g.bench_with_input(BenchmarkId::new("accumulate", s.name), s, |b, s| {
-            b.iter(|| {
-                let mut d = Evt3Decoder::new(s.width, s.height);
-                let mut acc = WindowAccumulator::new(s.width, s.height, WINDOW_NS);
-                for chunk in s.bytes.chunks(1 << 16) {
-                    d.decode(chunk, &mut acc).unwrap();
-                    acc.out.clear();
-                }
-                acc.finish();
-                black_box(acc.out.len())
-            })
-        });
+        for path in DecodePath::available() {
+            g.bench_with_input(BenchmarkId::new(format!("accumulate-{}", path.name()), s.name), s, |b, s| {
+                b.iter(|| {
+                    let mut d = Evt3Decoder::with_path(s.width, s.height, path);
+                    let mut acc = WindowAccumulator::new(s.width, s.height, WINDOW_NS);
+                    for chunk in s.bytes.chunks(1 << 16) {
+                        d.decode(chunk, &mut acc).unwrap();
+                        acc.out.clear();
+                    }
+                    acc.finish();
+                    black_box(acc.out.len())
+                })
+            });
+        }
         g.bench_with_input(BenchmarkId::new("accumulate+sobel", s.name), s, |b, s| {
             b.iter(|| {
                 let mut d = Evt3Decoder::new(s.width, s.height);

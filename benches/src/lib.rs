@@ -36,12 +36,17 @@ pub fn dense() -> Stream {
     Stream { name: "dense-synthetic", width: w.into(), height: h.into(), bytes, events: events.len() as u64 }
 }
 
-pub fn real() -> Option<Stream> {
+/// The EVK4 recording's sensor size and whole EVT3 words, not yet decoded.
+pub fn real_words() -> Option<(u32, u32, Vec<u8>)> {
     let path = std::env::var_os("EVOX_TESTDATA").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../target/testdata/evt3.raw")));
     let raw = RawFile::open(&path, None).ok()?;
-    let bytes = raw.data()[..raw.data().len() & !1].to_vec();
-    let (evs, _) = evox::codec::evt3::decode_all(&bytes, raw.width, raw.height);
-    Some(Stream { name: "evk4-real", width: raw.width, height: raw.height, bytes, events: evs.len() as u64 })
+    Some((raw.width, raw.height, raw.data()[..raw.data().len() & !1].to_vec()))
+}
+
+pub fn real() -> Option<Stream> {
+    let (width, height, bytes) = real_words()?;
+    let (evs, _) = evox::codec::evt3::decode_all(&bytes, width, height);
+    Some(Stream { name: "evk4-real", width, height, bytes, events: evs.len() as u64 })
 }
 
 /// The real EVK4 recording (when tests/setup.sh fetched it) and the dense synthetic stream.

@@ -18,6 +18,13 @@
 //! its range is a wrap and extends the time to 64 bits. Drivers split the stream at arbitrary word
 //! boundaries, so all of this state lives in the decoder and carries across packets. Events before
 //! the first TIME_HIGH have no known time and are counted as `before_time_sync` (as OpenEB does).
+//!
+//! A real sensor's stream is mostly ADDR_Y, ADDR_X, TIME_LOW and repeated TIME_HIGH words in no
+//! fixed order, so a word-by-word `match` mispredicts about once an event. Where the CPU has AVX2
+//! ([`DecodePath::Avx2`], chosen at run time) blocks of 16 such words are decoded at once: the row
+//! and time low of every word come from a prefix scan, and only the events are visited one by one.
+//! A block with anything else in it (vectors, a new TIME_HIGH, time going back, an event outside the
+//! sensor) takes the word-by-word path, so both paths give the same events, times and counts.
 
 use super::{CodecError, DecodeStats, Event, EventSink};
 
@@ -58,9 +65,43 @@ pub(crate) fn extend_time_high(prev: u64, w: u16) -> (u64, bool) {
     super::extend_counter(prev, u64::from(w & 0xFFF), 12)
 }
 
+/// How an [`Evt3Decoder`] walks the words.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DecodePath {
+    /// Word by word; every CPU.
+    Portable,
+    /// 16-word blocks with AVX2 where they hold only single events, rows and times (x86-64).
+    Avx2,
+}
+
+impl DecodePath {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Portable => "portable",
+            Self::Avx2 => "avx2",
+        }
+    }
+
+    /// The fastest path this CPU has.
+    pub fn detect() -> Self {
+        Self::available().pop().expect("the portable path is always there")
+    }
+
+    /// Every path this CPU can run, portable first.
+    pub fn available() -> Vec<Self> {
+        let mut v = vec![Self::Portable];
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            v.push(Self::Avx2);
+        }
+        v
+    }
+}
+
 /// Stateful EVT 3.0 decoder for one stream.
 #[derive(Debug, Clone)]
 pub struct Evt3Decoder {
+    path: DecodePath,
     width: u32,
     height: u32,
     y: u16,
@@ -77,7 +118,13 @@ pub struct Evt3Decoder {
 impl Evt3Decoder {
     /// A decoder for a `width` x `height` sensor; events outside it are counted and dropped.
     pub fn new(width: u32, height: u32) -> Self {
-        Self { width, height, y: 0, base_x: 0, polarity: false, time_high: 0, time_low: 0, synced: false, stats: DecodeStats::default() }
+        Self::with_path(width, height, DecodePath::detect())
+    }
+
+    /// A decoder on the given path (one of [`DecodePath::available`]: benchmarks and tests compare them).
+    pub fn with_path(width: u32, height: u32, path: DecodePath) -> Self {
+        assert!(DecodePath::available().contains(&path), "{path:?} is not available on this CPU");
+        Self { path, width, height, y: 0, base_x: 0, polarity: false, time_high: 0, time_low: 0, synced: false, stats: DecodeStats::default() }
     }
 
     #[inline(always)]
@@ -129,10 +176,74 @@ impl Evt3Decoder {
         &[]
     }
 
-    #[inline(always)]
     fn decode_synced<S: EventSink>(&mut self, words: &[[u8; 2]], sink: &mut S) {
+        match self.path {
+            DecodePath::Portable => self.decode_words(words, sink),
+            // SAFETY: `with_path` admits Avx2 only where the CPU has it.
+            #[cfg(target_arch = "x86_64")]
+            DecodePath::Avx2 => unsafe { self.decode_avx2(words, sink) },
+            #[cfg(not(target_arch = "x86_64"))]
+            DecodePath::Avx2 => unreachable!("with_path admits Avx2 only on x86-64"),
+        }
+    }
+
+    /// Blocks of 16 words that [`avx2::Block`] takes, word by word the others and the tail.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn decode_avx2<S: EventSink>(&mut self, words: &[[u8; 2]], sink: &mut S) {
+        let (blocks, tail) = words.as_chunks::<16>();
+        let size = avx2::Size::new(self.width, self.height);
+        let vectors = |b: &[[u8; 2]; 16]| b[0][1] >> 4 == TYPE_VECT_12 as u8 && b[15][1] >> 4 == TYPE_VECT_12 as u8;
+        let mut k = 0;
+        while let Some(block) = blocks.get(k) {
+            // A busy row's run of vectors goes word by word in one piece.
+            if vectors(block) {
+                let start = k;
+                while blocks.get(k).is_some_and(vectors) {
+                    k += 1;
+                }
+                self.decode_words(blocks[start..k].as_flattened(), sink);
+                continue;
+            }
+            k += 1;
+            let Some(b) = avx2::Block::decode(block, self.y, self.time_low as u16, (self.time_high & 0xFFF) as u16, size) else {
+                self.decode_words(block, sink);
+                continue;
+            };
+            self.emit(&b, sink);
+            self.stats.events += u64::from(b.events.count_ones());
+            self.stats.other_words += u64::from(b.others.count_ones());
+            self.stats.triggers += u64::from(b.triggers.count_ones());
+            self.y = b.y[15];
+            if b.any_low {
+                self.time_low = u64::from(b.low[15]);
+            }
+        }
+        self.decode_words(tail, sink);
+    }
+
+    /// A decoded block's events and its last time, to the sink. Blocks never change the time high.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn emit<S: EventSink>(&self, b: &avx2::Block, sink: &mut S) {
+        let high = self.time_high << 12;
+        let mut lanes = b.events;
+        let events = std::iter::from_fn(|| {
+            (lanes != 0).then(|| {
+                let i = (lanes.trailing_zeros() / 2) as usize;
+                lanes &= lanes - 1;
+                ((high | u64::from(b.low[i])) * 1000, b.x[i] & 0x7FF, b.y[i], b.x[i] & 0x800 != 0)
+            })
+        });
+        sink.run(events, (high | u64::from(b.low[15])) * 1000);
+    }
+
+    #[inline(always)]
+    fn decode_words<S: EventSink>(&mut self, words: &[[u8; 2]], sink: &mut S) {
         let (width, height) = (self.width, self.height);
-        for b in words {
+        let mut k = 0;
+        while let Some(b) = words.get(k) {
+            k += 1;
             let w = u16::from_le_bytes(*b);
             match w >> 12 {
                 TYPE_ADDR_X => {
@@ -144,7 +255,16 @@ impl Evt3Decoder {
                         self.stats.out_of_range += 1;
                     }
                 }
-                TYPE_VECT_12 => self.vector(u32::from(w & 0xFFF), 12, sink),
+                TYPE_VECT_12 => {
+                    self.vector(u32::from(w & 0xFFF), 12, sink);
+                    // A busy row is a long run of VECT_12 words: take it without the dispatch.
+                    while let Some(b) = words.get(k)
+                        && b[1] >> 4 == TYPE_VECT_12 as u8
+                    {
+                        k += 1;
+                        self.vector(u32::from(u16::from_le_bytes(*b) & 0xFFF), 12, sink);
+                    }
+                }
                 TYPE_ADDR_Y => self.y = w & 0x7FF,
                 TYPE_TIME_LOW => {
                     let low = u64::from(w & 0xFFF);
@@ -315,6 +435,99 @@ pub fn decode_all(bytes: &[u8], width: u32, height: u32) -> (Vec<Event>, DecodeS
     (sink.events, dec.stats)
 }
 
+/// The AVX2 block decoder behind [`DecodePath::Avx2`].
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    /// Sensor bounds as 16-bit lanes (coordinates are 11 bits, so 2048 bounds them all).
+    #[derive(Clone, Copy)]
+    pub(super) struct Size {
+        width: i16,
+        height: i16,
+    }
+
+    impl Size {
+        pub(super) fn new(width: u32, height: u32) -> Self {
+            Self { width: width.min(2048) as i16, height: height.min(2048) as i16 }
+        }
+    }
+
+    /// 16 words that hold only ADDR_Y, ADDR_X (inside the sensor), TIME_LOW (not going back),
+    /// TIME_HIGH repeating the current tick, triggers and skipped words; per word its row and
+    /// time low as the word-by-word decoder would have them after it.
+    pub(super) struct Block {
+        /// Payload (polarity bit 11, x bits 10..0) of each word.
+        pub x: [u16; 16],
+        pub y: [u16; 16],
+        pub low: [u16; 16],
+        /// Bit 2i set: word i is an event (the byte mask of the 16-bit lanes, one bit per lane kept).
+        pub events: u32,
+        pub others: u32,
+        pub triggers: u32,
+        pub any_low: bool,
+    }
+
+    /// Inclusive prefix maximum over the 16 lanes: three steps within each 128-bit half, then the
+    /// low half's last lane into the high half.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn prefix_max(v: __m256i) -> __m256i {
+        let v = _mm256_max_epu16(v, _mm256_slli_si256::<2>(v));
+        let v = _mm256_max_epu16(v, _mm256_slli_si256::<4>(v));
+        let v = _mm256_max_epu16(v, _mm256_slli_si256::<8>(v));
+        let low_half_up = _mm256_permute2x128_si256::<0x08>(v, v);
+        _mm256_max_epu16(v, _mm256_shuffle_epi8(low_half_up, _mm256_set1_epi16(0x0F0E)))
+    }
+
+    impl Block {
+        /// The block of `words` after row `y`, time low `low` and time-high tick `high` (12 bits),
+        /// or None when it needs the word-by-word decoder.
+        #[inline]
+        #[target_feature(enable = "avx2")]
+        pub(super) fn decode(words: &[[u8; 2]; 16], y: u16, low: u16, high: u16, size: Size) -> Option<Self> {
+            // SAFETY: `words` is 32 readable bytes; loadu has no alignment requirement.
+            let v = unsafe { _mm256_loadu_si256(words.as_ptr().cast()) };
+            let k = |c: u16| _mm256_set1_epi16(c as i16);
+            let ty = _mm256_srli_epi16::<12>(v);
+            let pay = _mm256_and_si256(v, k(0xFFF));
+            let is = |t: u16| _mm256_cmpeq_epi16(ty, k(t));
+            let (is_y, is_x, is_low, is_high, is_trig) = (is(0), is(2), is(6), is(8), is(0xA));
+            let is_vector = _mm256_and_si256(_mm256_cmpgt_epi16(ty, k(2)), _mm256_cmpgt_epi16(k(6), ty));
+            let new_high = _mm256_andnot_si256(_mm256_cmpeq_epi16(pay, k(high)), is_high);
+
+            // Row of each word: the last ADDR_Y at or before it, tagged with its position so that
+            // the maximum is the latest; words before any ADDR_Y keep the row carried in.
+            let lane = _mm256_setr_epi16(1 << 11, 2 << 11, 3 << 11, 4 << 11, 5 << 11, 6 << 11, 7 << 11, 8 << 11, 9 << 11, 10 << 11, 11 << 11, 12 << 11, 13 << 11, 14 << 11, 15 << 11, (16u16 << 11) as i16);
+            let tag = prefix_max(_mm256_and_si256(is_y, _mm256_or_si256(lane, _mm256_and_si256(pay, k(0x7FF)))));
+            let rows = _mm256_blendv_epi8(_mm256_and_si256(tag, k(0x7FF)), k(y), _mm256_cmpeq_epi16(tag, _mm256_setzero_si256()));
+
+            // Time low: while it never goes back, the latest is the largest so far.
+            let lows = _mm256_max_epu16(prefix_max(_mm256_and_si256(is_low, pay)), k(low));
+            let back = _mm256_andnot_si256(_mm256_cmpeq_epi16(lows, pay), is_low);
+
+            let x = _mm256_and_si256(pay, k(0x7FF));
+            let inside = _mm256_and_si256(_mm256_cmpgt_epi16(k(size.width as u16), x), _mm256_cmpgt_epi16(k(size.height as u16), rows));
+            let outside = _mm256_andnot_si256(inside, is_x);
+
+            let slow = _mm256_or_si256(_mm256_or_si256(is_vector, new_high), _mm256_or_si256(back, outside));
+            if _mm256_movemask_epi8(slow) != 0 {
+                return None;
+            }
+            let known = _mm256_or_si256(_mm256_or_si256(is_y, is_x), _mm256_or_si256(_mm256_or_si256(is_low, is_high), is_trig));
+            let lanes = |m: __m256i| _mm256_movemask_epi8(m) as u32 & 0x5555_5555;
+            let mut b = Self { x: [0; 16], y: [0; 16], low: [0; 16], events: lanes(is_x), others: !lanes(known) & 0x5555_5555, triggers: lanes(is_trig), any_low: lanes(is_low) != 0 };
+            // SAFETY: each array is 32 writable bytes; storeu has no alignment requirement.
+            unsafe {
+                _mm256_storeu_si256(b.x.as_mut_ptr().cast(), pay);
+                _mm256_storeu_si256(b.y.as_mut_ptr().cast(), rows);
+                _mm256_storeu_si256(b.low.as_mut_ptr().cast(), lows);
+            }
+            Some(b)
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -445,5 +658,78 @@ mod tests {
         let mut bytes = Vec::new();
         Evt3Encoder::new().encode(&evs, &mut bytes);
         assert_eq!(decode_all(&bytes, 10, 10).0, evs);
+    }
+    /// A word soup in the proportions of a real sensor's stream, with every irregular word in it:
+    /// vectors, new and stepped-back TIME_HIGHs, TIME_LOWs going back, rows and columns outside a
+    /// 640x480 sensor, triggers, skipped and reserved words.
+    fn soup(n: usize, seed: u64) -> Vec<u8> {
+        let mut r = seed;
+        let mut next = move || {
+            r ^= r << 13;
+            r ^= r >> 7;
+            r ^= r << 17;
+            r
+        };
+        let (mut high, mut low) = (5u16, 0u16);
+        let mut ws = vec![0x8000 | high];
+        for _ in 0..n {
+            let v = next();
+            let w = match v % 1000 {
+                0..=259 => ((v >> 16) % 500) as u16,                                 // ADDR_Y, some outside
+                260..=519 => 0x2000 | ((v >> 16) as u16 & 0x800) | ((v >> 28) % 660) as u16, // ADDR_X
+                520..=759 => {
+                    low = if v % 97 == 0 { low.saturating_sub(3) } else { (low + ((v >> 20) % 4) as u16).min(0xFFF) };
+                    0x6000 | low
+                }
+                760..=899 => {
+                    if v % 53 == 0 {
+                        high = if v % 2 == 0 { high + 1 } else { high.saturating_sub(1) };
+                        low = 0;
+                    }
+                    0x8000 | high
+                }
+                900..=929 => 0x3000 | ((v >> 16) as u16 & 0x800) | ((v >> 28) % 650) as u16,
+                930..=949 => 0x4000 | ((v >> 16) as u16 & 0xFFF),
+                950..=959 => 0x5000 | ((v >> 16) as u16 & 0xFF),
+                960..=969 => 0xA000 | ((v >> 16) as u16 & 0xF01),
+                _ => [0x1000, 0x7000, 0x9000, 0xB000, 0xC000, 0xD000, 0xE000, 0xF000][(v >> 16) as usize % 8] | ((v >> 24) as u16 & 0xFFF),
+            };
+            ws.push(w);
+        }
+        words(&ws)
+    }
+
+    #[test]
+    fn every_path_gives_the_same_events_times_counts_and_windows() {
+        use crate::frame::WindowAccumulator;
+        for seed in 1..=8u64 {
+            let bytes = soup(20_000, seed * 0x9E37_79B9);
+            let mut first = None;
+            for path in DecodePath::available() {
+                for split in [bytes.len(), 2, 34, 1000] {
+                    let mut d = Evt3Decoder::with_path(640, 480, path);
+                    let mut events = crate::codec::EventVec::new();
+                    let mut acc = WindowAccumulator::new(640, 480, 3_000);
+                    for chunk in bytes.chunks(split) {
+                        d.decode(chunk, &mut events).unwrap();
+                    }
+                    let mut d2 = Evt3Decoder::with_path(640, 480, path);
+                    for chunk in bytes.chunks(split) {
+                        d2.decode(chunk, &mut acc).unwrap();
+                    }
+                    acc.finish();
+                    assert_eq!(d.stats, d2.stats);
+                    let got = (events.events, d.stats, acc.out, acc.late_events, acc.time_jumps);
+                    match &first {
+                        None => first = Some(got),
+                        Some(f) => assert!(f == &got, "seed {seed}, {path:?}, split {split}"),
+                    }
+                }
+            }
+            // The soup reaches every counter, so the comparison covers each of them.
+            let (events, stats, windows, late, _) = first.unwrap();
+            assert!(events.len() > 3_000 && windows.len() > 10 && late > 0, "{} events, {} windows, {late} late", events.len(), windows.len());
+            assert!(stats.out_of_range > 0 && stats.time_backwards > 0 && stats.triggers > 0 && stats.other_words > 0, "{stats:?}");
+        }
     }
 }

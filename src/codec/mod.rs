@@ -30,11 +30,24 @@ pub struct Event {
 
 /// Receives decoded events. Time is announced with [`EventSink::time`] before the events that carry it,
 /// which lets a window accumulator check window boundaries once per time change, not once per event.
+/// A time may be announced again unchanged.
 pub trait EventSink {
     /// The sensor time (ns) of the events that follow.
     fn time(&mut self, t_ns: u64);
     /// One event at the current time; coordinates already checked against the sensor size.
     fn event(&mut self, x: u16, y: u16, p: bool);
+    /// A run of events inside the sensor at times that never go back, none before the time
+    /// announced last, after which the time is `last_ns` (>= every time in the run). Items are
+    /// (t_ns, x, y, p). The default announces each event's time; a sink whose state the run's
+    /// times cannot change (every one falls in its open window) may skip them.
+    #[inline]
+    fn run(&mut self, events: impl Iterator<Item = (u64, u16, u16, bool)>, last_ns: u64) {
+        for (t, x, y, p) in events {
+            self.time(t);
+            self.event(x, y, p);
+        }
+        self.time(last_ns);
+    }
     /// Up to 32 events in one row at the current time: bit i of `mask` set = event at `x0 + i`.
     /// Bits beyond the sensor width are already cleared; `n` = the number of set bits.
     #[inline]

@@ -16,8 +16,13 @@ pub(crate) const ANY_ON: u8 = 0b0001;
 pub(crate) const ANY_OFF: u8 = 0b0010;
 pub(crate) const LAST_ON: u8 = 0b0100;
 pub(crate) const LAST_OFF: u8 = 0b1000;
-/// Bits written by an ON / OFF event; the "any" bits survive, the "last" bits are replaced.
-const WRITE: [u8; 2] = [ANY_OFF | LAST_OFF, ANY_ON | LAST_ON];
+/// Bits written by an event of polarity `p`; the "any" bits survive, the "last" bits are replaced.
+/// A shift, not a table: the OFF bits are the ON bits one place up.
+#[inline(always)]
+fn write(p: bool) -> u8 {
+    const _: () = assert!((ANY_OFF | LAST_OFF) >> 1 == ANY_ON | LAST_ON);
+    (ANY_OFF | LAST_OFF) >> u8::from(p)
+}
 const KEEP: u8 = ANY_ON | ANY_OFF;
 const BYTES: u64 = 0x0101_0101_0101_0101;
 
@@ -274,7 +279,7 @@ impl EventSink for WindowAccumulator {
         let i = y as usize * self.width as usize + x as usize;
         if let Some(s) = self.state.get_mut(i) {
             let old = *s;
-            *s = (old & KEEP) | WRITE[p as usize];
+            *s = (old & KEEP) | write(p);
             self.events += 1;
             // Branch-free: always write the slot, advance only for a first touch while tracking.
             self.touched[self.ntouched] = i as u32;
@@ -283,6 +288,36 @@ impl EventSink for WindowAccumulator {
                 self.stop_tracking();
             }
         }
+    }
+
+    #[inline]
+    fn run(&mut self, events: impl Iterator<Item = (u64, u16, u16, bool)>, last_ns: u64) {
+        let in_window = self.gate == Gate::Open && last_ns >= self.start && last_ns < self.start.saturating_add(self.window_ns);
+        if !in_window {
+            for (t, x, y, p) in events {
+                self.time(t);
+                self.event(x, y, p);
+            }
+            return self.time(last_ns);
+        }
+        // Every event falls in the open window (its time is between the last announced one and
+        // `last_ns`): no time checks, and the counters in locals, since each state byte written
+        // could alias them for the compiler.
+        let (width, cap, state, touched) = (self.width as usize, self.cap, &mut self.state[..], &mut self.touched[..]);
+        let (mut ntouched, mut tracking, mut n) = (self.ntouched, self.tracking, 0);
+        for (_, x, y, p) in events {
+            let i = y as usize * width + x as usize;
+            let Some(s) = state.get_mut(i) else { continue };
+            let old = *s;
+            *s = (old & KEEP) | write(p);
+            n += 1;
+            touched[ntouched] = i as u32;
+            ntouched += usize::from(old == 0) & usize::from(tracking);
+            tracking &= ntouched < cap;
+        }
+        (self.ntouched, self.tracking) = (ntouched, tracking);
+        self.events += n;
+        self.now = last_ns;
     }
 
     #[inline(always)]
@@ -297,7 +332,7 @@ impl EventSink for WindowAccumulator {
             }
             return;
         }
-        let f = u64::from(WRITE[p as usize]) * BYTES;
+        let f = u64::from(write(p)) * BYTES;
         let (lo_m, hi_m) = (EXPAND8[(mask & 0xFF) as usize], EXPAND8[(mask >> 8) as usize]);
         self.events += u64::from(n);
         // Touch exactly 12 bytes for an EVT3 vector (8 + 4): the next vector starts 12 pixels on,
