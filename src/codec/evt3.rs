@@ -202,12 +202,12 @@ impl Evt3Decoder {
                 while blocks.get(k).is_some_and(vectors) {
                     k += 1;
                 }
-                self.decode_words(blocks[start..k].as_flattened(), sink);
+                self.decode_portable(blocks[start..k].as_flattened(), sink);
                 continue;
             }
             k += 1;
             let Some(b) = avx2::Block::decode(block, self.y, self.time_low as u16, (self.time_high & 0xFFF) as u16, size) else {
-                self.decode_words(block, sink);
+                self.decode_portable(block, sink);
                 continue;
             };
             self.emit(&b, sink);
@@ -219,7 +219,7 @@ impl Evt3Decoder {
                 self.time_low = u64::from(b.low[15]);
             }
         }
-        self.decode_words(tail, sink);
+        self.decode_portable(tail, sink);
     }
 
     /// A decoded block's events and its last time, to the sink. Blocks never change the time high.
@@ -236,6 +236,13 @@ impl Evt3Decoder {
             })
         });
         sink.run(events, (high | u64::from(b.low[15])) * 1000);
+    }
+
+    /// [`Self::decode_words`] for the AVX2 path: not inlined there, so compiled without AVX2 (its
+    /// vector runs were ~15% slower compiled inside that path).
+    #[inline(never)]
+    fn decode_portable<S: EventSink>(&mut self, words: &[[u8; 2]], sink: &mut S) {
+        self.decode_words(words, sink);
     }
 
     #[inline(always)]
