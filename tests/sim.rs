@@ -25,6 +25,23 @@ fn simulate_set(out: &Path) {
     assert!(o.status.success(), "{}", stderr(&o));
 }
 
+/// A set grown in two steps keeps both requests' rows and says how it was made.
+#[test]
+fn a_second_request_adds_its_rows_and_its_line_to_the_dataset_description() {
+    let dir = tmp();
+    let root = dir.path().join("set");
+    simulate_set(&root);
+    let o = evox(&[&"simulate", &"--preset", &"tiny", &"--per-category", &"10", &"--split", &"val", &"--size", &"32", &"--seed", &"8", &"--out", &root]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ds = Dataset::open(&root).unwrap();
+    assert_eq!((ds.split(Split::Test).count(), ds.split(Split::Val).count()), (13, 13));
+    let info: toml::Value = toml::from_str(&std::fs::read_to_string(root.join("evox_dataset.toml")).unwrap()).unwrap();
+    assert_eq!(info["seed"].as_integer(), Some(8));
+    let requests = info["requests"].as_array().unwrap();
+    let made: Vec<_> = requests.iter().map(|r| (r["seed"].as_integer().unwrap(), r["split"].as_str().unwrap().to_string(), r["objects"].as_integer().unwrap())).collect();
+    assert_eq!(made, [(7, "test".to_string(), 13), (8, "val".to_string(), 13)]);
+}
+
 #[test]
 fn same_seed_gives_byte_identical_files_and_the_loader_reads_them_back() {
     let dir = tmp();
@@ -48,6 +65,7 @@ fn same_seed_gives_byte_identical_files_and_the_loader_reads_them_back() {
     assert_eq!(info["appearance"]["sensors"].to_string(), "[[32, 32, 1.0]]", "--size fixes the sensor");
     assert_eq!(info["appearance"]["threshold"].to_string(), "[0.15, 0.35]");
     assert!(info["ground_truth"].as_str().unwrap().contains("binvox"), "{info}");
+    assert_eq!(info["requests"].to_string(), r#"[{ objects = 13, per_category = 10, seed = 7, split = "test" }]"#);
     let test: Vec<_> = ds.split(Split::Test).cloned().collect();
     assert_eq!(test.len(), 13);
     let cats: std::collections::BTreeSet<_> = test.iter().map(|e| e.category().unwrap()).collect();

@@ -161,18 +161,47 @@ pub fn write_synthevox(dir: &Path, job: &Job, base: &SimConfig, appearance: Opti
     Ok(events.len() as u64)
 }
 
-/// `evox_dataset.toml` beside the split file: how the set was made, ranges included.
+/// One `evox simulate` into a dataset root.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Request {
+    pub seed: u64,
+    pub per_category: usize,
+    /// The only split written, if one was asked for.
+    pub split: Option<String>,
+    pub objects: usize,
+}
+
+/// `evox_dataset.toml` beside the split file: how the set was made, ranges included. Its top-level
+/// values are the latest request's; `requests` lists every request that wrote into the root, so a
+/// set grown in steps (a second seed's train split, say) says so.
 #[derive(serde::Serialize)]
 struct DatasetInfo<'a> {
     generator: String,
     seed: u64,
     per_category: usize,
+    requests: Vec<Request>,
     ground_truth: &'static str,
     revolution_s: f64,
     start_azimuth_deg: f64,
     jitter_deg: f64,
     fov_deg: f64,
     appearance: Option<&'a Appearance>,
+}
+
+/// The requests recorded in an earlier `evox_dataset.toml` (none if there is none). A file from
+/// before requests were recorded counts as its one top-level request, objects unknown (0).
+pub fn earlier_requests(path: &Path) -> Vec<Request> {
+    let Some(info) = std::fs::read_to_string(path).ok().and_then(|t| toml::from_str::<toml::Table>(&t).ok()) else {
+        return Vec::new();
+    };
+    if let Some(r) = info.get("requests").and_then(|r| r.clone().try_into().ok()) {
+        return r;
+    }
+    let int = |k: &str| info.get(k).and_then(toml::Value::as_integer).and_then(|v| u64::try_from(v).ok());
+    match (int("seed"), int("per_category")) {
+        (Some(seed), Some(per_category)) => vec![Request { seed, per_category: per_category as usize, split: None, objects: 0 }],
+        _ => Vec::new(),
+    }
 }
 
 /// A dataset to write: `per_category` procedural objects of every category (only `split`'s when
@@ -222,10 +251,14 @@ pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Resul
     entries.retain(|e| !jobs.iter().any(|j| j.model_id == e.model_id && j.category.synset() == e.synset));
     entries.extend(jobs.iter().map(|j| Entry { synset: j.category.synset().into(), model_id: j.model_id.clone(), split: j.split }));
     dataset::write_split(req.out, "tiny", &entries)?;
+    let info_path = req.out.join("evox_dataset.toml");
+    let mut requests = earlier_requests(&info_path);
+    requests.push(Request { seed: req.seed, per_category: req.per_category, split: req.split.map(|s| s.as_str().to_string()), objects: jobs.len() });
     let info = DatasetInfo {
         generator: format!("evox {} simulate", env!("CARGO_PKG_VERSION")),
         seed: req.seed,
         per_category: req.per_category,
+        requests,
         ground_truth: "32^3, surface voxels + filled interior (binvox-like)",
         revolution_s: req.base.revolution_s,
         start_azimuth_deg: req.base.azimuth_deg,
@@ -233,7 +266,6 @@ pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Resul
         fov_deg: req.base.fov_deg,
         appearance: req.appearance,
     };
-    let info_path = req.out.join("evox_dataset.toml");
     let text = toml::to_string_pretty(&info).expect("dataset info serialises");
     std::fs::write(&info_path, text).map_err(|source| GenerateError::Io { path: info_path.clone(), source })?;
     let next = AtomicUsize::new(0);
