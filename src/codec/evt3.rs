@@ -70,7 +70,8 @@ pub(crate) fn extend_time_high(prev: u64, w: u16) -> (u64, bool) {
 pub enum DecodePath {
     /// Word by word; every CPU.
     Portable,
-    /// 16-word blocks with AVX2 where they hold only single events, rows and times (x86-64).
+    /// 16-word blocks with AVX2 where they hold only single events, rows and times (x86-64 with
+    /// AVX2, POPCNT and BMI1: every CPU with AVX2 has the other two).
     Avx2,
 }
 
@@ -91,7 +92,7 @@ impl DecodePath {
     pub fn available() -> Vec<Self> {
         let mut v = vec![Self::Portable];
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") && std::arch::is_x86_feature_detected!("bmi1") {
             v.push(Self::Avx2);
         }
         v
@@ -189,7 +190,7 @@ impl Evt3Decoder {
 
     /// Blocks of 16 words that [`avx2::Block`] takes, word by word the others and the tail.
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt,bmi1")]
     fn decode_avx2<S: EventSink>(&mut self, words: &[[u8; 2]], sink: &mut S) {
         let (blocks, tail) = words.as_chunks::<16>();
         let size = avx2::Size::new(self.width, self.height);
@@ -478,7 +479,7 @@ mod avx2 {
     /// Inclusive prefix maximum over the 16 lanes: three steps within each 128-bit half, then the
     /// low half's last lane into the high half.
     #[inline]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt,bmi1")]
     fn prefix_max(v: __m256i) -> __m256i {
         let v = _mm256_max_epu16(v, _mm256_slli_si256::<2>(v));
         let v = _mm256_max_epu16(v, _mm256_slli_si256::<4>(v));
@@ -491,7 +492,7 @@ mod avx2 {
         /// The block of `words` after row `y`, time low `low` and time-high tick `high` (12 bits),
         /// or None when it needs the word-by-word decoder.
         #[inline]
-        #[target_feature(enable = "avx2")]
+        #[target_feature(enable = "avx2,popcnt,bmi1")]
         pub(super) fn decode(words: &[[u8; 2]; 16], y: u16, low: u16, high: u16, size: Size) -> Option<Self> {
             // SAFETY: `words` is 32 readable bytes; loadu has no alignment requirement.
             let v = unsafe { _mm256_loadu_si256(words.as_ptr().cast()) };

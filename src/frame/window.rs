@@ -303,8 +303,10 @@ impl EventSink for WindowAccumulator {
         // Every event falls in the open window (its time is between the last announced one and
         // `last_ns`): no time checks, and the counters in locals, since each state byte written
         // could alias them for the compiler.
+        // Tracking stops exactly when `cap` pixels are tracked, so a count held at `cap` says it all.
+        debug_assert_eq!(self.tracking, self.ntouched < self.cap);
         let (width, cap, state, touched) = (self.width as usize, self.cap, &mut self.state[..], &mut self.touched[..]);
-        let (mut ntouched, mut tracking, mut n) = (self.ntouched, self.tracking, 0);
+        let (mut ntouched, mut n) = (self.ntouched, 0);
         for (_, x, y, p) in events {
             let i = y as usize * width + x as usize;
             let Some(s) = state.get_mut(i) else { continue };
@@ -312,10 +314,9 @@ impl EventSink for WindowAccumulator {
             *s = (old & KEEP) | write(p);
             n += 1;
             touched[ntouched] = i as u32;
-            ntouched += usize::from(old == 0) & usize::from(tracking);
-            tracking &= ntouched < cap;
+            ntouched = (ntouched + usize::from(old == 0)).min(cap);
         }
-        (self.ntouched, self.tracking) = (ntouched, tracking);
+        (self.ntouched, self.tracking) = (ntouched, ntouched < cap);
         self.events += n;
         self.now = last_ns;
     }
