@@ -3,7 +3,7 @@
 //! its packet ledger, sent = processed + refused + dropped + lost, and asserts it.
 
 use crate::common::*;
-use crate::transport::{Proc, config, finish, grids_of, iox_subscriber, json_lines, offline_grids, spawn_evox, spawn_py};
+use crate::transport::{Proc, config, finish, grids_of, iox_subscriber, json_lines, offline_grids, spawn_evox, spawn_py, wait_for};
 use serde_json::Value;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -200,7 +200,7 @@ fn two_publishers_on_one_topic_are_followed_one_at_a_time_and_the_other_counted(
     // at recorded speed (1 s) once the first is sending, so it starts and ends inside the first.
     let a_ready = dir.path().join("a.ready");
     let a = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"0.2", &"--ready", &a_ready, &"--service", &"evox-test/k4/events"]);
-    crate::transport::wait_for(&a_ready);
+    wait_for(&a_ready);
     let b = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"1", &"--service", &"evox-test/k4/events"]);
     let (ok_b, out_b, err_b) = finish(b, Duration::from_secs(60));
     let (ok_a, out_a, err_a) = finish(a, Duration::from_secs(60));

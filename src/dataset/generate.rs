@@ -163,12 +163,12 @@ pub fn write_synthevox(dir: &Path, job: &Job, base: &SimConfig, appearance: Opti
 
 /// One `evox simulate` into a dataset root.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Request {
-    pub seed: u64,
-    pub per_category: usize,
+struct Request {
+    seed: u64,
+    per_category: usize,
     /// The only split written, if one was asked for.
-    pub split: Option<String>,
-    pub objects: usize,
+    split: Option<String>,
+    objects: usize,
 }
 
 /// `evox_dataset.toml` beside the split file: how the set was made, ranges included. Its top-level
@@ -190,7 +190,7 @@ struct DatasetInfo<'a> {
 
 /// The requests recorded in an earlier `evox_dataset.toml` (none if there is none). A file from
 /// before requests were recorded counts as its one top-level request, objects unknown (0).
-pub fn earlier_requests(path: &Path) -> Vec<Request> {
+fn earlier_requests(path: &Path) -> Vec<Request> {
     let Some(info) = std::fs::read_to_string(path).ok().and_then(|t| toml::from_str::<toml::Table>(&t).ok()) else {
         return Vec::new();
     };
