@@ -6,6 +6,7 @@
 //! then a learned linear map from (frames x columns) to (x, z), both shared by every channel.
 //! Nothing about the camera's path is assumed; the maps are learned.
 
+use super::conv::conv3d;
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv3d, Conv3dConfig, ConvTranspose3d, ConvTranspose3dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig3d};
@@ -57,7 +58,7 @@ impl ViewToVoxel {
     }
 
     pub fn forward(&self, x: Tensor<5>) -> Tensor<5> {
-        let x = relu(self.bn.forward(self.project.forward(x)));
+        let x = relu(self.bn.forward(conv3d(&self.project, x)));
         let [b, d, t, _, w] = x.dims();
         let g = self.grid;
         let x = match &self.rows {
@@ -98,7 +99,7 @@ impl UpBlock {
 
     fn forward(&self, x: Tensor<5>, skip: Tensor<5>) -> Tensor<5> {
         let x = relu(self.up_bn.forward(self.up.forward(x)));
-        relu(self.fuse_bn.forward(self.fuse.forward(Tensor::cat(vec![x, skip], 1))))
+        relu(self.fuse_bn.forward(conv3d(&self.fuse, Tensor::cat(vec![x, skip], 1))))
     }
 }
 
@@ -134,6 +135,6 @@ impl Decoder {
         for up in &self.ups {
             x = up.forward(x, skips.pop().expect("four stages"));
         }
-        self.head.forward(self.dropout.forward(x))
+        conv3d(&self.head, self.dropout.forward(x))
     }
 }

@@ -5,6 +5,7 @@
 //! code path. A trained model is a directory: `model.toml` ([`Manifest`]: config + p*) and
 //! `model.bpk` (burnpack weights).
 
+pub mod conv;
 pub mod data;
 pub mod decoder;
 pub mod eca;

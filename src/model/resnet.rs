@@ -2,6 +2,7 @@
 //! residual block, applied to the residual branch before the addition as in the ECA-Net reference.
 //! Frames are the depth axis: input [B, C, T, H, W].
 
+use super::conv::conv3d;
 use super::eca::Eca;
 use burn::module::Module;
 use burn::nn::conv::{Conv3d, Conv3dConfig};
@@ -46,7 +47,7 @@ pub struct Shortcut {
 
 impl Shortcut {
     fn forward(&self, x: Tensor<5>) -> Tensor<5> {
-        self.bn.forward(self.conv.forward(x))
+        self.bn.forward(conv3d(&self.conv, x))
     }
 }
 
@@ -80,7 +81,7 @@ impl Block {
         let last = self.convs.len() - 1;
         let mut y = x;
         for (i, (c, b)) in self.convs.iter().zip(&self.bns).enumerate() {
-            y = b.forward(c.forward(y));
+            y = b.forward(conv3d(c, y));
             if i < last {
                 y = relu(y);
             }
@@ -141,7 +142,7 @@ impl Encoder {
     }
 
     pub fn forward(&self, x: Tensor<5>) -> Vec<Tensor<5>> {
-        let mut y = relu(self.stem_bn.forward(self.stem.forward(x)));
+        let mut y = relu(self.stem_bn.forward(conv3d(&self.stem, x)));
         let mut outs = Vec::with_capacity(4);
         for stage in &self.stages {
             for b in stage {

@@ -230,7 +230,9 @@ impl burn::module::ModuleVisitor for GradientGap<'_> {
     fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
         let (Some(a), Some(b)) = (self.a.get::<D>(param.id), self.b.get::<D>(param.id)) else { return };
         let (a, b) = (a.into_data().try_to_vec::<f32>().unwrap(), b.into_data().try_to_vec::<f32>().unwrap());
-        let scale = a.iter().fold(1e-6f32, |m, v| m.max(v.abs()));
+        // The floor: a parameter whose gradient vanishes in exact arithmetic (the bias of a layer
+        // that batch norm follows) carries only float rounding, about 1e-9.
+        let scale = a.iter().fold(1e-5f32, |m, v| m.max(v.abs()));
         self.worst = a.iter().zip(&b).fold(self.worst, |m, (x, y)| m.max((x - y).abs() / scale));
         self.compared += 1;
     }

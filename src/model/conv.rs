@@ -1,0 +1,406 @@
+//! 3D convolution on burn-flex through evox's own kernels: the forward pass and both gradients, as a
+//! burn backend extension with its own backward step.
+//!
+//! Why: burn-flex builds its im2col a few floats at a time, and computes a 3D convolution's weight
+//! gradient as another convolution whose kernel is the whole output gradient (so its im2col copies
+//! `batch` floats per step). In training those two took about a third of an epoch. Here each pass
+//! is an im2col (or its adjoint, col2im) of contiguous rows in NCDHW layout plus one gemm per block
+//! of output depth planes, the blocks spread over rayon's pool. Other backends, and convolutions
+//! this does not cover (groups, dilation), keep burn's own convolution.
+
+use burn::backend::autodiff::Autodiff;
+use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::ops::FloatTensorOps;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Dispatch, Flex, backend_extension};
+use burn::nn::PaddingConfig3d;
+use burn::nn::conv::Conv3d;
+use burn::tensor::{DType, Device, Tensor, TensorData};
+use gemm::{Parallelism, gemm};
+use rayon::prelude::*;
+use std::ops::Range;
+
+/// `conv.forward(x)`, on evox's kernels where they apply (burn-flex, f32, no groups or dilation).
+pub fn conv3d(conv: &Conv3d, x: Tensor<5>) -> Tensor<5> {
+    let Some(padding) = evox_padding(conv, &x) else {
+        return conv.forward(x);
+    };
+    let y = Tensor::from_dispatch(<Dispatch as EvoxConv>::evox_conv3d(x.into_dispatch(), conv.weight.val().into_dispatch(), conv.stride, padding));
+    match &conv.bias {
+        Some(bias) => {
+            let c = bias.dims()[0];
+            y + bias.val().reshape([1, c, 1, 1, 1])
+        }
+        None => y,
+    }
+}
+
+/// The padding to run `conv` on `x` with evox's kernels, or `None` where burn's own must run.
+fn evox_padding(conv: &Conv3d, x: &Tensor<5>) -> Option<[usize; 3]> {
+    let padding = match conv.padding {
+        PaddingConfig3d::Explicit(d, h, w) => [d, h, w],
+        PaddingConfig3d::Valid => [0; 3],
+        PaddingConfig3d::Same => return None,
+    };
+    let on_flex = x.device().without_autodiff() == Device::flex();
+    (on_flex && conv.groups == 1 && conv.dilation == [1; 3] && x.dtype() == DType::F32).then_some(padding)
+}
+
+/// The extension: a 3D convolution (no bias, groups 1, dilation 1) with explicit symmetric padding.
+#[backend_extension(Flex, Autodiff)]
+pub trait EvoxConv: burn::backend::Backend {
+    fn evox_conv3d(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: [usize; 3], padding: [usize; 3]) -> FloatTensor<Self>;
+}
+
+impl EvoxConv for Flex {
+    fn evox_conv3d(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: [usize; 3], padding: [usize; 3]) -> FloatTensor<Self> {
+        let (x, weight) = (x.to_contiguous(), weight.to_contiguous());
+        let g = Geometry::new(x.layout().shape().dims(), weight.layout().shape().dims(), stride, padding);
+        flex_tensor(forward(x.storage(), weight.storage(), &g), g.output_dims())
+    }
+}
+
+impl<C: CheckpointStrategy> EvoxConv for Autodiff<Flex, C> {
+    fn evox_conv3d(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: [usize; 3], padding: [usize; 3]) -> FloatTensor<Self> {
+        #[derive(Debug)]
+        struct ConvBackward;
+
+        impl Backward<Flex, 2> for ConvBackward {
+            type State = (FloatTensor<Flex>, FloatTensor<Flex>, [usize; 3], [usize; 3]);
+
+            fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+                let [node_x, node_w] = ops.parents;
+                let dy = grads.consume::<Flex>(&ops.node).to_contiguous();
+                let (x, weight, stride, padding) = ops.state;
+                let (x, weight) = (x.to_contiguous(), weight.to_contiguous());
+                let g = Geometry::new(x.layout().shape().dims(), weight.layout().shape().dims(), stride, padding);
+                if let Some(node) = node_x {
+                    grads.register::<Flex>(node.id, flex_tensor(grad_x(weight.storage(), dy.storage(), &g), [g.b, g.ci, g.d, g.h, g.w]));
+                }
+                if let Some(node) = node_w {
+                    grads.register::<Flex>(node.id, flex_tensor(grad_w(x.storage(), dy.storage(), &g), [g.co, g.ci, g.kd, g.kh, g.kw]));
+                }
+            }
+        }
+
+        match ConvBackward.prepare::<C>([x.node(), weight.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let y = Flex::evox_conv3d(x.primitive().clone(), weight.primitive().clone(), stride, padding);
+                prep.finish((x.into_primitive(), weight.into_primitive(), stride, padding), y)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(Flex::evox_conv3d(x.into_primitive(), weight.into_primitive(), stride, padding)),
+        }
+    }
+}
+
+fn flex_tensor(data: Vec<f32>, dims: [usize; 5]) -> FloatTensor<Flex> {
+    Flex::float_from_data(TensorData::new(data, dims), &Default::default())
+}
+
+/// Input, kernel and output sizes of one convolution; rows of the im2col matrix are
+/// (input channel, kd, kh, kw), the weight's own order, so the weight is the gemm's left side as is.
+#[derive(Debug, Clone, Copy)]
+struct Geometry {
+    b: usize,
+    ci: usize,
+    d: usize,
+    h: usize,
+    w: usize,
+    co: usize,
+    kd: usize,
+    kh: usize,
+    kw: usize,
+    stride: [usize; 3],
+    pad: [usize; 3],
+    od: usize,
+    oh: usize,
+    ow: usize,
+}
+
+/// Output depth planes per im2col block: about 2 MB of f32, at least one plane.
+const BLOCK_FLOATS: usize = 1 << 19;
+
+impl Geometry {
+    fn new([b, ci, d, h, w]: [usize; 5], [co, wci, kd, kh, kw]: [usize; 5], stride: [usize; 3], pad: [usize; 3]) -> Self {
+        assert_eq!(ci, wci, "evox_conv3d: input has {ci} channels, the weight expects {wci}");
+        let out = |n: usize, k: usize, s: usize, p: usize| {
+            assert!(n + 2 * p >= k, "evox_conv3d: kernel {k} larger than padded input {}", n + 2 * p);
+            (n + 2 * p - k) / s + 1
+        };
+        let (od, oh, ow) = (out(d, kd, stride[0], pad[0]), out(h, kh, stride[1], pad[1]), out(w, kw, stride[2], pad[2]));
+        Self { b, ci, d, h, w, co, kd, kh, kw, stride, pad, od, oh, ow }
+    }
+
+    fn output_dims(&self) -> [usize; 5] {
+        [self.b, self.co, self.od, self.oh, self.ow]
+    }
+
+    /// Rows of the im2col matrix (the gemm's inner dimension).
+    fn k(&self) -> usize {
+        self.ci * self.kd * self.kh * self.kw
+    }
+
+    fn plane(&self) -> usize {
+        self.oh * self.ow
+    }
+
+    fn outputs(&self) -> usize {
+        self.od * self.plane()
+    }
+
+    fn input_len(&self) -> usize {
+        self.ci * self.d * self.h * self.w
+    }
+
+    /// A 1x1x1 kernel, stride 1, no padding: the input already is its im2col matrix.
+    fn pointwise(&self) -> bool {
+        self.kd * self.kh * self.kw == 1 && self.stride == [1; 3] && self.pad == [0; 3]
+    }
+
+    fn blocks(&self) -> impl Iterator<Item = Range<usize>> + '_ {
+        let planes = (BLOCK_FLOATS / (self.k() * self.plane()).max(1)).max(1);
+        (0..self.od).step_by(planes).map(move |s| s..(s + planes).min(self.od))
+    }
+
+    /// Every (batch item, block of depth planes).
+    fn tasks(&self) -> Vec<(usize, Range<usize>)> {
+        (0..self.b).flat_map(|b| self.blocks().map(move |r| (b, r))).collect()
+    }
+
+    /// Calls `f(col, x, n, step)` for every run the im2col matrix of output planes `ods` takes from
+    /// the input: `n` entries at `col` in the matrix (row length `ods.len() * plane`) come from
+    /// `x, x + step, ...` in one batch item's input. Entries no run covers are padding (zero).
+    fn runs(&self, ods: Range<usize>, mut f: impl FnMut(usize, usize, usize, usize)) {
+        let [sd, sh, sw] = self.stride;
+        let [pd, ph, pw] = self.pad;
+        let n = ods.len() * self.plane();
+        for ci in 0..self.ci {
+            for kd in 0..self.kd {
+                for kh in 0..self.kh {
+                    for kw in 0..self.kw {
+                        let row = (((ci * self.kd + kd) * self.kh + kh) * self.kw + kw) * n;
+                        let (lo, hi) = valid(self.ow, sw, kw, pw, self.w);
+                        if lo == hi {
+                            continue;
+                        }
+                        for (j, od) in ods.clone().enumerate() {
+                            let Some(id) = (od * sd + kd).checked_sub(pd).filter(|&i| i < self.d) else { continue };
+                            for oh in 0..self.oh {
+                                let Some(ih) = (oh * sh + kh).checked_sub(ph).filter(|&i| i < self.h) else { continue };
+                                let col = row + (j * self.oh + oh) * self.ow + lo;
+                                let x = ((ci * self.d + id) * self.h + ih) * self.w + lo * sw + kw - pw;
+                                f(col, x, hi - lo, sw);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The im2col matrix [k, n] of output planes `ods` of one batch item `x`.
+    fn im2col(&self, x: &[f32], ods: Range<usize>, col: &mut Vec<f32>) {
+        col.clear();
+        col.resize(self.k() * ods.len() * self.plane(), 0.0);
+        self.runs(ods, |c, i, n, step| {
+            if step == 1 {
+                col[c..c + n].copy_from_slice(&x[i..i + n]);
+            } else {
+                col[c..c + n].iter_mut().zip(x[i..].iter().step_by(step)).for_each(|(d, s)| *d = *s);
+            }
+        });
+    }
+
+    /// The adjoint of `im2col`: adds the matrix `col` of planes `ods` into one batch item's `dx`.
+    fn col2im(&self, col: &[f32], ods: Range<usize>, dx: &mut [f32]) {
+        self.runs(ods, |c, i, n, step| {
+            if step == 1 {
+                dx[i..i + n].iter_mut().zip(&col[c..c + n]).for_each(|(d, s)| *d += *s);
+            } else {
+                dx[i..].iter_mut().step_by(step).zip(&col[c..c + n]).for_each(|(d, s)| *d += *s);
+            }
+        });
+    }
+}
+
+/// Output positions `lo..hi` along one axis whose input index `o * stride + k - pad` lies in `0..size`.
+fn valid(out: usize, stride: usize, k: usize, pad: usize, size: usize) -> (usize, usize) {
+    let lo = pad.saturating_sub(k).div_ceil(stride);
+    let hi = (size + pad).saturating_sub(k).div_ceil(stride).min(out);
+    (lo.min(hi), hi)
+}
+
+/// A raw pointer that rayon tasks may share: every task writes its own disjoint part.
+#[derive(Clone, Copy)]
+struct Shared(*mut f32);
+unsafe impl Send for Shared {}
+unsafe impl Sync for Shared {}
+
+impl Shared {
+    /// Through a method, so that closures capture the whole `Shared` (Send), not its field.
+    fn at(self, offset: usize) -> *mut f32 {
+        // SAFETY: callers stay inside the vector the pointer came from.
+        unsafe { self.0.add(offset) }
+    }
+}
+
+/// `dst[m x n] (row stride dst_rs) = lhs[m x k] * rhs[k x n]`, strides in elements, one thread.
+/// With `accumulate`, adds to `dst` instead.
+#[allow(clippy::too_many_arguments)]
+unsafe fn matmul(m: usize, n: usize, k: usize, dst: *mut f32, dst_rs: usize, accumulate: bool, lhs: *const f32, [lhs_rs, lhs_cs]: [usize; 2], rhs: *const f32, [rhs_rs, rhs_cs]: [usize; 2]) {
+    // SAFETY: the caller's pointers cover the strided ranges described.
+    unsafe {
+        gemm(
+            m,
+            n,
+            k,
+            dst,
+            1,
+            dst_rs as isize,
+            accumulate,
+            lhs,
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs,
+            rhs_cs as isize,
+            rhs_rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        )
+    }
+}
+
+/// y[b, co, s] = sum over k of weight[co, k] * im2col(x[b])[k, s].
+fn forward(x: &[f32], weight: &[f32], g: &Geometry) -> Vec<f32> {
+    let (k, s, plane) = (g.k(), g.outputs(), g.plane());
+    let mut y = vec![0.0f32; g.b * g.co * s];
+    let out = Shared(y.as_mut_ptr());
+    g.tasks().into_par_iter().for_each_init(Vec::new, |col, (b, ods)| {
+        let xb = &x[b * g.input_len()..][..g.input_len()];
+        let n = ods.len() * plane;
+        let (rhs, rhs_rs) = if g.pointwise() {
+            (xb[ods.start * plane..].as_ptr(), s)
+        } else {
+            g.im2col(xb, ods.clone(), col);
+            (col.as_ptr(), n)
+        };
+        // SAFETY: task (b, ods) writes columns ods of batch item b only; `rhs` holds k rows of n.
+        unsafe { matmul(g.co, n, k, out.at(b * g.co * s + ods.start * plane), s, false, weight.as_ptr(), [k, 1], rhs, [rhs_rs, 1]) };
+    });
+    y
+}
+
+/// dx[b] = col2im(weight^T * dy[b]).
+fn grad_x(weight: &[f32], dy: &[f32], g: &Geometry) -> Vec<f32> {
+    let (k, s, plane) = (g.k(), g.outputs(), g.plane());
+    let mut dx = vec![0.0f32; g.b * g.input_len()];
+    dx.par_chunks_mut(g.input_len()).enumerate().for_each(|(b, dxb)| {
+        let mut col = Vec::new();
+        for ods in g.blocks() {
+            let n = ods.len() * plane;
+            let dyb = dy[b * g.co * s + ods.start * plane..].as_ptr();
+            if g.pointwise() {
+                // SAFETY: planes ods of dxb, k = ci rows of stride s.
+                unsafe { matmul(k, n, g.co, dxb[ods.start * plane..].as_mut_ptr(), s, false, weight.as_ptr(), [1, k], dyb, [s, 1]) };
+            } else {
+                // Every entry is written by the product (no accumulation), so stale values are fine.
+                col.resize(k * n, 0.0);
+                // SAFETY: col holds k rows of n; weight^T is weight read with swapped strides.
+                unsafe { matmul(k, n, g.co, col.as_mut_ptr(), n, false, weight.as_ptr(), [1, k], dyb, [s, 1]) };
+                g.col2im(&col, ods, dxb);
+            }
+        }
+    });
+    dx
+}
+
+/// dweight = sum over b of dy[b] * im2col(x[b])^T.
+fn grad_w(x: &[f32], dy: &[f32], g: &Geometry) -> Vec<f32> {
+    let (k, s, plane) = (g.k(), g.outputs(), g.plane());
+    g.tasks()
+        .into_par_iter()
+        .map_init(Vec::new, |col, (b, ods)| {
+            let xb = &x[b * g.input_len()..][..g.input_len()];
+            let n = ods.len() * plane;
+            let (rhs, rhs_cs) = if g.pointwise() {
+                (xb[ods.start * plane..].as_ptr(), s)
+            } else {
+                g.im2col(xb, ods.clone(), col);
+                (col.as_ptr(), n)
+            };
+            let mut dw = vec![0.0f32; g.co * k];
+            // SAFETY: dy[b] columns ods (co rows of stride s) times the transposed [k x n] matrix.
+            unsafe { matmul(g.co, k, n, dw.as_mut_ptr(), k, false, dy[b * g.co * s + ods.start * plane..].as_ptr(), [s, 1], rhs, [1, rhs_cs]) };
+            dw
+        })
+        .reduce(
+            || vec![0.0f32; g.co * k],
+            |mut a, b| {
+                a.iter_mut().zip(&b).for_each(|(a, b)| *a += b);
+                a
+            },
+        )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::nn::conv::Conv3dConfig;
+    use burn::tensor::Distribution;
+
+    /// Forward, input gradient and weight gradient against burn's own convolution, for the shapes
+    /// the networks use: 3x3x3 stride 1 and 2, the stem's 3x5x5 with stride [1, 2, 2], 1x1x1 with
+    /// stride 1 and 2, no padding, and a bias.
+    #[test]
+    fn matches_burns_convolution_and_its_gradients() {
+        let device = Device::flex().autodiff();
+        let cases: [([usize; 5], usize, [usize; 3], [usize; 3], PaddingConfig3d, bool); 7] = [
+            ([2, 3, 5, 7, 6], 4, [3, 3, 3], [1, 1, 1], PaddingConfig3d::Explicit(1, 1, 1), false),
+            ([2, 3, 5, 7, 6], 4, [3, 3, 3], [2, 2, 2], PaddingConfig3d::Explicit(1, 1, 1), false),
+            ([2, 1, 4, 9, 9], 3, [3, 5, 5], [1, 2, 2], PaddingConfig3d::Explicit(1, 2, 2), false),
+            ([2, 3, 5, 7, 6], 5, [1, 1, 1], [1, 1, 1], PaddingConfig3d::Valid, false),
+            ([2, 3, 5, 7, 6], 5, [1, 1, 1], [2, 2, 2], PaddingConfig3d::Valid, false),
+            ([1, 2, 4, 5, 6], 3, [3, 3, 3], [1, 1, 1], PaddingConfig3d::Valid, true),
+            ([3, 4, 3, 4, 5], 2, [2, 3, 1], [1, 2, 1], PaddingConfig3d::Explicit(1, 0, 1), true),
+        ];
+        for (x_dims, co, kernel, stride, padding, bias) in cases {
+            let conv = Conv3dConfig::new([x_dims[1], co], kernel).with_stride(stride).with_padding(padding).with_bias(bias).init(&device);
+            let x = Tensor::<5>::random(x_dims, Distribution::Uniform(-1.0, 1.0), &device).require_grad();
+            // A weighted sum, so that each output's gradient differs.
+            let probe = |y: Tensor<5>| {
+                let w = Tensor::<5>::random(y.dims(), Distribution::Uniform(-1.0, 1.0), &Device::flex());
+                (w, y)
+            };
+            assert!(evox_padding(&conv, &x).is_some(), "evox's kernels must run on burn-flex");
+            let (w, ours) = probe(conv3d(&conv, x.clone()));
+            let theirs = conv.forward(x.clone());
+            let close = |a: Tensor<5>, b: Tensor<5>, what: &str| {
+                let (a, b) = (a.into_data().try_to_vec::<f32>().unwrap(), b.into_data().try_to_vec::<f32>().unwrap());
+                assert_eq!(a.len(), b.len(), "{what}: sizes differ");
+                let worst = a.iter().zip(&b).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+                assert!(worst < 1e-4, "{what} for {x_dims:?} k{kernel:?} s{stride:?}: differs by {worst}");
+            };
+            close(ours.clone(), theirs.clone(), "forward");
+            let w = Tensor::from_data(w.into_data(), &device);
+            let g_ours = (ours * w.clone()).sum().backward();
+            let g_theirs = (theirs * w).sum().backward();
+            close(x.grad(&g_ours).unwrap(), x.grad(&g_theirs).unwrap(), "input gradient");
+            close(conv.weight.val().grad(&g_ours).unwrap(), conv.weight.val().grad(&g_theirs).unwrap(), "weight gradient");
+        }
+    }
+
+    #[test]
+    fn valid_range_keeps_only_positions_inside_the_input() {
+        // out 4, stride 2, kernel tap 0, pad 1, size 7: inputs -1, 1, 3, 5 -> positions 1..4.
+        assert_eq!(valid(4, 2, 0, 1, 7), (1, 4));
+        // tap 2 of the same: inputs 1, 3, 5, 7 -> 0..3.
+        assert_eq!(valid(4, 2, 2, 1, 7), (0, 3));
+        assert_eq!(valid(3, 1, 0, 0, 3), (0, 3));
+    }
+}
