@@ -6,9 +6,15 @@ use super::{Sink, SinkError};
 use crate::payload::Reconstruction;
 use crate::shm::{EventPacketHeader, EventService, ShmError, Svc, VOXELS, VoxelFrame32, VoxelService, event_service, node, qos, voxel_service};
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::prelude::*;
 
+type VoxelLoan = SampleMutUninit<Svc, std::mem::MaybeUninit<VoxelFrame32>, ()>;
+
 pub struct ShmSink {
+    /// The sample the next grid goes into, loaned and its pages touched after the previous send
+    /// (declared first: it goes back before the publisher is dropped).
+    next: Option<VoxelLoan>,
     publisher: Publisher<Svc, VoxelFrame32, ()>,
     _service: VoxelService,
     _node: Node<Svc>,
@@ -21,7 +27,19 @@ impl ShmSink {
         let node = node("evox")?;
         let svc = voxel_service(&node, service)?;
         let publisher = svc.publisher_builder().max_loaned_samples(2).create().map_err(|source| ShmError::Publisher { service: service.into(), source })?;
-        Ok(Self { publisher, _service: svc, _node: node, service: service.into(), sent: 0 })
+        let mut sink = Self { next: None, publisher, _service: svc, _node: node, service: service.into(), sent: 0 };
+        sink.next = Some(sink.loan()?);
+        Ok(sink)
+    }
+
+    /// A sample with every page touched. Why: a loan took about 17 µs of a 50 µs hop here, and the
+    /// slowest hops were the ones whose sample had to be found or faulted in; done after a send,
+    /// that work is off the path from scan complete to the subscriber.
+    fn loan(&self) -> crate::shm::Result<VoxelLoan> {
+        let mut sample = self.publisher.loan_uninit().map_err(|source| ShmError::Loan { service: self.service.clone(), source })?;
+        // SAFETY: the payload is size_of::<VoxelFrame32>() writable bytes; zeros are a valid frame.
+        unsafe { std::ptr::write_bytes(sample.payload_mut().as_mut_ptr().cast::<u8>(), 0, size_of::<VoxelFrame32>()) };
+        Ok(sample)
     }
 }
 
@@ -30,7 +48,10 @@ impl Sink for ShmSink {
         if r.occupancy.len() != VOXELS || r.probability.len() != VOXELS {
             return Err(ShmError::NotAGrid { service: self.service.clone(), scan: r.scan_seq }.into());
         }
-        let mut sample = self.publisher.loan_uninit().map_err(|source| ShmError::Loan { service: self.service.clone(), source })?;
+        let mut sample = match self.next.take() {
+            Some(sample) => sample,
+            None => self.loan()?,
+        };
         let p: *mut VoxelFrame32 = sample.payload_mut().as_mut_ptr();
         // SAFETY: every field is plain numbers, so writing each one through raw pointers leaves the
         // whole struct initialised (no padding: see the layout asserts in `shm`).
@@ -46,6 +67,8 @@ impl Sink for ShmSink {
         };
         sample.send().map_err(|source| ShmError::Send { service: self.service.clone(), source })?;
         self.sent += 1;
+        // A failed loan here is not a lost grid: the next call loans again and reports its error.
+        self.next = self.loan().ok();
         Ok(())
     }
     fn finish(&mut self) -> Result<(), SinkError> {
