@@ -213,6 +213,19 @@ impl Geometry {
         });
     }
 
+    /// The im2col matrix of planes `ods` of batch item `b` of `x`, as its first entry and row
+    /// stride: a pointwise kernel reads the input itself, any other fills `col`.
+    fn columns(&self, x: &[f32], b: usize, ods: Range<usize>, col: &mut Vec<f32>) -> (*const f32, usize) {
+        let xb = &x[b * self.input_len()..][..self.input_len()];
+        if self.pointwise() {
+            (xb[ods.start * self.plane()..].as_ptr(), self.outputs())
+        } else {
+            let n = ods.len() * self.plane();
+            self.im2col(xb, ods, col);
+            (col.as_ptr(), n)
+        }
+    }
+
     /// The adjoint of `im2col`: adds the matrix `col` of planes `ods` into one batch item's `dx`.
     fn col2im(&self, col: &[f32], ods: Range<usize>, dx: &mut [f32]) {
         self.runs(ods, |c, i, n, step| {
@@ -282,14 +295,8 @@ fn forward(x: &[f32], weight: &[f32], g: &Geometry) -> Vec<f32> {
     let mut y = vec![0.0f32; g.b * g.co * s];
     let out = Shared(y.as_mut_ptr());
     g.tasks().into_par_iter().for_each_init(Vec::new, |col, (b, ods)| {
-        let xb = &x[b * g.input_len()..][..g.input_len()];
         let n = ods.len() * plane;
-        let (rhs, rhs_rs) = if g.pointwise() {
-            (xb[ods.start * plane..].as_ptr(), s)
-        } else {
-            g.im2col(xb, ods.clone(), col);
-            (col.as_ptr(), n)
-        };
+        let (rhs, rhs_rs) = g.columns(x, b, ods.clone(), col);
         // SAFETY: task (b, ods) writes columns ods of batch item b only; `rhs` holds k rows of n.
         unsafe { matmul(g.co, n, k, out.at(b * g.co * s + ods.start * plane), s, false, weight.as_ptr(), [k, 1], rhs, [rhs_rs, 1]) };
     });
@@ -326,14 +333,8 @@ fn grad_w(x: &[f32], dy: &[f32], g: &Geometry) -> Vec<f32> {
     g.tasks()
         .into_par_iter()
         .map_init(Vec::new, |col, (b, ods)| {
-            let xb = &x[b * g.input_len()..][..g.input_len()];
             let n = ods.len() * plane;
-            let (rhs, rhs_cs) = if g.pointwise() {
-                (xb[ods.start * plane..].as_ptr(), s)
-            } else {
-                g.im2col(xb, ods.clone(), col);
-                (col.as_ptr(), n)
-            };
+            let (rhs, rhs_cs) = g.columns(x, b, ods.clone(), col);
             let mut dw = vec![0.0f32; g.co * k];
             // SAFETY: dy[b] columns ods (co rows of stride s) times the transposed [k x n] matrix.
             unsafe { matmul(g.co, k, n, dw.as_mut_ptr(), k, false, dy[b * g.co * s + ods.start * plane..].as_ptr(), [s, 1], rhs, [1, rhs_cs]) };
