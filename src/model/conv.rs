@@ -56,8 +56,7 @@ pub trait EvoxConv: burn::backend::Backend {
 
 impl EvoxConv for Flex {
     fn evox_conv3d(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: [usize; 3], padding: [usize; 3]) -> FloatTensor<Self> {
-        let (x, weight) = (x.to_contiguous(), weight.to_contiguous());
-        let g = Geometry::new(x.layout().shape().dims(), weight.layout().shape().dims(), stride, padding);
+        let (x, weight, g) = Geometry::of(x, weight, stride, padding);
         flex_tensor(forward(x.storage(), weight.storage(), &g), g.output_dims())
     }
 }
@@ -74,8 +73,7 @@ impl<C: CheckpointStrategy> EvoxConv for Autodiff<Flex, C> {
                 let [node_x, node_w] = ops.parents;
                 let dy = grads.consume::<Flex>(&ops.node).to_contiguous();
                 let (x, weight, stride, padding) = ops.state;
-                let (x, weight) = (x.to_contiguous(), weight.to_contiguous());
-                let g = Geometry::new(x.layout().shape().dims(), weight.layout().shape().dims(), stride, padding);
+                let (x, weight, g) = Geometry::of(x, weight, stride, padding);
                 if let Some(node) = node_x {
                     grads.register::<Flex>(node.id, flex_tensor(grad_x(weight.storage(), dy.storage(), &g), [g.b, g.ci, g.d, g.h, g.w]));
                 }
@@ -131,6 +129,13 @@ impl Geometry {
         };
         let (od, oh, ow) = (out(d, kd, stride[0], pad[0]), out(h, kh, stride[1], pad[1]), out(w, kw, stride[2], pad[2]));
         Self { b, ci, d, h, w, co, kd, kh, kw, stride, pad, od, oh, ow }
+    }
+
+    /// The geometry of `x` convolved with `weight`, and both made contiguous for their raw storage.
+    fn of(x: FloatTensor<Flex>, weight: FloatTensor<Flex>, stride: [usize; 3], pad: [usize; 3]) -> (FloatTensor<Flex>, FloatTensor<Flex>, Self) {
+        let (x, weight) = (x.to_contiguous(), weight.to_contiguous());
+        let g = Self::new(x.layout().shape().dims(), weight.layout().shape().dims(), stride, pad);
+        (x, weight, g)
     }
 
     fn output_dims(&self) -> [usize; 5] {
@@ -373,14 +378,11 @@ mod tests {
         for (x_dims, co, kernel, stride, padding, bias) in cases {
             let conv = Conv3dConfig::new([x_dims[1], co], kernel).with_stride(stride).with_padding(padding).with_bias(bias).init(&device);
             let x = Tensor::<5>::random(x_dims, Distribution::Uniform(-1.0, 1.0), &device).require_grad();
-            // A weighted sum, so that each output's gradient differs.
-            let probe = |y: Tensor<5>| {
-                let w = Tensor::<5>::random(y.dims(), Distribution::Uniform(-1.0, 1.0), &Device::flex());
-                (w, y)
-            };
             assert!(evox_padding(&conv, &x).is_some(), "evox's kernels must run on burn-flex");
-            let (w, ours) = probe(conv3d(&conv, x.clone()));
+            let ours = conv3d(&conv, x.clone());
             let theirs = conv.forward(x.clone());
+            // A weighted sum, so that each output's gradient differs.
+            let w = Tensor::<5>::random(ours.dims(), Distribution::Uniform(-1.0, 1.0), &device);
             let close = |a: Tensor<5>, b: Tensor<5>, what: &str| {
                 let (a, b) = (a.into_data().try_to_vec::<f32>().unwrap(), b.into_data().try_to_vec::<f32>().unwrap());
                 assert_eq!(a.len(), b.len(), "{what}: sizes differ");
@@ -388,7 +390,6 @@ mod tests {
                 assert!(worst < 1e-4, "{what} for {x_dims:?} k{kernel:?} s{stride:?}: differs by {worst}");
             };
             close(ours.clone(), theirs.clone(), "forward");
-            let w = Tensor::from_data(w.into_data(), &device);
             let g_ours = (ours * w.clone()).sum().backward();
             let g_theirs = (theirs * w).sum().backward();
             close(x.grad(&g_ours).unwrap(), x.grad(&g_theirs).unwrap(), "input gradient");
