@@ -97,21 +97,34 @@ pub struct EventWindow {
 pub enum WindowState {
     /// No events.
     Empty,
-    /// The touched pixels (row-major index, in first-touch order) and their state bits.
-    Sparse { pixels: Vec<u32>, states: Vec<u8> },
+    /// The touched pixels in first-touch order, each its row-major index above its 8 state bits
+    /// ([`WindowState::pack`]; a sensor has at most 2^24 pixels). One vector rather than two: a
+    /// window then closes with one allocation and one pass.
+    Sparse(Vec<u32>),
     /// Every pixel's state bits, row-major.
     Dense(Vec<u8>),
 }
 
 impl WindowState {
+    /// A [`Self::Sparse`] entry.
+    pub const fn pack(pixel: u32, state: u8) -> u32 {
+        pixel << 8 | state as u32
+    }
+
+    /// (pixel, state) of a [`Self::Sparse`] entry.
+    pub const fn unpack(entry: u32) -> (u32, u8) {
+        (entry >> 8, entry as u8)
+    }
+
     /// The state as a dense buffer of `n` pixels.
     pub fn to_dense(&self, n: usize) -> Vec<u8> {
         match self {
             Self::Empty => vec![0; n],
             Self::Dense(d) => d.clone(),
-            Self::Sparse { pixels, states } => {
+            Self::Sparse(entries) => {
                 let mut d = vec![0; n];
-                for (&p, &s) in pixels.iter().zip(states) {
+                for &e in entries {
+                    let (p, s) = Self::unpack(e);
                     d[p as usize] = s;
                 }
                 d

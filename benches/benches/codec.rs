@@ -41,29 +41,34 @@ fn bench(c: &mut Criterion) {
     }
     g.finish();
 
+    // One accumulator (and renderer) per stream, as in the node, where it lives as long as the
+    // stream; each pass is a new stream (`finish` closes it and the next event starts one). The
+    // decoders' vectors above are reused the same way, the `evt3` crate's included.
     let mut g = c.benchmark_group("decode_pos_windows");
     g.sample_size(10);
     for s in &streams {
         g.throughput(Throughput::Elements(s.events));
         for path in DecodePath::available() {
+            let mut acc = WindowAccumulator::new(s.width, s.height, WINDOW_NS);
             g.bench_with_input(BenchmarkId::new(format!("accumulate-{}", path.name()), s.name), s, |b, s| {
                 b.iter(|| {
                     let mut d = Evt3Decoder::with_path(s.width, s.height, path);
-                    let mut acc = WindowAccumulator::new(s.width, s.height, WINDOW_NS);
                     for chunk in s.bytes.chunks(1 << 16) {
                         d.decode(chunk, &mut acc).unwrap();
                         acc.out.clear();
                     }
                     acc.finish();
-                    black_box(acc.out.len())
+                    let n = acc.out.len();
+                    acc.out.clear();
+                    black_box(n)
                 })
             });
         }
+        let mut acc = WindowAccumulator::new(s.width, s.height, WINDOW_NS);
+        let mut r = FrameRenderer::new(FrameMode::Pos, Representation::Sobel, Some((256, 256)));
         g.bench_with_input(BenchmarkId::new("accumulate+sobel", s.name), s, |b, s| {
             b.iter(|| {
                 let mut d = Evt3Decoder::new(s.width, s.height);
-                let mut acc = WindowAccumulator::new(s.width, s.height, WINDOW_NS);
-                let mut r = FrameRenderer::new(FrameMode::Pos, Representation::Sobel, Some((256, 256)));
                 let mut n = 0.0f32;
                 for chunk in s.bytes.chunks(1 << 16) {
                     d.decode(chunk, &mut acc).unwrap();
@@ -72,6 +77,9 @@ fn bench(c: &mut Criterion) {
                     }
                 }
                 acc.finish();
+                for w in acc.out.drain(..) {
+                    n += r.render(&w).data[0];
+                }
                 black_box(n)
             })
         });

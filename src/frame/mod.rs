@@ -129,7 +129,7 @@ impl FrameRenderer {
         match &win.state {
             WindowState::Empty => {}
             WindowState::Dense(state) => self.render_dense(state, sw, sh, ow * oh, &mut data),
-            WindowState::Sparse { pixels, states } => self.render_sparse(pixels, states, sw, sh, ow * oh, &mut data),
+            WindowState::Sparse(entries) => self.render_sparse(entries, sw, sh, ow * oh, &mut data),
         }
         EventFrame { index: win.index, start_ns: win.start_ns, end_ns: win.end_ns, events: win.events, channels: ch, height: oh, width: ow, data, restart: win.restart, stamp_ns: win.stamp_ns }
     }
@@ -152,7 +152,7 @@ impl FrameRenderer {
         }
     }
 
-    fn render_sparse(&mut self, pixels: &[u32], states: &[u8], sw: usize, sh: usize, plane_out: usize, data: &mut [f32]) {
+    fn render_sparse(&mut self, entries: &[u32], sw: usize, sh: usize, plane_out: usize, data: &mut [f32]) {
         if self.representation == Representation::Sobel {
             self.zero_plane.resize(sw * sh, 0);
             self.mark.resize(sw * sh, false);
@@ -161,7 +161,8 @@ impl FrameRenderer {
         let mut one = [0i8];
         for (c, out) in data.chunks_exact_mut(plane_out).enumerate() {
             self.values.clear();
-            for (&p, &s) in pixels.iter().zip(states) {
+            for &e in entries {
+                let (p, s) = WindowState::unpack(e);
                 self.mode.fill(c, &[s], &mut one);
                 if one[0] != 0 {
                     self.values.push((p, one[0]));
@@ -230,7 +231,7 @@ mod tests {
         }
         acc.finish();
         let sparse = acc.out.remove(0);
-        assert!(matches!(sparse.state, WindowState::Sparse { .. }));
+        assert!(matches!(sparse.state, WindowState::Sparse(_)));
         let dense = EventWindow { state: WindowState::Dense(sparse.state.to_dense(1500)), ..sparse.clone() };
         for mode in [FrameMode::Pos, FrameMode::Neg, FrameMode::Last, FrameMode::Any, FrameMode::Sep] {
             for repr in [Representation::Plain, Representation::Sobel] {

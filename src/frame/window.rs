@@ -110,6 +110,7 @@ pub struct WindowAccumulator {
 impl WindowAccumulator {
     pub fn new(width: u32, height: u32, window_ns: u64) -> Self {
         assert!(window_ns > 0, "window length must be > 0 (config validation guarantees this)");
+        assert!(u64::from(width) * u64::from(height) <= crate::frame::framer::MAX_SENSOR_PIXELS, "{width}x{height}: over the sensor size the framer admits");
         Self {
             width,
             height,
@@ -147,9 +148,9 @@ impl WindowAccumulator {
         let state = if self.events == 0 {
             WindowState::Empty
         } else if self.tracking {
-            let pixels = self.touched[..self.ntouched].to_vec();
-            let states = pixels.iter().map(|&p| std::mem::take(&mut self.state[p as usize])).collect();
-            WindowState::Sparse { pixels, states }
+            // A local slice: through `self.state` every entry stored would reload its pointer and length.
+            let state = &mut self.state[..];
+            WindowState::Sparse(self.touched[..self.ntouched].iter().map(|&p| WindowState::pack(p, std::mem::take(&mut state[p as usize]))).collect())
         } else {
             WindowState::Dense(std::mem::replace(&mut self.state, vec![0; self.width as usize * self.height as usize]))
         };
@@ -435,14 +436,15 @@ mod tests {
         w.time(2000);
         w.event(0, 0, true);
         w.finish();
-        let WindowState::Sparse { pixels, states } = &w.out[0].state else { panic!("{:?}", w.out[0].state) };
-        assert_eq!(pixels, &vec![3 * 64 + 10, 3 * 64 + 11, 3 * 64 + 13, 5 * 64 + 5]); // first-touch order
-        assert_eq!(states, &vec![ANY_ON | LAST_ON, ANY_ON | ANY_OFF | LAST_OFF, ANY_ON | LAST_ON, ANY_OFF | LAST_OFF]);
+        let WindowState::Sparse(entries) = &w.out[0].state else { panic!("{:?}", w.out[0].state) };
+        let (pixels, states): (Vec<u32>, Vec<u8>) = entries.iter().map(|&e| WindowState::unpack(e)).unzip();
+        assert_eq!(pixels, vec![3 * 64 + 10, 3 * 64 + 11, 3 * 64 + 13, 5 * 64 + 5]); // first-touch order
+        assert_eq!(states, vec![ANY_ON | LAST_ON, ANY_ON | ANY_OFF | LAST_OFF, ANY_ON | LAST_ON, ANY_OFF | LAST_OFF]);
         // 768 of 4096 pixels > 1/16: dense.
         assert!(matches!(w.out[1].state, WindowState::Dense(_)));
         assert_eq!(w.out[1].state.to_dense(4096).iter().filter(|&&s| s != 0).count(), 768);
         // The sparse close reset exactly its pixels: window 2 sees only its own event.
-        assert_eq!(w.out[2].state, WindowState::Sparse { pixels: vec![0], states: vec![ANY_ON | LAST_ON] });
+        assert_eq!(w.out[2].state, WindowState::Sparse(vec![WindowState::pack(0, ANY_ON | LAST_ON)]));
     }
 
     #[test]
