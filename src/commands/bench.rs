@@ -85,8 +85,20 @@ fn run_peak_rss(a: &BenchArgs, out: &std::path::Path) -> anyhow::Result<f64> {
 const BENCH_DOMAIN: u32 = 231;
 /// Grids sent while discovery matches the listener; not timed.
 const PROBE_SEQ: u64 = u64::MAX;
-/// Between timed grids: the node publishes one grid per 0.5 s scan, so the hop is never queued.
+/// Between timed grids of the idle run: the node publishes one grid per 0.5 s scan, so the hop is
+/// never queued.
 const GRID_GAP: Duration = Duration::from_millis(10);
+
+/// What comes before each timed grid.
+#[derive(Clone, Copy)]
+enum Before {
+    /// The model reconstructs a scan and the grid goes to the sink's thread at once, as in the node;
+    /// then [`GRID_GAP`] of idle, as the node waits for its next scan (back to back, the model's
+    /// next run would take the cores from the sink and the subscriber).
+    Reconstruction,
+    /// [`GRID_GAP`] of idle (the worst case on a VM: caches and core go cold).
+    Idle,
+}
 
 /// What one transport's hop measured.
 struct Hop {
@@ -103,9 +115,10 @@ fn cpu_steal() -> Option<(u64, u64)> {
     Some((*v.get(7)?, v.iter().take(8).sum()))
 }
 
-/// `r` handed to the transport's sink -> received by `evox listen` in a child process, for `n`
+/// A grid handed to the transport's sink -> received by `evox listen` in a child process, for `n`
 /// grids. Both ends read CLOCK_MONOTONIC, so the difference is the hop (serialisation included).
-fn transport_hop(kind: Transport, r: &Reconstruction, n: usize) -> anyhow::Result<Hop> {
+/// As in the node, the sink runs on a thread of its own and gets each grid through a channel.
+fn transport_hop(kind: Transport, reconstructor: &mut Reconstructor, scans: &[crate::payload::Scan], before: Before, n: usize) -> anyhow::Result<Hop> {
     let dir = tempfile::tempdir().context("temp dir")?;
     let cfg_path = dir.path().join("bench.toml");
     let service = format!("evox-bench/{}/voxels", std::process::id());
@@ -135,7 +148,7 @@ fn transport_hop(kind: Transport, r: &Reconstruction, n: usize) -> anyhow::Resul
         let hello = rx.recv_timeout(Duration::from_secs(30)).context("evox listen did not start")?;
         anyhow::ensure!(hello["listening"].is_string(), "evox listen said {hello}");
         let (mut sink, _) = crate::publish::open(&OutputConfig { sinks: vec![kind], ..cfg.output.clone() }, &crate::ros2::Participant::new(&cfg.ros2), &cfg.shm)?;
-        let mut r = r.clone();
+        let mut r = reconstructor.reconstruct(&scans[0])?;
         // A volatile ROS 2 topic delivers nothing to a reader it has not matched yet: probe first.
         let t = Instant::now();
         r.scan_seq = PROBE_SEQ;
@@ -148,14 +161,34 @@ fn transport_hop(kind: Transport, r: &Reconstruction, n: usize) -> anyhow::Resul
         }
         std::thread::sleep(Duration::from_millis(300));
         while rx.try_recv().is_ok() {}
+        let (grid_tx, grid_rx) = crossbeam_channel::bounded::<Reconstruction>(1);
+        let sink_thread = std::thread::spawn(move || -> Result<Box<dyn Sink>, SinkError> {
+            for r in grid_rx {
+                sink.voxels(&r)?;
+            }
+            Ok(sink)
+        });
         let steal0 = cpu_steal();
         let mut sent = vec![0u64; n];
         for (i, t0) in sent.iter_mut().enumerate() {
-            r.scan_seq = i as u64;
+            let mut next = match before {
+                Before::Reconstruction => reconstructor.reconstruct(&scans[i % scans.len()])?,
+                Before::Idle => {
+                    std::thread::sleep(GRID_GAP);
+                    r.clone()
+                }
+            };
+            next.scan_seq = i as u64;
             *t0 = monotonic_ns();
-            sink.voxels(&r)?;
-            std::thread::sleep(GRID_GAP);
+            if grid_tx.send(next).is_err() {
+                break;
+            }
+            if matches!(before, Before::Reconstruction) {
+                std::thread::sleep(GRID_GAP);
+            }
         }
+        drop(grid_tx);
+        let mut sink = sink_thread.join().map_err(|_| anyhow::anyhow!("the bench's sink thread panicked"))??;
         let mut micros = Vec::with_capacity(n);
         let deadline = Instant::now() + Duration::from_secs(5);
         while micros.len() < n && Instant::now() < deadline {
@@ -247,12 +280,13 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     let rss_mib = run_peak_rss(&a, &out)?;
     let mut hops = Vec::new();
     if a.transport_grids > 0 {
-        let r = Reconstructor::new(Model::load(&a.model, a.backend)?, None).reconstruct(&scans[0])?;
-        for (kind, name) in [
-            (Transport::Shm, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,880 B; busy-polling subscriber)"),
-            (Transport::Ros2, "ROS 2 loopback `/evox/voxels` (VoxelGrid, reliable; then PointCloud2)"),
+        let mut reconstructor = Reconstructor::new(Model::load(&a.model, a.backend)?, None);
+        for (kind, before, name) in [
+            (Transport::Shm, Before::Reconstruction, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,880 B; busy-polling subscriber), right after the model"),
+            (Transport::Shm, Before::Idle, "the same after 10 ms idle"),
+            (Transport::Ros2, Before::Reconstruction, "ROS 2 loopback `/evox/voxels` (VoxelGrid, reliable; then PointCloud2), right after the model"),
         ] {
-            hops.push((name, transport_hop(kind, &r, a.transport_grids)?));
+            hops.push((name, transport_hop(kind, &mut reconstructor, &scans, before, a.transport_grids)?));
         }
     }
     let figures = Figures {
