@@ -5,6 +5,7 @@ mod model;
 mod common;
 mod faults;
 mod formats;
+mod fuzz_corpus;
 mod layers;
 mod libcaer;
 mod output;
