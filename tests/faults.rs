@@ -1,6 +1,7 @@
 //! Faults with independent peers (issue 12): a driver, a subscriber and evox itself killed with
-//! SIGKILL, a sensor that changes size mid-stream, two publishers on one topic. Each test prints
-//! its packet ledger, sent = processed + refused + dropped + lost, and asserts it.
+//! SIGKILL, a sensor that changes size mid-stream, two publishers on one topic (iceoryx2 Python
+//! peers; the driver faults also with Cyclone DDS drivers over ROS 2). Each test prints its packet
+//! ledger, sent = processed + refused + dropped + lost, and asserts it.
 
 use crate::common::*;
 use crate::transport::{Proc, config, finish, grids_of, iox_subscriber, json_lines, offline_grids, spawn_evox, spawn_py, wait_for};
@@ -41,9 +42,10 @@ fn sent(out: &str) -> u64 {
     json_lines(out).iter().find_map(|v| v["sent"].as_u64()).unwrap_or_else(|| panic!("no sent count in {out:?}"))
 }
 
-fn wait_for_grids(p: &Proc, n: usize) {
+/// Waits until the subscriber `p` has printed `n` grids (their sequence number under `key`).
+fn wait_for_grids(p: &Proc, key: &str, n: usize) {
     let t = Instant::now();
-    while grids_of(&json_lines(&std::fs::read_to_string(p.out.path()).unwrap_or_default()), "seq").len() < n {
+    while grids_of(&json_lines(&std::fs::read_to_string(p.out.path()).unwrap_or_default()), key).len() < n {
         assert!(t.elapsed() < Duration::from_secs(60), "fewer than {n} grids arrived");
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -90,7 +92,7 @@ fn a_driver_and_a_subscriber_killed_mid_stream_leave_the_node_serving_the_rest()
     let (ok, crashed_out, err) = finish(crashed, Duration::from_secs(60));
     assert!(!ok && sent(&crashed_out) == 600, "the driver should have died after 600 packets: {crashed_out}\n{err}");
     // A subscriber is killed once it has the first grid.
-    wait_for_grids(&victim, 1);
+    wait_for_grids(&victim, "seq", 1);
     sigkill(&mut victim);
     // The driver is restarted (a new process, seq from 1) and sends the whole recording.
     std::thread::sleep(Duration::from_millis(300));
@@ -127,7 +129,7 @@ fn evox_killed_and_restarted_reopens_its_services_and_leaves_nothing_stale() {
     let ports: Vec<String> = nodes.iter().flat_map(|n| n.3.clone()).collect();
     assert!(ports.len() >= 2, "a subscriber and a publisher port: {nodes:?}");
     let driver = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"1", &"--service", &"evox-test/k2/events"]);
-    wait_for_grids(&sub, 1);
+    wait_for_grids(&sub, "seq", 1);
     sigkill(&mut first);
     let (ok, out, err) = finish(driver, Duration::from_secs(60));
     assert!(ok, "the driver outlives the node it fed: {out}\n{err}");
@@ -215,4 +217,77 @@ fn two_publishers_on_one_topic_are_followed_one_at_a_time_and_the_other_counted(
     assert!(ok, "iox_sub: {out}\n{err}");
     // The first driver's scans are whole and reconstruct as offline: none is a mix of both.
     assert_eq!(shas(&grids_of(&json_lines(&out), "seq")), shas(&want), "{log}");
+}
+
+/// The grids of a node run's MCAP output, as the Python mcap reader reads them.
+fn mcap_grids(out: &Path) -> Vec<(u64, String)> {
+    let j: Value = serde_json::from_str(py("read_mcap.py", &[&out]).trim()).unwrap();
+    j["grids"]["/evox/voxels"].as_array().map_or_else(Vec::new, |a| a.iter().map(|g| (g[0].as_u64().unwrap(), g[1].as_str().unwrap().to_string())).collect())
+}
+
+#[test]
+fn a_dds_driver_killed_mid_stream_and_restarted_starts_a_new_stream() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 71, "k6");
+    let want = offline_grids(dir.path());
+    let out = dir.path().join("live.mcap");
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--idle-timeout", &"10", &"--output", &out]);
+    // A Cyclone DDS driver dies by SIGKILL after 600 of the 1,001 packets (one whole scan and part
+    // of the next); a new one, started 3 s later (a new DDS participant, seq from 1), sends them all.
+    let crashed = spawn_py("cyclone_pub.py", &[&"../../recordings/default.mcap", &"--domain", &"71", &"--rate", &"2", &"--start-delay", &"3", &"--kill-self-after", &"600"]);
+    let (ok, crashed_out, err) = finish(crashed, Duration::from_secs(60));
+    assert!(!ok && sent(&crashed_out) == 600, "the driver should have died after 600 packets: {crashed_out}\n{err}");
+    let back = spawn_py("cyclone_pub.py", &[&"../../recordings/default.mcap", &"--domain", &"71", &"--rate", &"2", &"--start-delay", &"3"]);
+    let (ok, back_out, err) = finish(back, Duration::from_secs(60));
+    assert!(ok, "cyclone_pub: {back_out}\n{err}");
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    balance("DDS driver killed and restarted", 600 + sent(&back_out), &ledger(&log));
+    assert!(log.contains("stream restarts   1"), "{log}");
+    assert_eq!(shas(&mcap_grids(&out)), shas_of(&[&want[..1], &want]), "the crashed driver's whole scan, then the restarted driver's two: {log}");
+}
+
+#[test]
+fn two_dds_publishers_on_one_topic_are_followed_one_at_a_time_and_the_other_counted() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 72, "k7");
+    let want = offline_grids(dir.path());
+    let out = dir.path().join("live.mcap");
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--idle-timeout", &"4", &"--output", &out]);
+    // Two Cyclone DDS drivers of the same recording on one topic: the first sends from 3 s on at a
+    // fifth of recorded speed (5 s), the second from 5 s on at recorded speed (1 s), inside the first.
+    let a = spawn_py("cyclone_pub.py", &[&"../../recordings/default.mcap", &"--domain", &"72", &"--rate", &"0.2", &"--start-delay", &"3"]);
+    let b = spawn_py("cyclone_pub.py", &[&"../../recordings/default.mcap", &"--domain", &"72", &"--rate", &"1", &"--start-delay", &"5"]);
+    let (ok_b, out_b, err_b) = finish(b, Duration::from_secs(60));
+    let (ok_a, out_a, err_a) = finish(a, Duration::from_secs(60));
+    assert!(ok_a && ok_b, "cyclone_pub: {out_a}\n{err_a}\n{out_b}\n{err_b}");
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    let l = ledger(&log);
+    balance("two DDS publishers", sent(&out_a) + sent(&out_b), &l);
+    assert_eq!((l.processed, l.refused, l.lost), (sent(&out_a), sent(&out_b), 0), "the second publisher's packets are refused while the first sends, never taken as seq gaps: {log}");
+    assert!(!log.contains("stream restarts"), "{log}");
+    assert_eq!(shas(&mcap_grids(&out)), shas(&want), "the first driver's scans, whole, none a mix of both: {log}");
+}
+
+#[test]
+fn a_dds_subscriber_killed_mid_stream_leaves_the_node_serving_the_other() {
+    let dir = tmp();
+    let cfg = config(dir.path(), 73, "k8");
+    let want = offline_grids(dir.path());
+    let (survivor_ready, victim_ready) = (dir.path().join("survivor.ready"), dir.path().join("victim.ready"));
+    let survivor = spawn_py("cyclone_sub.py", &[&"--domain", &"73", &"--grids", &"2", &"--timeout", &"120", &"--ready", &survivor_ready]);
+    let mut victim = spawn_py("cyclone_sub.py", &[&"--domain", &"73", &"--grids", &"100", &"--timeout", &"120", &"--ready", &victim_ready]);
+    wait_for(&survivor_ready);
+    wait_for(&victim_ready);
+    // The recording at a quarter of its speed: a grid about every 2 s, so the victim dies between them.
+    let node = spawn_evox(&[&"run", &"--config", &cfg, &"--sink", &"ros2", &"--rate", &"0.25"]);
+    wait_for_grids(&victim, "scan_seq", 1);
+    sigkill(&mut victim);
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "a reliable reader that died must cost the node nothing: {log}");
+    assert!(!log.contains("sink drops"), "{log}");
+    let (ok, out, err) = finish(survivor, Duration::from_secs(30));
+    assert!(ok, "cyclone_sub: {out}\n{err}");
+    assert_eq!(grids_of(&json_lines(&out), "scan_seq"), want, "the other subscriber got every grid");
 }

@@ -2,11 +2,14 @@
 """Publish the EventPackets of an MCAP recording (read with the Python mcap + mcap-ros2 readers)
 on rt/event_camera/events with Eclipse Cyclone DDS, loopback only, as a camera driver would.
 
-Usage: cyclone_pub.py FILE.mcap --domain D [--rate R] [--start-delay S]
-Prints {"sent": n}.
+Usage: cyclone_pub.py FILE.mcap --domain D [--rate R] [--start-delay S] [--kill-self-after N]
+Prints {"sent": n}. With --kill-self-after N it prints {"sent": N} once the N-th packet has had a
+second to be delivered, and then dies by SIGKILL (a driver that crashes mid-stream).
 """
 import argparse
 import json
+import os
+import signal
 import sys
 import time
 
@@ -25,6 +28,7 @@ def main() -> int:
     ap.add_argument("--domain", type=int, required=True)
     ap.add_argument("--rate", type=float, default=1.0)
     ap.add_argument("--start-delay", type=float, default=2.0)
+    ap.add_argument("--kill-self-after", type=int, default=0)
     ap.add_argument("--qos", choices=["reliable", "driver"], default="reliable",
                     help="reliable keep-last 1000, or the drivers' best effort keep-last 1000")
     args = ap.parse_args()
@@ -42,6 +46,10 @@ def main() -> int:
                                 height=p.height, width=p.width, seq=p.seq, time_base=p.time_base,
                                 encoding=p.encoding, is_bigendian=p.is_bigendian, events=bytes(p.events)))
             sent += 1
+            if sent == args.kill_self_after:
+                time.sleep(1.0)  # what was written is on the wire: the crash loses no written packet
+                print(json.dumps({"sent": sent}), flush=True)
+                os.kill(os.getpid(), signal.SIGKILL)
     time.sleep(1.0)  # let the reliable writer deliver its last samples
     print(json.dumps({"sent": sent}))
     return 0
