@@ -191,6 +191,22 @@ fn a_sensor_that_changes_size_mid_stream_starts_a_new_stream_at_its_own_size() {
     assert_eq!(shas(&grids_of(&json_lines(&out), "seq")), shas_of(&[&want, &want_other]), "each size's scans reconstruct as its own recording offline");
 }
 
+/// Waits for drivers `a` (the first to send) and `b` (sending inside a's time) and the node, and
+/// checks that every packet of `a` was processed and every one of `b` refused, in one stream; the
+/// node's log.
+fn followed_one_at_a_time(test: &str, a: Proc, b: Proc, node: Proc) -> String {
+    let (ok_b, out_b, err_b) = finish(b, Duration::from_secs(60));
+    let (ok_a, out_a, err_a) = finish(a, Duration::from_secs(60));
+    assert!(ok_a && ok_b, "{test}, drivers: {out_a}\n{err_a}\n{out_b}\n{err_b}");
+    let (ok, _, log) = finish(node, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    let l = ledger(&log);
+    balance(test, sent(&out_a) + sent(&out_b), &l);
+    assert_eq!((l.processed, l.refused, l.lost), (sent(&out_a), sent(&out_b), 0), "the second publisher's packets are refused while the first sends, never taken as seq gaps: {log}");
+    assert!(!log.contains("stream restarts"), "{log}");
+    log
+}
+
 #[test]
 fn two_publishers_on_one_topic_are_followed_one_at_a_time_and_the_other_counted() {
     let dir = tmp();
@@ -204,15 +220,8 @@ fn two_publishers_on_one_topic_are_followed_one_at_a_time_and_the_other_counted(
     let a = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"0.2", &"--ready", &a_ready, &"--service", &"evox-test/k4/events"]);
     wait_for(&a_ready);
     let b = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"1", &"--service", &"evox-test/k4/events"]);
-    let (ok_b, out_b, err_b) = finish(b, Duration::from_secs(60));
-    let (ok_a, out_a, err_a) = finish(a, Duration::from_secs(60));
-    assert!(ok_a && ok_b, "iox_pub: {out_a}\n{err_a}\n{out_b}\n{err_b}");
-    let (ok, _, log) = finish(node, Duration::from_secs(60));
-    assert!(ok, "{log}");
-    let l = ledger(&log);
-    balance("two publishers", sent(&out_a) + sent(&out_b), &l);
-    assert_eq!((l.processed, l.refused, l.lost), (sent(&out_a), sent(&out_b), 0), "the second publisher's packets are refused while the first sends, never taken as seq gaps: {log}");
-    assert!(log.contains("scans             2") && !log.contains("stream restarts"), "the first driver's two scans: {log}");
+    let log = followed_one_at_a_time("two publishers", a, b, node);
+    assert!(log.contains("scans             2"), "the first driver's two scans: {log}");
     let (ok, out, err) = finish(sub, Duration::from_secs(30));
     assert!(ok, "iox_sub: {out}\n{err}");
     // The first driver's scans are whole and reconstruct as offline: none is a mix of both.
@@ -258,15 +267,7 @@ fn two_dds_publishers_on_one_topic_are_followed_one_at_a_time_and_the_other_coun
     // fifth of recorded speed (5 s), the second from 5 s on at recorded speed (1 s), inside the first.
     let a = spawn_py("cyclone_pub.py", &[&"../../recordings/default.mcap", &"--domain", &"72", &"--rate", &"0.2", &"--start-delay", &"3"]);
     let b = spawn_py("cyclone_pub.py", &[&"../../recordings/default.mcap", &"--domain", &"72", &"--rate", &"1", &"--start-delay", &"5"]);
-    let (ok_b, out_b, err_b) = finish(b, Duration::from_secs(60));
-    let (ok_a, out_a, err_a) = finish(a, Duration::from_secs(60));
-    assert!(ok_a && ok_b, "cyclone_pub: {out_a}\n{err_a}\n{out_b}\n{err_b}");
-    let (ok, _, log) = finish(node, Duration::from_secs(60));
-    assert!(ok, "{log}");
-    let l = ledger(&log);
-    balance("two DDS publishers", sent(&out_a) + sent(&out_b), &l);
-    assert_eq!((l.processed, l.refused, l.lost), (sent(&out_a), sent(&out_b), 0), "the second publisher's packets are refused while the first sends, never taken as seq gaps: {log}");
-    assert!(!log.contains("stream restarts"), "{log}");
+    let log = followed_one_at_a_time("two DDS publishers", a, b, node);
     assert_eq!(shas(&mcap_grids(&out)), shas(&want), "the first driver's scans, whole, none a mix of both: {log}");
 }
 
