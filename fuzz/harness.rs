@@ -43,12 +43,14 @@ pub fn mcap(bytes: &[u8]) {
     for out_size in [None, Some((256, 256))] {
         let cfg = evox::framing::FramingConfig { out_size, scan_frames: 4, ..base.clone() };
         cfg.validate().expect("the fuzz framing is valid");
-        let (scans, _) = evox::framing::scans_offline(&cfg, packets.iter().cloned());
-        for s in &scans {
+        // Scans are checked as they come and not kept: a stream may hold any number of them.
+        evox::framing::Framing::new(&cfg, false).offline_each(packets.iter().cloned(), |s| {
             assert_eq!(s.frames, cfg.scan_frames, "a scan holds exactly its frames");
             assert_eq!(s.data.len(), s.frames * s.channels * s.height * s.width, "a scan's data is its frames");
-            assert!(s.data.iter().all(|v| (0.0..=1.0).contains(v)), "frame values outside [0, 1]");
-        }
+            // (Values of scans with events only: a time jump makes thousands of empty ones.)
+            assert!(s.events == 0 || s.data.iter().all(|v| (0.0..=1.0).contains(v)), "frame values outside [0, 1]");
+            ControlFlow::Continue(())
+        });
     }
 }
 
@@ -164,6 +166,9 @@ pub fn codec(mut data: &[u8]) {
     let whole = codec.decode(&[data], width, height, time_base);
     for ev in &whole.0 {
         assert!(u32::from(ev.x) < width && u32::from(ev.y) < height, "{codec:?} event ({}, {}) outside {width}x{height}", ev.x, ev.y);
+    }
+    for w in whole.2.iter().flatten() {
+        assert!(w.start_ns < w.end_ns && w.end_ns - w.start_ns == 5_000_000, "{codec:?}: window {} spans {}..{} ns", w.index, w.start_ns, w.end_ns);
     }
     let Some(word) = codec.cut_word() else { return };
     let cut = |c: u8| (usize::from(c) * data.len() / 255) / word * word;

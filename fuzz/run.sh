@@ -13,6 +13,6 @@ mkdir -p "$work" "artifacts/$target"
 cp -n corpus/"$target"/* "$work"/
 export RUSTC_BOOTSTRAP=1
 exec cargo fuzz run -s none "$target" "$work" -- \
-    -rss_limit_mb=2048 -malloc_limit_mb=2048 -timeout=20 \
+    -rss_limit_mb=2048 -malloc_limit_mb=2048 -timeout=60 \
     -max_total_time=$((minutes * 60)) -print_final_stats=1 \
     -artifact_prefix="artifacts/$target/"

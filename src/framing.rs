@@ -6,6 +6,7 @@ use crate::frame::{Fit, FrameMode, FrameRenderer, Framer, FramerReport, Represen
 use crate::scan::{PartialScan, Scan, ScanAssembler, ScanOutput, ScanStage};
 use crate::payload::SourcePacket;
 use crate::stage::Stage;
+use std::ops::ControlFlow;
 
 /// Everything the three framing stages are built from.
 #[derive(Debug, Clone, PartialEq)]
@@ -74,33 +75,70 @@ impl Framing {
     }
 
     /// Runs the chain in the calling thread over `packets`: the same stages the threaded pipeline
-    /// runs, for datasets, training and benchmarks. Returns the complete scans.
-    pub fn offline(mut self, packets: impl IntoIterator<Item = SourcePacket>) -> (Vec<Scan>, FramerReport) {
-        let (mut windows, mut frames, mut outputs) = (Vec::new(), Vec::new(), Vec::new());
-        let Self { framer, renderer, scans } = &mut self;
-        let mut drain = |windows: &mut Vec<_>, outputs: &mut Vec<ScanOutput>| {
-            for w in windows.drain(..) {
-                renderer.process(w, &mut frames);
-                for f in frames.drain(..) {
-                    scans.process(f, outputs);
-                }
-            }
-        };
+    /// runs, for datasets, training and benchmarks. Hands each complete scan to `each` as soon as
+    /// it is made, and stops when `each` says so.
+    pub fn offline_each(mut self, packets: impl IntoIterator<Item = SourcePacket>, mut each: impl FnMut(Scan) -> ControlFlow<()>) -> FramerReport {
+        let mut windows = Vec::new();
+        let mut out = Handoff { frames: Vec::new(), outputs: Vec::new(), each: &mut each };
         for p in packets {
-            framer.process(p, &mut windows);
-            drain(&mut windows, &mut outputs);
+            self.framer.process(p, &mut windows);
+            if out.windows(&mut self.renderer, &mut self.scans, &mut windows).is_break() {
+                return self.framer.report();
+            }
         }
-        framer.finish(&mut windows);
-        drain(&mut windows, &mut outputs);
-        scans.finish(&mut outputs);
-        let out = outputs.into_iter().filter_map(|o| if let ScanOutput::Scan(s) = o { Some(s) } else { None }).collect();
-        (out, self.framer.report())
+        self.framer.finish(&mut windows);
+        if out.windows(&mut self.renderer, &mut self.scans, &mut windows).is_continue() {
+            self.scans.finish(&mut out.outputs);
+            let _ = out.scans();
+        }
+        self.framer.report()
+    }
+
+    /// The first `limit` complete scans of [`Self::offline_each`].
+    pub fn offline(self, packets: impl IntoIterator<Item = SourcePacket>, limit: usize) -> (Vec<Scan>, FramerReport) {
+        let mut scans = Vec::new();
+        let report = self.offline_each(packets, |s| {
+            scans.push(s);
+            if scans.len() < limit { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
+        });
+        (scans, report)
     }
 }
 
-/// [`Framing::offline`] for a config.
-pub fn scans_offline(cfg: &FramingConfig, packets: impl IntoIterator<Item = SourcePacket>) -> (Vec<Scan>, FramerReport) {
-    Framing::new(cfg, false).offline(packets)
+/// Windows -> frames -> scans -> the caller, one window at a time. Why: a packet whose time jumps
+/// ahead makes thousands of empty windows at once, and their frames and scans must not pile up
+/// (a 3-message MCAP spanning 389 s of sensor time took 16 GB that way).
+struct Handoff<'a, F> {
+    frames: Vec<crate::payload::EventFrame>,
+    outputs: Vec<ScanOutput>,
+    each: &'a mut F,
+}
+
+impl<F: FnMut(Scan) -> ControlFlow<()>> Handoff<'_, F> {
+    fn windows(&mut self, renderer: &mut FrameRenderer, scans: &mut ScanStage, windows: &mut Vec<crate::payload::EventWindow>) -> ControlFlow<()> {
+        for w in windows.drain(..) {
+            renderer.process(w, &mut self.frames);
+            for f in self.frames.drain(..) {
+                scans.process(f, &mut self.outputs);
+            }
+            self.scans()?;
+        }
+        ControlFlow::Continue(())
+    }
+
+    fn scans(&mut self) -> ControlFlow<()> {
+        for o in self.outputs.drain(..) {
+            if let ScanOutput::Scan(s) = o {
+                (self.each)(s)?;
+            }
+        }
+        ControlFlow::Continue(())
+    }
+}
+
+/// The first `limit` scans of [`Framing::offline`] for a config.
+pub fn scans_offline(cfg: &FramingConfig, packets: impl IntoIterator<Item = SourcePacket>, limit: usize) -> (Vec<Scan>, FramerReport) {
+    Framing::new(cfg, false).offline(packets, limit)
 }
 
 #[cfg(test)]

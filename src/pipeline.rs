@@ -174,6 +174,9 @@ impl fmt::Display for RunReport {
         if r.time_jumps > 0 {
             writeln!(f, "  time jumps        {} (forward gaps over 60 s: window grid restarted)", r.time_jumps)?;
         }
+        if r.bad_time_events > 0 {
+            writeln!(f, "  bad times         {} events dropped, their time past 2^62 ns (a corrupt time base)", r.bad_time_events)?;
+        }
         writeln!(f, "  other words       {} triggers, {} other", d.triggers, d.other_words)?;
         writeln!(f, "  frames            {}", self.frames)?;
         let left = match (self.leftover.frames, self.leftover.padded) {

@@ -208,7 +208,7 @@ pub fn sample_preview(dir: &std::path::Path, job: &Job, base: &SimConfig, appear
         scan_frames: 100,
         partial: crate::scan::PartialScan::Drop,
     };
-    let (scans, _) = crate::framing::scans_offline(&native, crate::dataset::events_to_packets(&events, cfg.width, cfg.height));
+    let (scans, _) = crate::framing::scans_offline(&native, crate::dataset::events_to_packets(&events, cfg.width, cfg.height), 1);
     if let Some(scan) = scans.first() {
         save(&contact_sheet(scan), format!("{stem}_sobel_pos.png"))?;
     }

@@ -163,8 +163,8 @@ fn the_node_frames_libcaer_cmp_exactly_as_the_same_events_in_mono() {
     let cmp: Vec<SourcePacket> = libcaer_cmp_packets(&events, 4096).into_iter().enumerate().map(|p| packet(p, "libcaer_cmp")).collect();
     let mono: Vec<SourcePacket> = evox::codec::mono::pack(&events, 4096).into_iter().enumerate().map(|p| packet(p, "mono")).collect();
     let cfg = evox::config::Config::default().framing();
-    let (a, ra) = evox::framing::scans_offline(&cfg, cmp);
-    let (b, rb) = evox::framing::scans_offline(&cfg, mono);
+    let (a, ra) = evox::framing::scans_offline(&cfg, cmp, usize::MAX);
+    let (b, rb) = evox::framing::scans_offline(&cfg, mono, usize::MAX);
     assert!(!a.is_empty(), "{ra:?}");
     assert_eq!(ra.unknown_encoding, 0);
     assert_eq!(ra.decode.events, rb.decode.events);

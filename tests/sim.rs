@@ -87,7 +87,7 @@ fn same_seed_gives_byte_identical_files_and_the_loader_reads_them_back() {
         y.sort();
         assert_eq!(x, y, "{}", e.model_id);
         // Through the node's own framing code: one 0.5 s scan.
-        let (scans, report) = evox::framing::scans_offline(&cfg.framing(), events_to_packets(&rec.events, 32, 32));
+        let (scans, report) = evox::framing::scans_offline(&cfg.framing(), events_to_packets(&rec.events, 32, 32), usize::MAX);
         assert_eq!(scans.len(), 1, "{}", e.model_id);
         assert_eq!(report.decode.events, rec.events.len() as u64);
     }

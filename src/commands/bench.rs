@@ -268,7 +268,7 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     let load = load_started.elapsed();
     let spec = model.manifest.model.input.clone();
     let rec = read_recording(&a.input).map_err(anyhow::Error::from)?;
-    let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, rec.sensor.0, rec.sensor.1));
+    let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, rec.sensor.0, rec.sensor.1), a.scans.max(1));
     if scans.is_empty() {
         return Err(CommandError::Usage(format!("{}: no complete scan", a.input.display())));
     }

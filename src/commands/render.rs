@@ -31,7 +31,7 @@ pub fn render(a: RenderArgs) -> Result<(), CommandError> {
     } else {
         let rec = read_recording(&a.input).map_err(anyhow::Error::from)?;
         let truth = rec.ground_truth.clone().ok_or_else(|| CommandError::Usage(format!("{}: no ground truth to compare with", a.input.display())))?;
-        let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, rec.sensor.0, rec.sensor.1));
+        let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, rec.sensor.0, rec.sensor.1), a.count);
         let stem = a.input.file_stem().map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned());
         scans.iter().take(a.count).map(|s| Ok((format!("{stem}_scan{}", s.seq), scan_input(s, &spec)?, truth.clone()))).collect::<Result<_, crate::model::ModelError>>().map_err(anyhow::Error::from)?
     };

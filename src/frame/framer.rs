@@ -17,6 +17,8 @@ pub struct FramerReport {
     pub late_events: u64,
     /// Forward jumps so large that the window grid restarted (see `frame::window::MAX_GAP_WINDOWS`).
     pub time_jumps: u64,
+    /// Events dropped because their time was past `frame::window::MAX_TIME_NS` (a corrupt time base).
+    pub bad_time_events: u64,
     pub unknown_encoding: u64,
     pub truncated_packets: u64,
     pub bad_sensor_size: u64,
@@ -75,6 +77,7 @@ impl Framer {
             r.decode.add(&d.stats());
             r.late_events = acc.late_events;
             r.time_jumps = acc.time_jumps;
+            r.bad_time_events = acc.bad_time_events;
         }
         r
     }

@@ -67,6 +67,11 @@ fn merge4(b: &mut [u8; 4], m: u32, f: u32) -> u32 {
 /// forward jump restarts the window grid at the new time (counted as a time jump).
 pub const MAX_GAP_WINDOWS: u64 = 12_000;
 
+/// Sensor times from 2^62 ns (146 years) on come from a corrupt time base, not a clock (the
+/// decoders' arithmetic wraps, as sensor clocks do): their events are dropped and counted, which
+/// also keeps the window grid's arithmetic far from `u64::MAX`.
+pub const MAX_TIME_NS: u64 = 1 << 62;
+
 /// A window leaves sparse while it touched fewer than 1/SPARSE_DIVISOR of the pixels.
 const SPARSE_DIVISOR: usize = 16;
 
@@ -77,6 +82,9 @@ enum Gate {
     Open,
     /// Time is before the current window: events are counted as late and dropped.
     Late,
+    /// Time is at or past [`MAX_TIME_NS`]: events are counted as bad and dropped. `before_first`:
+    /// no usable time came yet.
+    BadTime { before_first: bool },
 }
 
 /// Accumulates decoded events into [`EventWindow`]s; sits directly behind a decoder.
@@ -103,6 +111,8 @@ pub struct WindowAccumulator {
     pub late_events: u64,
     /// Forward jumps of more than [`MAX_GAP_WINDOWS`] windows, after which the grid restarted.
     pub time_jumps: u64,
+    /// Events dropped because their time was at or past [`MAX_TIME_NS`].
+    pub bad_time_events: u64,
     /// The next window closed begins a restarted stream.
     restarted: bool,
 }
@@ -128,6 +138,7 @@ impl WindowAccumulator {
             out: Vec::new(),
             late_events: 0,
             time_jumps: 0,
+            bad_time_events: 0,
             restarted: false,
         }
     }
@@ -136,9 +147,14 @@ impl WindowAccumulator {
         self.width
     }
 
-    /// The latest event time seen, once there has been one.
+    /// The latest usable event time seen, once there has been one.
     pub fn last_time(&self) -> Option<u64> {
-        (self.gate != Gate::BeforeFirst).then_some(self.now)
+        self.started().then_some(self.now)
+    }
+
+    /// Whether the stream has had its first event (and so its window grid).
+    fn started(&self) -> bool {
+        !matches!(self.gate, Gate::BeforeFirst | Gate::BadTime { before_first: true })
     }
     pub fn height(&self) -> u32 {
         self.height
@@ -174,7 +190,7 @@ impl WindowAccumulator {
 
     /// Closes the open window (end of stream). Emits nothing if no event was ever seen.
     pub fn finish(&mut self) {
-        if self.gate != Gate::BeforeFirst {
+        if self.started() {
             self.close();
             self.gate = Gate::BeforeFirst;
         }
@@ -190,6 +206,7 @@ impl WindowAccumulator {
         next.out = std::mem::take(&mut self.out);
         next.late_events = self.late_events;
         next.time_jumps = self.time_jumps;
+        next.bad_time_events = self.bad_time_events;
         next
     }
 
@@ -206,8 +223,13 @@ impl WindowAccumulator {
     #[cold]
     #[inline(never)]
     fn time_slow(&mut self, t_ns: u64) {
+        if t_ns >= MAX_TIME_NS {
+            self.gate = Gate::BadTime { before_first: !self.started() };
+            return;
+        }
+        self.now = t_ns;
         match self.gate {
-            Gate::BeforeFirst => {}
+            Gate::BeforeFirst | Gate::BadTime { before_first: true } => self.gate = Gate::BeforeFirst,
             _ if t_ns < self.start => self.gate = Gate::Late,
             _ => {
                 self.gate = Gate::Open;
@@ -257,6 +279,7 @@ impl WindowAccumulator {
                 self.start = self.now;
                 self.event(x, y, p);
             }
+            Gate::BadTime { .. } => self.bad_time_events += 1,
             _ => self.late_events += 1,
         }
     }
@@ -265,8 +288,8 @@ impl WindowAccumulator {
 impl EventSink for WindowAccumulator {
     #[inline]
     fn time(&mut self, t_ns: u64) {
-        self.now = t_ns;
         if self.gate == Gate::Open && t_ns >= self.start && t_ns < self.start.saturating_add(self.window_ns) {
+            self.now = t_ns;
             return;
         }
         self.time_slow(t_ns);
@@ -452,13 +475,34 @@ mod tests {
         let mut w = WindowAccumulator::new(4, 4, 1000);
         w.time(0);
         w.event(0, 0, true);
-        w.time(u64::MAX / 2);
+        w.time(1 << 61);
         w.event(1, 1, true);
-        w.time(u64::MAX / 2 + 2500);
+        w.time((1 << 61) + 2500);
         w.finish();
         assert_eq!(w.time_jumps, 1);
         assert_eq!(w.out.iter().map(|o| (o.index, o.events)).collect::<Vec<_>>(), vec![(0, 1), (1, 1), (2, 0), (3, 0)]);
-        assert_eq!(w.out[1].start_ns, u64::MAX / 2);
+        assert_eq!(w.out[1].start_ns, 1 << 61);
+    }
+
+    /// Found by the `codec` fuzz target: a mono packet's time base near 2^64 overflowed the
+    /// window's end time (a panic with overflow checks, a wrapped window without).
+    #[test]
+    fn times_past_the_limit_are_dropped_and_counted_before_and_after_the_first_event() {
+        let mut w = WindowAccumulator::new(4, 4, 1000);
+        w.time(u64::MAX - 10);
+        w.event(0, 0, true);
+        assert_eq!((w.bad_time_events, w.last_time()), (1, None), "no stream starts at a bad time");
+        w.time(5000);
+        w.event(1, 1, true);
+        w.time(MAX_TIME_NS);
+        w.event(2, 2, false);
+        w.vector(0, 3, true, 0b11, 2);
+        w.time(5500);
+        w.event(3, 3, true);
+        w.finish();
+        assert_eq!(w.bad_time_events, 4);
+        assert_eq!(w.out.iter().map(|o| (o.start_ns, o.end_ns, o.events)).collect::<Vec<_>>(), vec![(5000, 6000, 2)]);
+        assert_eq!(w.last_time(), None, "finished");
     }
 
     #[test]

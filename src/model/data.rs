@@ -31,7 +31,7 @@ impl Sample {
 pub fn load_sample(ds: &Dataset, e: &Entry, spec: &InputSpec) -> Result<Sample, ModelError> {
     let rec = ds.recording(e)?;
     let (w, h) = rec.sensor;
-    let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, w, h));
+    let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, w, h), 1);
     let scan = scans.first().ok_or_else(|| ModelError::NoScan { path: ds.sample_dir(e), frames: spec.frames })?;
     let input = scan_input(scan, spec)?;
     Ok(Sample { entry: e.clone(), input, target: rec.ground_truth.expect("recording() checks it") })
