@@ -249,12 +249,13 @@ fn mcap_with_chunk(compression: &str, uncompressed: u64, records: &[u8]) -> Vec<
 #[test]
 fn an_mcap_declaring_huge_records_is_refused_by_name_within_512_mib() {
     let dir = tmp();
-    // A chunk that claims 64 GiB once decompressed, and an uncompressed chunk holding a message
-    // record that claims 64 GiB: each file is under 200 bytes.
+    // A chunk that claims 64 GiB once decompressed, an uncompressed chunk holding a message record
+    // that claims 64 GiB, and the same record in a zstd chunk (found by the `mcap` fuzz target: the
+    // crate's mapped stream set no limit inside compressed chunks); each file is under 200 bytes.
     let mut inner = vec![0x05u8];
     inner.extend_from_slice(&(1u64 << 36).to_le_bytes());
     inner.extend_from_slice(&[0; 16]);
-    for (name, bytes) in [("zstd.mcap", mcap_with_chunk("zstd", 1 << 36, &[0x28, 0xB5, 0x2F, 0xFD, 0, 0, 0, 0])), ("lz4.mcap", mcap_with_chunk("lz4", 1 << 36, &[4, 0x22, 0x4D, 0x18, 0, 0, 0])), ("record.mcap", mcap_with_chunk("", inner.len() as u64, &inner))] {
+    for (name, bytes) in [("zstd.mcap", mcap_with_chunk("zstd", 1 << 36, &[0x28, 0xB5, 0x2F, 0xFD, 0, 0, 0, 0])), ("lz4.mcap", mcap_with_chunk("lz4", 1 << 36, &[4, 0x22, 0x4D, 0x18, 0, 0, 0])), ("record.mcap", mcap_with_chunk("", inner.len() as u64, &inner)), ("record-zstd.mcap", mcap_with_chunk("zstd", inner.len() as u64, &zstd::bulk::compress(&inner, 1).unwrap()))] {
         let f = dir.path().join(name);
         std::fs::write(&f, &bytes).unwrap();
         assert!(bytes.len() < 200);

@@ -1,8 +1,7 @@
 //! Reading MCAP recordings: one reader for every place that reads them (the MCAP source,
-//! `evox info`, the dataset), and rosbag2 directories of MCAP or SQLite files ([`bag`]). Files are memory-mapped and messages borrowed from the map where
-//! they are not compressed, so replay copies each payload once, into its packet.
-//!
-//! The writer side is [`crate::publish::McapWriter`].
+//! `evox info`, the dataset), and rosbag2 directories of MCAP or SQLite files ([`bag`]). Files are
+//! memory-mapped and read through the mcap crate's sans-io reader, which bounds every record,
+//! chunk and message length it reads by [`MAX_RECORD_BYTES`] (and by what the file has left).
 
 pub mod bag;
 pub mod inspect;
@@ -39,6 +38,10 @@ pub enum RecordingError {
 
 pub type Result<T, E = RecordingError> = std::result::Result<T, E>;
 
+/// The longest record (a chunk, uncompressed, or a message) evox reads: what bounds its memory on a
+/// hostile file. Writers cut chunks at 1 to 16 MiB (ros2 bag: 4 MiB).
+pub const MAX_RECORD_BYTES: usize = 256 << 20;
+
 /// An MCAP file, mapped.
 pub struct McapFile {
     path: PathBuf,
@@ -61,8 +64,11 @@ impl McapFile {
 
     /// The messages in file order (the order they were written), with their channel.
     pub fn messages(&self) -> Result<Messages<'_>> {
-        let stream = mcap::read::RawMessageStream::new(&self.map).map_err(|source| RecordingError::Format { path: self.path.clone(), source })?;
-        Ok(Messages { file: self, stream, read: 0, failed: false })
+        // Why the sans-io reader: the crate's mapped message stream sets no record-length limit
+        // inside chunks and reserves what a chunk or record declares, so a 55 KB file declaring a
+        // 3 EB record aborted the process. This reader takes the limit for every length it reads.
+        let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES);
+        Ok(Messages { file: self, reader: mcap::sans_io::MessageReader::new_with_options(options), at: 0, read: 0, failed: false })
     }
 
     /// The summary section, when the file has one.
@@ -99,7 +105,9 @@ impl Message<'_> {
 /// The messages of an [`McapFile`]; after the first error it ends.
 pub struct Messages<'a> {
     file: &'a McapFile,
-    stream: mcap::read::RawMessageStream<'a>,
+    reader: mcap::sans_io::MessageReader,
+    /// Bytes of the map handed to the reader so far.
+    at: usize,
     read: u64,
     failed: bool,
 }
@@ -115,15 +123,22 @@ impl<'a> Iterator for Messages<'a> {
             this.failed = true;
             Some(Err(RecordingError::Read { path: this.file.path.clone(), messages: this.read, source }))
         };
-        match self.stream.next()? {
-            Ok(raw) => match self.stream.get_channel(raw.header.channel_id) {
-                Some(channel) => {
-                    self.read += 1;
-                    Some(Ok(Message { channel, sequence: raw.header.sequence, log_time: raw.header.log_time, data: raw.data }))
+        loop {
+            match self.reader.next_event()? {
+                Ok(mcap::sans_io::MessageReadEvent::ReadRequest(need)) => {
+                    // Never more than the file has left: a record length is only a claim.
+                    let rest = &self.file.map[self.at..];
+                    let n = need.min(rest.len());
+                    self.reader.insert(n)[..n].copy_from_slice(&rest[..n]);
+                    self.reader.notify_read(n);
+                    self.at += n;
                 }
-                None => fail(self, mcap::McapError::UnknownChannel(raw.header.sequence, raw.header.channel_id)),
-            },
-            Err(e) => fail(self, e),
+                Ok(mcap::sans_io::MessageReadEvent::Message(m)) => {
+                    self.read += 1;
+                    return Some(Ok(Message { channel: m.channel, sequence: m.sequence, log_time: m.log_time, data: m.data }));
+                }
+                Err(e) => return fail(self, e),
+            }
         }
     }
 }
