@@ -98,7 +98,9 @@ impl Framing {
     pub fn offline(self, packets: impl IntoIterator<Item = SourcePacket>, limit: usize) -> (Vec<Scan>, FramerReport) {
         let mut scans = Vec::new();
         let report = self.offline_each(packets, |s| {
-            scans.push(s);
+            if scans.len() < limit {
+                scans.push(s);
+            }
             if scans.len() < limit { ControlFlow::Continue(()) } else { ControlFlow::Break(()) }
         });
         (scans, report)

@@ -2,6 +2,8 @@
 //! `evox info`, the dataset), and rosbag2 directories of MCAP or SQLite files ([`bag`]). Files are
 //! memory-mapped and read through the mcap crate's sans-io reader, which bounds every record,
 //! chunk and message length it reads by [`MAX_RECORD_BYTES`] (and by what the file has left).
+//!
+//! The writer side is [`crate::publish::McapWriter`].
 
 pub mod bag;
 pub mod inspect;
