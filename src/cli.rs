@@ -253,6 +253,9 @@ pub struct RunArgs {
     /// Write every frame to the output MCAP as sensor_msgs/msg/Image on /evox/frames.
     #[arg(long)]
     pub frames: bool,
+    /// A new output file every N scans: OUTPUT_0.mcap, OUTPUT_1.mcap, ... (0 = one file).
+    #[arg(long, value_name = "N")]
+    pub split_scans: Option<u64>,
     /// Overload policy of every channel between stages.
     #[arg(long, value_enum)]
     pub overload: Option<OverloadPolicy>,

@@ -31,6 +31,9 @@ pub fn resolve_config(a: &RunArgs) -> Result<Config, CommandError> {
     if a.frames {
         cfg.output.frames = true;
     }
+    if let Some(n) = a.split_scans {
+        cfg.output.split_scans = n;
+    }
     if let Some(p) = a.overload {
         cfg.pipeline.overload = p;
     }

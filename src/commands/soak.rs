@@ -3,6 +3,9 @@
 //! subscribers in other processes. Every minute it prints the node's RSS, open fds and threads,
 //! the scan latency (scan complete -> written to every sink) and what each subscriber received;
 //! at the end, the RSS slope. A benchmark, not a test: it only reports.
+//!
+//! The MCAP output is split every [`SOAK_SPLIT_SCANS`] scans, as a node meant to run for days
+//! should be: a file's summary indexes every scan in it, which is memory until the file ends.
 
 use super::CommandError;
 use super::bench::{TimedSink, percentile};
@@ -23,6 +26,9 @@ use std::time::{Duration, Instant};
 
 /// The soak's own DDS domain (loopback only) and iceoryx2 service, away from a running node.
 const SOAK_DOMAIN: u32 = 229;
+
+/// Ten minutes of scans at the default framing (0.5 s each) per output file.
+const SOAK_SPLIT_SCANS: u64 = 1200;
 
 /// Replays its recordings again and again until the deadline or a stop request.
 struct LoopingSource {
@@ -113,6 +119,7 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     cfg.output.sinks = vec![Transport::Mcap, Transport::Ros2, Transport::Shm];
     let out = work.path().join("soak.mcap");
     cfg.output.path = out.clone();
+    cfg.output.split_scans = SOAK_SPLIT_SCANS;
 
     let stop = super::stop_on_signals()?;
     let (shm_rx, ros2_rx) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
@@ -127,9 +134,9 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     let source = LoopingSource { inputs: inputs.clone(), until, passes: passes.clone() };
     let sink = TimedSink { inner: sink, latencies: latencies.clone() };
 
-    println!("evox bench --soak {minutes} min: {} in a loop at recorded speed, sinks mcap + ros2 + shm, `evox listen --from shm` and `--from ros2` in other processes", inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+    println!("evox bench --soak {minutes} min: {} in a loop at recorded speed, sinks mcap (a new file every {SOAK_SPLIT_SCANS} scans) + ros2 + shm, `evox listen --from shm` and `--from ros2` in other processes", inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
     println!();
-    println!("| minute | RSS (MiB) | fds | threads | scans | latency p50 / p99 (ms) | shm received | ROS 2 received | loops |");
+    println!("| minute | RSS mean / max (MiB) | fds | threads | scans | latency p50 / p99 (ms) | shm received | ROS 2 received | loops |");
     println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     let done = Arc::new(AtomicBool::new(false));
     let monitor = {
@@ -140,8 +147,16 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
             let mut minute = 0u64;
             while !done.load(Ordering::Relaxed) && !stop.load(Ordering::Relaxed) {
                 let next = started + Duration::from_secs(60 * (minute + 1));
+                // RSS once a second: it swings by megabytes within a scan (the model's tensors), so
+                // a minute's mean, not one reading, is what the slope is fitted to.
+                let mut rss_seen: Vec<f64> = Vec::with_capacity(60);
+                let mut next_read = Instant::now();
                 while Instant::now() < next && !done.load(Ordering::Relaxed) && !stop.load(Ordering::Relaxed) {
-                    std::thread::sleep(Duration::from_millis(200));
+                    if Instant::now() >= next_read {
+                        rss_seen.push(process_sample().0);
+                        next_read += Duration::from_secs(1);
+                    }
+                    std::thread::sleep(Duration::from_millis(100));
                 }
                 if Instant::now() < next {
                     break;
@@ -149,9 +164,12 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
                 minute += 1;
                 let mut lat: Vec<f64> = std::mem::take(&mut *latencies.lock().expect("latencies"));
                 lat.sort_by(f64::total_cmp);
-                let (rss, fds, threads) = process_sample();
+                let (now, fds, threads) = process_sample();
+                rss_seen.push(now);
+                let rss = rss_seen.iter().sum::<f64>() / rss_seen.len() as f64;
+                let rss_max = rss_seen.iter().copied().fold(f64::MIN, f64::max);
                 println!(
-                    "| {minute} | {rss:.1} | {fds} | {threads} | {} | {:.1} / {:.1} | {} | {} | {} |",
+                    "| {minute} | {rss:.1} / {rss_max:.1} | {fds} | {threads} | {} | {:.1} / {:.1} | {} | {} | {} |",
                     lat.len(),
                     percentile(&lat, 0.5),
                     percentile(&lat, 0.99),
@@ -189,7 +207,8 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     println!("| scans reconstructed / grids written | {} / {} |", report.scans, all.len());
     println!("| grids received: shm / ROS 2 | {} / {} |", shm_rx.load(Ordering::Relaxed), ros2_rx.load(Ordering::Relaxed));
     println!("| latency p50 / p99 / max (ms) | {:.1} / {:.1} / {:.1} |", percentile(&all, 0.5), percentile(&all, 0.99), all.last().copied().unwrap_or(f64::NAN));
-    println!("| RSS first / last minute (MiB) | {:.1} / {:.1} |", samples.first().map_or(f64::NAN, |s| s.1), samples.last().map_or(f64::NAN, |s| s.1));
+    println!("| output files | {} |", std::fs::read_dir(work.path()).map_or(0, |d| d.filter_map(Result::ok).filter(|e| e.path().extension().is_some_and(|x| x == "mcap")).count()));
+    println!("| RSS mean, first / last minute (MiB) | {:.1} / {:.1} |", samples.first().map_or(f64::NAN, |s| s.1), samples.last().map_or(f64::NAN, |s| s.1));
     println!("| RSS slope ({} minutes fitted) | {:.2} MiB/hour |", fit.len(), if fit.len() >= 2 { slope_mib_per_hour(&fit) } else { f64::NAN });
     println!("| open fds min / max | {fd0} / {fd1} |");
     println!("| threads min / max | {th0} / {th1} |");

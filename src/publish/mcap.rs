@@ -28,6 +28,8 @@ pub struct McapWriter {
     /// File length at the last checkpoint: every byte before it is a complete record.
     durable: u64,
     seq: BTreeMap<u16, u32>,
+    /// Ended with its summary and under its name: nothing left to salvage.
+    finished: bool,
 }
 
 impl McapWriter {
@@ -48,7 +50,7 @@ impl McapWriter {
             .library(concat!("evox ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(|source| SinkError::Mcap { path: path.into(), source })?;
-        let mut w = Self { path: path.into(), partial, inner: Some(inner), file: handle, durable: 0, seq: BTreeMap::new() };
+        let mut w = Self { path: path.into(), partial, inner: Some(inner), file: handle, durable: 0, seq: BTreeMap::new(), finished: false };
         w.checkpoint()?; // the magic and header: a salvaged file starts with them
         Ok(w)
     }
@@ -108,7 +110,9 @@ impl McapWriter {
         let Some(mut w) = self.inner.take() else { return Ok(()) };
         w.finish().map_err(|source| SinkError::Mcap { path: self.path.clone(), source })?;
         w.into_inner().flush().map_err(self.io_err())?;
-        self.publish_file()
+        self.publish_file()?;
+        self.finished = true;
+        Ok(())
     }
 
     /// After a write error: drops what is buffered, cuts the file back to the last checkpoint and
@@ -178,45 +182,83 @@ pub fn frame_to_image(f: &EventFrame, frame_id: &str) -> Image {
 /// Topic of the frames the node can write.
 pub const FRAMES_TOPIC: &str = "/evox/frames";
 
-/// The node's MCAP output.
-pub struct McapSink {
-    writer: McapWriter,
+/// The channels of one output file.
+struct Channels {
     frames: Option<u16>,
     voxels: u16,
     points: u16,
     markers: u16,
-    /// /tf_static, until its one message is written (before the first grid, at its stamp).
     tf_static: Option<u16>,
+}
+
+impl Channels {
+    fn register(w: &mut McapWriter, out: &super::OutputConfig) -> Result<Self, SinkError> {
+        Ok(Self {
+            frames: if out.frames { Some(w.channel::<Image>(FRAMES_TOPIC)?) } else { None },
+            voxels: w.channel::<VoxelGrid>(super::VOXELS_TOPIC)?,
+            points: w.channel::<PointCloud2>(super::POINTS_TOPIC)?,
+            markers: w.channel::<MarkerArray>(super::MARKERS_TOPIC)?,
+            tf_static: if out.parent_frame.is_empty() { None } else { Some(w.channel::<TfMessage>(super::TF_STATIC_TOPIC)?) },
+        })
+    }
+}
+
+/// The node's MCAP output: one file, or with `output.split_scans` a new file every that many
+/// scans (`NAME_0.mcap`, `NAME_1.mcap`, ... as `ros2 bag record` splits), each of which stands
+/// alone (its own schemas, /tf_static and summary). A file's summary indexes every chunk in it,
+/// so splitting is also what bounds the writer's memory over a long run.
+pub struct McapSink {
+    writer: McapWriter,
+    ch: Channels,
+    /// /tf_static is still to be written into the current file (before its first grid).
+    tf_pending: bool,
     out: super::OutputConfig,
-    /// Scans whose messages are all in the file (up to the last checkpoint).
+    /// The path asked for; with splitting, its parts are named after it.
+    path: PathBuf,
+    /// Scans whose messages are all in the current file (up to its last checkpoint).
     scans: u64,
+    /// Scans in the files already finished.
+    earlier_scans: u64,
+    /// Index of the current file when splitting.
+    part: Option<u32>,
 }
 
 impl McapSink {
     /// The node's MCAP at `path`: frames if `out.frames`, the grid, its points and markers, and
     /// the grid frame on /tf_static where `out.parent_frame` is set.
     pub fn create(path: &Path, out: &super::OutputConfig) -> Result<Self, SinkError> {
-        let mut writer = McapWriter::create(path)?;
-        let frames = if out.frames { Some(writer.channel::<Image>(FRAMES_TOPIC)?) } else { None };
-        let voxels = writer.channel::<VoxelGrid>(super::VOXELS_TOPIC)?;
-        let points = writer.channel::<PointCloud2>(super::POINTS_TOPIC)?;
-        let markers = writer.channel::<MarkerArray>(super::MARKERS_TOPIC)?;
-        let tf_static = if out.parent_frame.is_empty() { None } else { Some(writer.channel::<TfMessage>(super::TF_STATIC_TOPIC)?) };
-        Ok(Self { writer, frames, voxels, points, markers, tf_static, out: out.clone(), scans: 0 })
+        let part = (out.split_scans > 0).then_some(0);
+        let mut writer = McapWriter::create(&part_path(path, part))?;
+        let ch = Channels::register(&mut writer, out)?;
+        Ok(Self { writer, ch, tf_pending: true, out: out.clone(), path: path.into(), scans: 0, earlier_scans: 0, part })
     }
-}
 
-impl McapSink {
+    /// Finishes the current file and opens the next part.
+    fn next_part(&mut self) -> Result<(), SinkError> {
+        self.writer.finish()?;
+        tracing::info!("{}: {} scan(s)", self.writer.path.display(), self.scans);
+        self.earlier_scans += std::mem::take(&mut self.scans);
+        let part = self.part.map(|p| p + 1);
+        let mut writer = McapWriter::create(&part_path(&self.path, part))?;
+        self.ch = Channels::register(&mut writer, &self.out)?;
+        (self.writer, self.part, self.tf_pending) = (writer, part, true);
+        Ok(())
+    }
+
     fn write_voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
-        if let Some(ch) = self.tf_static.take()
+        if self.part.is_some() && self.scans == self.out.split_scans {
+            self.next_part()?;
+        }
+        if let Some(ch) = self.ch.tf_static.filter(|_| self.tf_pending)
             && let Some(tf) = super::grid_transform(&self.out, r.stamp_ns)
         {
             self.writer.write(ch, r.stamp_ns, &tf)?;
+            self.tf_pending = false;
         }
         let grid = super::voxel_grid(r, &self.out.frame_id);
-        self.writer.write(self.voxels, r.stamp_ns, &grid)?;
-        self.writer.write(self.points, r.stamp_ns, &grid.points())?;
-        self.writer.write(self.markers, r.stamp_ns, &grid.markers())?;
+        self.writer.write(self.ch.voxels, r.stamp_ns, &grid)?;
+        self.writer.write(self.ch.points, r.stamp_ns, &grid.points())?;
+        self.writer.write(self.ch.markers, r.stamp_ns, &grid.markers())?;
         // One chunk per scan: a later failure keeps every scan before it.
         self.writer.checkpoint()?;
         self.scans += 1;
@@ -225,9 +267,15 @@ impl McapSink {
 
     /// Ends the file at its last complete scan after `e`, and says so in the error.
     fn salvaged(&mut self, e: SinkError) -> SinkError {
+        let earlier = if self.earlier_scans > 0 { format!(" ({} more in the earlier parts)", self.earlier_scans) } else { String::new() };
+        if self.writer.finished {
+            // The next part could not be opened; every scan so far is in finished files.
+            tracing::error!("{e}; the {} scan(s) before it are in the finished parts", self.earlier_scans);
+            return e;
+        }
         match self.writer.salvage() {
             Ok(kept) => {
-                tracing::error!("{e}: kept {} complete scan(s) in {}", self.scans, kept.display());
+                tracing::error!("{e}: kept {} complete scan(s) in {}{earlier}", self.scans, kept.display());
                 SinkError::Salvaged { source: Box::new(e), scans: self.scans, kept }
             }
             Err(again) => {
@@ -238,12 +286,22 @@ impl McapSink {
     }
 }
 
+/// `NAME.mcap` itself, or part `i` of it: `NAME_i.mcap`.
+fn part_path(path: &Path, part: Option<u32>) -> PathBuf {
+    let Some(i) = part else { return path.to_path_buf() };
+    let stem = path.file_stem().unwrap_or_default().to_string_lossy();
+    match path.extension() {
+        Some(ext) => path.with_file_name(format!("{stem}_{i}.{}", ext.to_string_lossy())),
+        None => path.with_file_name(format!("{stem}_{i}")),
+    }
+}
+
 impl Sink for McapSink {
     fn wants_frames(&self) -> bool {
-        self.frames.is_some()
+        self.ch.frames.is_some()
     }
     fn frame(&mut self, f: &EventFrame) -> Result<(), SinkError> {
-        let Some(ch) = self.frames else { return Ok(()) };
+        let Some(ch) = self.ch.frames else { return Ok(()) };
         let image = frame_to_image(f, &self.out.frame_id);
         self.writer.write(ch, f.stamp_ns, &image).map_err(|e| self.salvaged(e))
     }

@@ -193,6 +193,8 @@ pub struct OutputConfig {
     pub path: PathBuf,
     /// Also write every frame as sensor_msgs/msg/Image 32FC1 (32FC2 for sep) on /evox/frames.
     pub frames: bool,
+    /// A new output file every this many scans (`NAME_0.mcap`, `NAME_1.mcap`, ...); 0 = one file.
+    pub split_scans: u64,
     /// frame_id of published headers: the grid frame, the object convention of the training data
     /// (y up, unit cube centred on the origin).
     pub frame_id: String,
@@ -212,6 +214,7 @@ impl Default for OutputConfig {
             sinks: vec![Transport::Mcap],
             path: PathBuf::new(),
             frames: false,
+            split_scans: 0,
             frame_id: "evox".into(),
             parent_frame: "world".into(),
             grid_translation: [0.0; 3],
