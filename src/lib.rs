@@ -11,7 +11,7 @@
 //!
 //! let cfg = Config::default();
 //! let source = McapSource::new(cfg.source.inputs.clone(), None, 0.0);
-//! let report = pipeline::run(&cfg, Box::new(source), None, Box::new(NullSink), &AtomicBool::new(false), &|| {});
+//! let report = pipeline::run(&cfg, Box::new(source), None, NullSink, &AtomicBool::new(false), &|| {});
 //! println!("{report}");
 //! ```
 

@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! source -> [packets] -> framer -> [windows] -> renderer -> [frames] -> scans -> [scans]
-//!        -> reconstruct (when a model is loaded) -> [voxels] -> sink
+//!        -> reconstruct (when a model is loaded) -> [voxels] -> queued sinks
+//!                       \-> immediate sinks (iceoryx2), on the reconstruction thread
 //! ```
 //! A full channel blocks (`block`, files: nothing lost) or drops its oldest item and counts it
 //! (`drop-oldest`, live sources: the source never waits). The last edge, into the sink, always
@@ -13,7 +14,7 @@ use crate::config::{Config, OverloadPolicy};
 use crate::frame::FramerReport;
 use crate::framing::Framing;
 use crate::model::reconstruct::{NodeOutput, ReconstructReport, Reconstructor};
-use crate::publish::Sink;
+use crate::publish::{Sink, SinkError, Sinks};
 use crate::scan::Leftover;
 use crate::source::{EventSource, SourceReport};
 use crate::stage::Stage;
@@ -90,10 +91,10 @@ fn until_stopped<'a, T>(rx: &'a Receiver<T>, stop: &'a AtomicBool, skipped: &'a 
     })
 }
 
-/// Runs `stage` over everything `rx` yields, then flushes it. Once `stop` is set (Ctrl-C), queued
-/// items are dropped unprocessed and counted, so a slow stage cannot hold the node up. Returns the
-/// stage, its busy time and the items dropped on stop.
-pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, tx: EdgeSender<S::Out>, stop: &AtomicBool) -> (S, Duration, u64) {
+/// Runs `stage` over everything `rx` yields, then flushes it; each output goes to `emit` (an edge's
+/// send). Once `stop` is set (Ctrl-C), queued items are dropped unprocessed and counted, so a slow
+/// stage cannot hold the node up. Returns the stage, its busy time and the items dropped on stop.
+pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, mut emit: impl FnMut(S::Out) -> Result<(), Disconnected>, stop: &AtomicBool) -> (S, Duration, u64) {
     let mut busy = Duration::ZERO;
     let mut out = Vec::new();
     let mut open = true;
@@ -102,7 +103,7 @@ pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, tx: EdgeSender<S::
         let t = Instant::now();
         stage.process(item, &mut out);
         busy += t.elapsed();
-        if out.drain(..).try_for_each(|o| tx.send(o)).is_err() {
+        if out.drain(..).try_for_each(&mut emit).is_err() {
             open = false;
             break;
         }
@@ -111,7 +112,7 @@ pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, tx: EdgeSender<S::
         let t = Instant::now();
         stage.finish(&mut out);
         busy += t.elapsed();
-        let _ = out.drain(..).try_for_each(|o| tx.send(o));
+        let _ = out.drain(..).try_for_each(emit);
     }
     (stage, busy, skipped)
 }
@@ -269,9 +270,54 @@ fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>, stop: &AtomicBool) ->
     SinkRun { error, busy, skipped_on_stop: skipped, dropped: sink.dropped() }
 }
 
-/// Runs source -> framer -> renderer -> scans [-> reconstruct] -> sink until the source ends or
+/// The immediate sinks, on the reconstruction thread: each grid the moment it exists. The first
+/// error sets them aside (logged, reported at the end) and the queued sinks go on.
+struct ImmediateSinks {
+    sink: Option<Box<dyn Sink>>,
+    error: Option<SinkError>,
+    busy: Duration,
+}
+
+impl ImmediateSinks {
+    fn give(&mut self, item: &NodeOutput) {
+        if let (NodeOutput::Voxels(v), Some(sink), None) = (item, &mut self.sink, &self.error) {
+            let t = Instant::now();
+            if let Err(e) = sink.voxels(v) {
+                tracing::error!("{e}; the other sinks go on");
+                self.error = Some(e);
+            }
+            self.busy += t.elapsed();
+        }
+    }
+
+    /// Still taking grids.
+    fn working(&self) -> bool {
+        self.sink.is_some() && self.error.is_none()
+    }
+
+    /// Hands `item` to the immediate sinks, then to the queued ones through `tx`. Once the queued
+    /// sinks have all failed (their thread hung up), only the immediate ones go on.
+    fn then_queue(&mut self, tx: &EdgeSender<NodeOutput>, item: NodeOutput) -> Result<(), Disconnected> {
+        self.give(&item);
+        match tx.send(item) {
+            Err(Disconnected) if self.working() => Ok(()),
+            sent => sent,
+        }
+    }
+
+    /// Finishes them: (first error, busy time, results dropped).
+    fn finish(mut self) -> (Option<SinkError>, Duration, u64) {
+        let Some(mut sink) = self.sink.take() else { return (None, self.busy, 0) };
+        let finished = sink.finish();
+        (self.error.or(finished.err()), self.busy, sink.dropped())
+    }
+}
+
+/// Runs source -> framer -> renderer -> scans [-> reconstruct] -> sinks until the source ends or
 /// `stop` is set.
-pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option<Reconstructor>, mut sink: Box<dyn Sink>, stop: &AtomicBool, progress: Progress) -> RunReport {
+pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option<Reconstructor>, sinks: impl Into<Sinks>, stop: &AtomicBool, progress: Progress) -> RunReport {
+    let Sinks { queued: mut sink, immediate } = sinks.into();
+    let mut immediate = ImmediateSinks { sink: immediate, error: None, busy: Duration::ZERO };
     let (cap, policy) = (cfg.pipeline.capacity, cfg.pipeline.overload);
     let (p_tx, p_rx, p_drop) = edge(cap, policy);
     let (w_tx, w_rx, w_drop) = edge(cap, policy);
@@ -282,26 +328,34 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
     let started = Instant::now();
     let mut report = std::thread::scope(|s| {
         let src = s.spawn(move || run_source(source.as_mut(), stop, progress, p_tx));
-        let fr = s.spawn(move || run_stage(framer, p_rx, w_tx, stop));
-        let rd = s.spawn(move || run_stage(renderer, w_rx, f_tx, stop));
-        let sc = s.spawn(move || run_stage(scans, f_rx, o_tx, stop));
-        let rc = s.spawn(move || match reconstructor {
-            Some(r) => {
-                let (r, busy, skipped) = run_stage(r, o_rx, v_tx, stop);
-                (Some(r.report), busy, skipped)
-            }
-            None => {
-                o_rx.iter().map(NodeOutput::from).try_for_each(|item| v_tx.send(item)).ok();
-                (None, Duration::ZERO, 0)
-            }
+        let fr = s.spawn(move || run_stage(framer, p_rx, |o| w_tx.send(o), stop));
+        let rd = s.spawn(move || run_stage(renderer, w_rx, |o| f_tx.send(o), stop));
+        let sc = s.spawn(move || run_stage(scans, f_rx, |o| o_tx.send(o), stop));
+        let rc = s.spawn(move || {
+            let (report, busy, skipped) = match reconstructor {
+                Some(r) => {
+                    let (r, busy, skipped) = run_stage(r, o_rx, |o| immediate.then_queue(&v_tx, o), stop);
+                    (Some(r.report), busy, skipped)
+                }
+                None => {
+                    o_rx.iter().map(NodeOutput::from).try_for_each(|item| immediate.then_queue(&v_tx, item)).ok();
+                    (None, Duration::ZERO, 0)
+                }
+            };
+            drop(v_tx);
+            (report, busy, skipped, immediate.finish())
         });
         let sk = s.spawn(move || run_sink(sink.as_mut(), v_rx, stop));
         let (source, src_busy) = src.join().expect("source thread panicked");
         let (framer, fr_busy, fr_skip) = fr.join().expect("framer thread panicked");
         let (_, rd_busy, rd_skip) = rd.join().expect("renderer thread panicked");
         let (scans, sc_busy, sc_skip) = sc.join().expect("scan thread panicked");
-        let (reconstruct, rc_busy, rc_skip) = rc.join().expect("reconstruction thread panicked");
+        let (reconstruct, rc_busy, rc_skip, (immediate_error, immediate_busy, immediate_dropped)) = rc.join().expect("reconstruction thread panicked");
         let sink_run = sk.join().expect("sink thread panicked");
+        let sink_error = match (sink_run.error, immediate_error) {
+            (Some(q), Some(i)) => Some(format!("{q}; {i}")),
+            (q, i) => q.or(i.map(|e| e.to_string())),
+        };
         RunReport {
             source,
             framer: framer.report(),
@@ -310,10 +364,11 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
             scans: scans.scans,
             leftover: scans.leftover,
             edge_drops: [0; 4],
-            busy: [src_busy, fr_busy, rd_busy, sc_busy, rc_busy, sink_run.busy],
+            // The immediate sinks' time is the reconstruction thread's.
+            busy: [src_busy, fr_busy, rd_busy, sc_busy, rc_busy + immediate_busy, sink_run.busy],
             reconstruct,
-            sink_error: sink_run.error,
-            sink_drops: sink_run.dropped,
+            sink_error,
+            sink_drops: sink_run.dropped + immediate_dropped,
             dropped_on_stop: fr_skip + rd_skip + sc_skip + rc_skip + sink_run.skipped_on_stop,
             elapsed: Duration::ZERO,
         }
@@ -335,6 +390,52 @@ mod tests {
         }
         assert_eq!(dropped.load(Ordering::Relaxed), 8);
         assert_eq!(rx.try_iter().collect::<Vec<_>>(), vec![8, 9]);
+    }
+
+    /// Records the grids it gets; fails from the `fail_at`-th on.
+    struct Grids {
+        got: std::sync::Arc<std::sync::Mutex<Vec<u64>>>,
+        fail_at: usize,
+    }
+
+    impl Sink for Grids {
+        fn voxels(&mut self, r: &crate::payload::Reconstruction) -> Result<(), SinkError> {
+            let mut got = self.got.lock().unwrap();
+            if got.len() == self.fail_at {
+                return Err(SinkError::NoSchema { name: "test" });
+            }
+            got.push(r.scan_seq);
+            Ok(())
+        }
+        fn finish(&mut self) -> Result<(), SinkError> {
+            Ok(())
+        }
+    }
+
+    fn grid(seq: u64) -> NodeOutput {
+        let t = Instant::now();
+        NodeOutput::Voxels(crate::payload::Reconstruction { scan_seq: seq, start_ns: 0, end_ns: 0, stamp_ns: 0, threshold: 0.5, occupancy: vec![], probability: vec![], model: String::new(), iou: None, scan_complete: t, inference: Duration::ZERO })
+    }
+
+    /// Immediate sinks get each grid before it is queued; they go on when the queued sinks' thread
+    /// has hung up, and the node stops only when no sink is left.
+    #[test]
+    fn immediate_sinks_get_grids_first_and_outlive_the_queued_ones() {
+        let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let mut imm = ImmediateSinks { sink: Some(Box::new(Grids { got: got.clone(), fail_at: 3 })), error: None, busy: Duration::ZERO };
+        let (tx, rx, _) = edge::<NodeOutput>(4, OverloadPolicy::Block);
+        imm.then_queue(&tx, grid(0)).unwrap();
+        assert_eq!(*got.lock().unwrap(), [0]);
+        assert!(matches!(rx.try_recv(), Ok(NodeOutput::Voxels(r)) if r.scan_seq == 0));
+        drop(rx);
+        // The queued side is gone; the immediate sink still takes grids.
+        imm.then_queue(&tx, grid(1)).unwrap();
+        imm.then_queue(&tx, grid(2)).unwrap();
+        // Its failure leaves no sink: the stage is told to stop.
+        assert!(imm.then_queue(&tx, grid(3)).is_err());
+        assert_eq!(*got.lock().unwrap(), [0, 1, 2]);
+        let (error, _, dropped) = imm.finish();
+        assert!(error.is_some_and(|e| e.to_string().contains("test")) && dropped == 0);
     }
 
     #[test]

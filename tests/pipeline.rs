@@ -57,7 +57,7 @@ impl Sink for Collect {
 
 pub fn run_file(cfg: &Config, path: &Path, sink: Collect) -> RunReport {
     let src = McapSource::new(vec![path.to_path_buf()], None, 0.0);
-    pipeline::run(cfg, Box::new(src), None, Box::new(sink), &AtomicBool::new(false), &|| {})
+    pipeline::run(cfg, Box::new(src), None, sink, &AtomicBool::new(false), &|| {})
 }
 
 fn small_cfg() -> Config {
@@ -112,7 +112,7 @@ fn a_restarted_publisher_begins_a_new_scan_and_reproduces_the_first_stream() {
         cfg.scan.partial = partial;
         let sink = Collect::default();
         let src = McapSource::new(vec![f.clone(), f.clone()], None, 0.0);
-        let rep = pipeline::run(&cfg, Box::new(src), None, Box::new(sink.clone()), &AtomicBool::new(false), &|| {});
+        let rep = pipeline::run(&cfg, Box::new(src), None, sink.clone(), &AtomicBool::new(false), &|| {});
         assert!(rep.clean(), "{rep}");
         assert_eq!((rep.framer.stream_restarts, rep.framer.late_events, rep.framer.lost_packets), (1, 0, 0), "{rep}");
         assert_eq!(rep.leftover.frames, 96, "each stream leaves 48 frames");
@@ -213,7 +213,7 @@ fn a_stop_ends_a_run_stalled_on_a_slow_sink_under_block_within_a_second() {
             stop.store(true, std::sync::atomic::Ordering::Relaxed);
         });
         let src = McapSource::new(vec![f.clone()], None, 0.0);
-        pipeline::run(&cfg, Box::new(src), None, Box::new(stalled.clone()), &stop, &|| {})
+        pipeline::run(&cfg, Box::new(src), None, stalled.clone(), &stop, &|| {})
     });
     // One second to the stop, then at most the sink's one item in hand and the stages' exits.
     assert!(rep.elapsed < std::time::Duration::from_millis(2000), "took {:?}\n{rep}", rep.elapsed);
@@ -282,7 +282,7 @@ fn results_a_sink_dropped_are_in_the_report_and_make_the_run_unclean() {
     let dir = tmp();
     let f = dir.path().join("bar.mcap");
     write_evt3(&f, &sweeping_bar(64, 48, 600, 0), 64, 48);
-    let run = |sink: Box<dyn Sink>| pipeline::run(&small_cfg(), Box::new(McapSource::new(vec![f.clone()], None, 0.0)), None, sink, &AtomicBool::new(false), &|| {});
+    let run = |sink: Box<dyn Sink>| pipeline::run(&small_cfg(), Box::new(McapSource::new(vec![f.clone()], None, 0.0)), None, evox::publish::Sinks::queued(sink), &AtomicBool::new(false), &|| {});
     let rep = run(Box::new(evox::publish::Fanout::new(vec![Box::new(Lossy(2)), Box::new(Lossy(3)), Box::new(Collect::default())])));
     assert_eq!(rep.sink_drops, 5);
     assert!(!rep.clean());
@@ -311,7 +311,7 @@ fn one_failing_sink_does_not_stop_the_others() {
     cfg.scan.frames = 10;
     let kept = Collect::default();
     let src = McapSource::new(vec![f.clone()], None, 0.0);
-    let rep = pipeline::run(&cfg, Box::new(src), None, Box::new(evox::publish::Fanout::new(vec![Box::new(Failing), Box::new(kept.clone())])), &AtomicBool::new(false), &|| {});
+    let rep = pipeline::run(&cfg, Box::new(src), None, evox::publish::Fanout::new(vec![Box::new(Failing), Box::new(kept.clone())]), &AtomicBool::new(false), &|| {});
     assert_eq!((kept.scans.lock().unwrap().len() as u64, rep.scans), (62, 62), "the working sink got every scan");
     assert!(!rep.clean());
     assert!(rep.sink_error.as_deref().is_some_and(|e| e.contains("/full/out.mcap") && e.contains("No space left")), "{rep}");
@@ -319,7 +319,7 @@ fn one_failing_sink_does_not_stop_the_others() {
     let rep = run_file(&cfg, &f, Collect::default());
     assert!(rep.clean());
     let src = McapSource::new(vec![f.clone()], None, 0.0);
-    let rep = pipeline::run(&cfg, Box::new(src), None, Box::new(evox::publish::Fanout::new(vec![Box::new(Failing)])), &AtomicBool::new(false), &|| {});
+    let rep = pipeline::run(&cfg, Box::new(src), None, evox::publish::Fanout::new(vec![Box::new(Failing)]), &AtomicBool::new(false), &|| {});
     assert!(rep.sink_error.is_some() && !rep.clean());
 }
 

@@ -89,14 +89,14 @@ const PROBE_SEQ: u64 = u64::MAX;
 /// never queued.
 const GRID_GAP: Duration = Duration::from_millis(10);
 
-/// What comes before each timed grid.
+/// What comes before each timed grid; after each, [`GRID_GAP`] of idle, as the node waits for its
+/// next scan (back to back, the model's next run would take the cores from the sink and the
+/// subscriber).
 #[derive(Clone, Copy)]
 enum Before {
-    /// The model reconstructs a scan and the grid goes to the sink's thread at once, as in the node;
-    /// then [`GRID_GAP`] of idle, as the node waits for its next scan (back to back, the model's
-    /// next run would take the cores from the sink and the subscriber).
+    /// The model reconstructs a scan and the grid goes to the sinks at once, as in the node.
     Reconstruction,
-    /// [`GRID_GAP`] of idle (the worst case on a VM: caches and core go cold).
+    /// Nothing: the idle gap only (on a VM the worst case: caches and core go cold).
     Idle,
 }
 
@@ -117,7 +117,8 @@ fn cpu_steal() -> Option<(u64, u64)> {
 
 /// A grid handed to the transport's sink -> received by `evox listen` in a child process, for `n`
 /// grids. Both ends read CLOCK_MONOTONIC, so the difference is the hop (serialisation included).
-/// As in the node, the sink runs on a thread of its own and gets each grid through a channel.
+/// As in the node, an immediate sink (iceoryx2) takes the grid on the thread that made it, and a
+/// queued one (ROS 2) on a thread of its own, through a channel.
 fn transport_hop(kind: Transport, reconstructor: &mut Reconstructor, scans: &[crate::payload::Scan], before: Before, n: usize) -> anyhow::Result<Hop> {
     let dir = tempfile::tempdir().context("temp dir")?;
     let cfg_path = dir.path().join("bench.toml");
@@ -147,13 +148,17 @@ fn transport_hop(kind: Transport, reconstructor: &mut Reconstructor, scans: &[cr
     let result = (|| {
         let hello = rx.recv_timeout(Duration::from_secs(30)).context("evox listen did not start")?;
         anyhow::ensure!(hello["listening"].is_string(), "evox listen said {hello}");
-        let (mut sink, _) = crate::publish::open(&OutputConfig { sinks: vec![kind], ..cfg.output.clone() }, &crate::ros2::Participant::new(&cfg.ros2), &cfg.shm)?;
+        let (sinks, _) = crate::publish::open(&OutputConfig { sinks: vec![kind], ..cfg.output.clone() }, &crate::ros2::Participant::new(&cfg.ros2), &cfg.shm)?;
+        let mut route = match sinks.immediate {
+            Some(sink) => Route::Here(sink),
+            None => Route::thread(sinks.queued),
+        };
         let mut r = reconstructor.reconstruct(&scans[0])?;
         // A volatile ROS 2 topic delivers nothing to a reader it has not matched yet: probe first.
         let t = Instant::now();
         r.scan_seq = PROBE_SEQ;
         loop {
-            sink.voxels(&r)?;
+            route.deliver(r.clone())?;
             if rx.recv_timeout(Duration::from_millis(100)).is_ok() {
                 break;
             }
@@ -161,34 +166,19 @@ fn transport_hop(kind: Transport, reconstructor: &mut Reconstructor, scans: &[cr
         }
         std::thread::sleep(Duration::from_millis(300));
         while rx.try_recv().is_ok() {}
-        let (grid_tx, grid_rx) = crossbeam_channel::bounded::<Reconstruction>(1);
-        let sink_thread = std::thread::spawn(move || -> Result<Box<dyn Sink>, SinkError> {
-            for r in grid_rx {
-                sink.voxels(&r)?;
-            }
-            Ok(sink)
-        });
         let steal0 = cpu_steal();
         let mut sent = vec![0u64; n];
         for (i, t0) in sent.iter_mut().enumerate() {
             let mut next = match before {
                 Before::Reconstruction => reconstructor.reconstruct(&scans[i % scans.len()])?,
-                Before::Idle => {
-                    std::thread::sleep(GRID_GAP);
-                    r.clone()
-                }
+                Before::Idle => r.clone(),
             };
             next.scan_seq = i as u64;
             *t0 = monotonic_ns();
-            if grid_tx.send(next).is_err() {
-                break;
-            }
-            if matches!(before, Before::Reconstruction) {
-                std::thread::sleep(GRID_GAP);
-            }
+            route.deliver(next)?;
+            std::thread::sleep(GRID_GAP);
         }
-        drop(grid_tx);
-        let mut sink = sink_thread.join().map_err(|_| anyhow::anyhow!("the bench's sink thread panicked"))??;
+        let mut sink = route.into_sink()?;
         let mut micros = Vec::with_capacity(n);
         let deadline = Instant::now() + Duration::from_secs(5);
         while micros.len() < n && Instant::now() < deadline {
@@ -206,6 +196,48 @@ fn transport_hop(kind: Transport, reconstructor: &mut Reconstructor, scans: &[cr
     let _ = child.kill();
     let _ = child.wait();
     result
+}
+
+/// How a timed grid reaches its sink: on this thread (an immediate sink), or through a channel to
+/// the sink's own thread (a queued one), as the pipeline routes them.
+enum Route {
+    Here(Box<dyn Sink>),
+    Thread(crossbeam_channel::Sender<Reconstruction>, std::thread::JoinHandle<Result<Box<dyn Sink>, SinkError>>),
+}
+
+impl Route {
+    fn thread(mut sink: Box<dyn Sink>) -> Self {
+        let (tx, rx) = crossbeam_channel::bounded::<Reconstruction>(1);
+        Self::Thread(
+            tx,
+            std::thread::spawn(move || {
+                for r in rx {
+                    sink.voxels(&r)?;
+                }
+                Ok(sink)
+            }),
+        )
+    }
+
+    fn deliver(&mut self, r: Reconstruction) -> anyhow::Result<()> {
+        match self {
+            Self::Here(sink) => sink.voxels(&r)?,
+            // A closed channel is a failed sink thread, whose error `into_sink` returns.
+            Self::Thread(tx, _) => tx.send(r).unwrap_or(()),
+        }
+        Ok(())
+    }
+
+    /// The sink back, once everything sent is delivered.
+    fn into_sink(self) -> anyhow::Result<Box<dyn Sink>> {
+        match self {
+            Self::Here(sink) => Ok(sink),
+            Self::Thread(tx, thread) => {
+                drop(tx);
+                Ok(thread.join().map_err(|_| anyhow::anyhow!("the bench's sink thread panicked"))??)
+            }
+        }
+    }
 }
 
 /// Everything `evox bench` measured, printed as markdown tables.
@@ -249,7 +281,7 @@ fn time_node(a: &BenchArgs, spec: &crate::model::InputSpec, runs: usize, out: &s
         let m = Model::load(&a.model, a.backend)?;
         let sink = TimedSink { inner: Box::new(McapSink::create(out, &Default::default())?), latencies: latencies.clone() };
         let t = Instant::now();
-        let report = crate::pipeline::run(&cfg, Box::new(McapSource::new(cfg.source.inputs.clone(), None, 0.0)), Some(Reconstructor::new(m, None)), Box::new(sink), &AtomicBool::new(false), &|| {});
+        let report = crate::pipeline::run(&cfg, Box::new(McapSource::new(cfg.source.inputs.clone(), None, 0.0)), Some(Reconstructor::new(m, None)), sink, &AtomicBool::new(false), &|| {});
         wall += t.elapsed();
         if !report.clean() {
             return Err(anyhow::anyhow!("bench run failed:\n{report}").into());
@@ -282,9 +314,9 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     if a.transport_grids > 0 {
         let mut reconstructor = Reconstructor::new(Model::load(&a.model, a.backend)?, None);
         for (kind, before, name) in [
-            (Transport::Shm, Before::Reconstruction, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,880 B; busy-polling subscriber), right after the model"),
+            (Transport::Shm, Before::Reconstruction, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,880 B; busy-polling subscriber), right after the model, on its thread"),
             (Transport::Shm, Before::Idle, "the same after 10 ms idle"),
-            (Transport::Ros2, Before::Reconstruction, "ROS 2 loopback `/evox/voxels` (VoxelGrid, reliable; then PointCloud2), right after the model"),
+            (Transport::Ros2, Before::Reconstruction, "ROS 2 loopback `/evox/voxels` (VoxelGrid, reliable; then PointCloud2), right after the model, through the sink thread"),
         ] {
             hops.push((name, transport_hop(kind, &mut reconstructor, &scans, before, a.transport_grids)?));
         }

@@ -52,7 +52,7 @@ pub fn frames(a: FramesArgs) -> Result<(), CommandError> {
     let got = Arc::new(Mutex::new(None));
     let source = McapSource::new(cfg.source.inputs.clone(), a.topic.clone(), 0.0);
     let sink = CaptureScan { want: a.scan, got: got.clone() };
-    let report = crate::pipeline::run(&cfg, Box::new(source), None, Box::new(sink), &AtomicBool::new(false), &|| {});
+    let report = crate::pipeline::run(&cfg, Box::new(source), None, sink, &AtomicBool::new(false), &|| {});
     for e in &report.source.input_errors {
         tracing::warn!("{e}");
     }

@@ -1,6 +1,6 @@
 //! `evox bench --soak MINUTES`: the node runs for that long on recordings replayed in a loop at
 //! recorded speed, through all three sinks (MCAP, ROS 2, iceoryx2) into two `evox listen`
-//! subscribers in other processes. Every minute it prints the node's RSS, open fds and threads,
+//! subscribers in other processes. Every minute it prints the node's RSS (and its anonymous part), open fds and threads,
 //! the scan latency (scan complete -> written to every sink) and what each subscriber received;
 //! at the end, the RSS slope. A benchmark, not a test: it only reports.
 //!
@@ -63,12 +63,28 @@ impl EventSource for LoopingSource {
     }
 }
 
-/// This process's resident set (MiB), open fds and threads, from /proc/self.
-fn process_sample() -> (f64, usize, usize) {
+/// One reading of this process, from /proc/self.
+#[derive(Clone, Copy, Default)]
+struct ProcessSample {
+    /// Resident set, MiB.
+    rss: f64,
+    /// Its anonymous part (heap, stacks), MiB: where a leak shows. The rest is mostly file pages
+    /// (the binary, the memory-mapped recordings) that the kernel maps and reclaims at will.
+    anon: f64,
+    fds: usize,
+    threads: usize,
+}
+
+fn process_sample() -> ProcessSample {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
     let field = |name: &str| status.lines().find_map(|l| l.strip_prefix(name)).and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok()).unwrap_or(0.0);
     let fds = std::fs::read_dir("/proc/self/fd").map_or(0, |d| d.count());
-    (field("VmRSS:") / 1024.0, fds, field("Threads:") as usize)
+    ProcessSample { rss: field("VmRSS:") / 1024.0, anon: field("RssAnon:") / 1024.0, fds, threads: field("Threads:") as usize }
+}
+
+/// The mean and max of a minute's readings of `f`.
+fn mean_max(seen: &[ProcessSample], f: fn(&ProcessSample) -> f64) -> (f64, f64) {
+    (seen.iter().map(f).sum::<f64>() / seen.len().max(1) as f64, seen.iter().map(f).fold(f64::MIN, f64::max))
 }
 
 /// An `evox listen` child that counts the grids it prints.
@@ -124,7 +140,7 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     let stop = super::stop_on_signals()?;
     let (shm_rx, ros2_rx) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
     let participant = crate::ros2::Participant::new(&cfg.ros2);
-    let (sink, _) = crate::publish::open(&cfg.output, &participant, &cfg.shm)?;
+    let (sinks, _) = crate::publish::open(&cfg.output, &participant, &cfg.shm)?;
     let mut children = vec![listener("shm", &cfg_path, shm_rx.clone())?, listener("ros2", &cfg_path, ros2_rx.clone())?];
     let latencies = Arc::new(Mutex::new(Vec::new()));
     let passes = Arc::new(AtomicU64::new(0));
@@ -132,12 +148,12 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     // A few seconds past the last whole minute, so that its sample sees the node still running.
     let until = started + Duration::from_secs_f64(minutes * 60.0 + 5.0);
     let source = LoopingSource { inputs: inputs.clone(), until, passes: passes.clone() };
-    let sink = TimedSink { inner: sink, latencies: latencies.clone() };
+    let sinks = crate::publish::Sinks { queued: Box::new(TimedSink { inner: sinks.queued, latencies: latencies.clone() }), ..sinks };
 
     println!("evox bench --soak {minutes} min: {} in a loop at recorded speed, sinks mcap (a new file every {SOAK_SPLIT_SCANS} scans) + ros2 + shm, `evox listen --from shm` and `--from ros2` in other processes", inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
     println!();
-    println!("| minute | RSS mean / max (MiB) | fds | threads | scans | latency p50 / p99 (ms) | shm received | ROS 2 received | loops |");
-    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| minute | RSS mean / max (MiB) | anonymous mean / max (MiB) | fds | threads | scans | latency p50 / p99 (ms) | shm received | ROS 2 received | loops |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     let done = Arc::new(AtomicBool::new(false));
     let monitor = {
         let (done, stop, latencies, passes, shm_rx, ros2_rx) = (done.clone(), stop.clone(), latencies.clone(), passes.clone(), shm_rx.clone(), ros2_rx.clone());
@@ -147,13 +163,13 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
             let mut minute = 0u64;
             while !done.load(Ordering::Relaxed) && !stop.load(Ordering::Relaxed) {
                 let next = started + Duration::from_secs(60 * (minute + 1));
-                // RSS once a second: it swings by megabytes within a scan (the model's tensors), so
-                // a minute's mean, not one reading, is what the slope is fitted to.
-                let mut rss_seen: Vec<f64> = Vec::with_capacity(60);
+                // Once a second: the file pages in the RSS come and go by megabytes, so a minute's
+                // mean, not one reading, is what the slopes are fitted to.
+                let mut seen: Vec<ProcessSample> = Vec::with_capacity(61);
                 let mut next_read = Instant::now();
                 while Instant::now() < next && !done.load(Ordering::Relaxed) && !stop.load(Ordering::Relaxed) {
                     if Instant::now() >= next_read {
-                        rss_seen.push(process_sample().0);
+                        seen.push(process_sample());
                         next_read += Duration::from_secs(1);
                     }
                     std::thread::sleep(Duration::from_millis(100));
@@ -164,12 +180,13 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
                 minute += 1;
                 let mut lat: Vec<f64> = std::mem::take(&mut *latencies.lock().expect("latencies"));
                 lat.sort_by(f64::total_cmp);
-                let (now, fds, threads) = process_sample();
-                rss_seen.push(now);
-                let rss = rss_seen.iter().sum::<f64>() / rss_seen.len() as f64;
-                let rss_max = rss_seen.iter().copied().fold(f64::MIN, f64::max);
+                let now = process_sample();
+                seen.push(now);
+                let ((rss, rss_max), (anon, anon_max)) = (mean_max(&seen, |s| s.rss), mean_max(&seen, |s| s.anon));
                 println!(
-                    "| {minute} | {rss:.1} / {rss_max:.1} | {fds} | {threads} | {} | {:.1} / {:.1} | {} | {} | {} |",
+                    "| {minute} | {rss:.1} / {rss_max:.1} | {anon:.1} / {anon_max:.1} | {} | {} | {} | {:.1} / {:.1} | {} | {} | {} |",
+                    now.fds,
+                    now.threads,
                     lat.len(),
                     percentile(&lat, 0.5),
                     percentile(&lat, 0.99),
@@ -178,14 +195,14 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
                     passes.load(Ordering::Relaxed)
                 );
                 let _ = std::io::stdout().flush();
-                samples.push((minute as f64, rss, fds, threads));
+                samples.push((minute as f64, ProcessSample { rss, anon, ..now }));
                 all.extend(lat);
             }
             (samples, all)
         })
     };
     let reconstructor = Some(Reconstructor::new(model, None));
-    let report = crate::pipeline::run(&cfg, Box::new(source), reconstructor, Box::new(sink), &stop, &|| {});
+    let report = crate::pipeline::run(&cfg, Box::new(source), reconstructor, sinks, &stop, &|| {});
     done.store(true, Ordering::Relaxed);
     let (samples, mut all) = monitor.join().map_err(|_| anyhow::anyhow!("soak monitor panicked"))?;
     all.extend(std::mem::take(&mut *latencies.lock().expect("latencies")));
@@ -196,9 +213,14 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     }
     all.sort_by(f64::total_cmp);
     // The slope after the first 5 minutes (model, allocator and DDS warm-up), where there are 10.
-    let fit: Vec<(f64, f64)> = samples.iter().filter(|s| samples.len() < 10 || s.0 > 5.0).map(|s| (s.0, s.1)).collect();
-    let range = |f: fn(&(f64, f64, usize, usize)) -> usize| (samples.iter().map(f).min().unwrap_or(0), samples.iter().map(f).max().unwrap_or(0));
-    let ((fd0, fd1), (th0, th1)) = (range(|s| s.2), range(|s| s.3));
+    let fitted: Vec<&(f64, ProcessSample)> = samples.iter().filter(|s| samples.len() < 10 || s.0 > 5.0).collect();
+    let slope = |f: fn(&ProcessSample) -> f64| {
+        let points: Vec<(f64, f64)> = fitted.iter().map(|(m, s)| (*m, f(s))).collect();
+        if points.len() >= 2 { slope_mib_per_hour(&points) } else { f64::NAN }
+    };
+    let range = |f: fn(&ProcessSample) -> usize| (samples.iter().map(|s| f(&s.1)).min().unwrap_or(0), samples.iter().map(|s| f(&s.1)).max().unwrap_or(0));
+    let ((fd0, fd1), (th0, th1)) = (range(|s| s.fds), range(|s| s.threads));
+    let (first, last) = (samples.first().map(|s| s.1).unwrap_or_default(), samples.last().map(|s| s.1).unwrap_or_default());
     println!();
     println!("| soak figure | value |");
     println!("|---|---:|");
@@ -208,8 +230,10 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     println!("| grids received: shm / ROS 2 | {} / {} |", shm_rx.load(Ordering::Relaxed), ros2_rx.load(Ordering::Relaxed));
     println!("| latency p50 / p99 / max (ms) | {:.1} / {:.1} / {:.1} |", percentile(&all, 0.5), percentile(&all, 0.99), all.last().copied().unwrap_or(f64::NAN));
     println!("| output files | {} |", std::fs::read_dir(work.path()).map_or(0, |d| d.filter_map(Result::ok).filter(|e| e.path().extension().is_some_and(|x| x == "mcap")).count()));
-    println!("| RSS mean, first / last minute (MiB) | {:.1} / {:.1} |", samples.first().map_or(f64::NAN, |s| s.1), samples.last().map_or(f64::NAN, |s| s.1));
-    println!("| RSS slope ({} minutes fitted) | {:.2} MiB/hour |", fit.len(), if fit.len() >= 2 { slope_mib_per_hour(&fit) } else { f64::NAN });
+    println!("| RSS mean, first / last minute (MiB) | {:.1} / {:.1} |", first.rss, last.rss);
+    println!("| anonymous RSS mean, first / last minute (MiB) | {:.1} / {:.1} |", first.anon, last.anon);
+    println!("| RSS slope ({} minutes fitted) | {:.2} MiB/hour |", fitted.len(), slope(|s| s.rss));
+    println!("| anonymous RSS slope (the same minutes) | {:.2} MiB/hour |", slope(|s| s.anon));
     println!("| open fds min / max | {fd0} / {fd1} |");
     println!("| threads min / max | {th0} / {th1} |");
     println!("| run clean (inputs read, sinks delivered) | {} |", report.clean());

@@ -223,10 +223,45 @@ impl Default for OutputConfig {
     }
 }
 
-/// The configured sinks as one (a [`Fanout`] when there are several, [`NullSink`] when none), and
-/// a line per sink saying where its output goes. An `mcap` sink without `output.path` is none.
-pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig) -> Result<(Box<dyn Sink>, Vec<String>)> {
+/// The node's sinks, by the thread they run on.
+///
+/// `immediate` sinks never wait (iceoryx2: a full subscriber queue gives up its oldest sample), so
+/// the pipeline hands them each grid on the reconstruction thread the moment it exists: handing
+/// it to another thread first costs that thread's wake-up, which on a small VM was most of a
+/// shared-memory hop (README, "Transport hop"). They get grids only, never frames or scans. `queued` sinks get every item
+/// in order on the sink thread, so a slow disk or a reliable ROS 2 reader never holds up the model.
+pub struct Sinks {
+    pub queued: Box<dyn Sink>,
+    pub immediate: Option<Box<dyn Sink>>,
+}
+
+impl Sinks {
+    /// Every sink on the sink thread.
+    pub fn queued(sink: Box<dyn Sink>) -> Self {
+        Self { queued: sink, immediate: None }
+    }
+}
+
+impl<S: Sink + 'static> From<S> for Sinks {
+    fn from(sink: S) -> Self {
+        Self::queued(Box::new(sink))
+    }
+}
+
+/// Several sinks as one: a [`Fanout`] when there are several, [`NullSink`] when none.
+fn joined(mut sinks: Vec<Box<dyn Sink>>) -> Box<dyn Sink> {
+    match sinks.len() {
+        0 => Box::new(NullSink),
+        1 => sinks.pop().expect("one sink"),
+        _ => Box::new(Fanout::new(sinks)),
+    }
+}
+
+/// The configured sinks, and a line per sink saying where its output goes. An `mcap` sink without
+/// `output.path` is none.
+pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig) -> Result<(Sinks, Vec<String>)> {
     let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
+    let mut immediate: Vec<Box<dyn Sink>> = Vec::new();
     let mut places = Vec::new();
     for kind in &out.sinks {
         match kind {
@@ -242,17 +277,13 @@ pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::sh
                 places.push(format!("ROS 2 {topics} (domain {})", c.domain()?));
             }
             Transport::Shm => {
-                sinks.push(Box::new(ShmSink::new(&shm.voxels_service)?));
+                immediate.push(Box::new(ShmSink::new(&shm.voxels_service)?));
                 places.push(format!("iceoryx2 service {}", shm.voxels_service));
             }
         }
     }
-    let sink: Box<dyn Sink> = match sinks.len() {
-        0 => Box::new(NullSink),
-        1 => sinks.pop().expect("one sink"),
-        _ => Box::new(Fanout::new(sinks)),
-    };
-    Ok((sink, places))
+    let immediate = (!immediate.is_empty()).then(|| joined(immediate));
+    Ok((Sinks { queued: joined(sinks), immediate }, places))
 }
 
 /// A publisher of event packets on `to` (`ros2.events_topic` or `shm.events_service`): what
