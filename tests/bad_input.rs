@@ -272,6 +272,58 @@ fn an_mcap_declaring_huge_records_is_refused_by_name_within_512_mib() {
     }
 }
 
+/// An uncompressed chunk whose one record claims 40 bytes more than the chunk holds (the `mcap`
+/// fuzz target's find, 2026-12-18). mcap 0.26.0 subtracts that length from the chunk's remaining
+/// bytes unchecked: with overflow checks (cargo fuzz) it panics; evox's release build wraps, reads
+/// on and must still refuse the file by name, exit 1, no panic.
+#[test]
+fn a_record_longer_than_its_chunk_is_refused_by_name() {
+    let dir = tmp();
+    let f = dir.path().join("overlong-record.mcap");
+    let mut record = vec![0x05u8];
+    record.extend_from_slice(&40u64.to_le_bytes());
+    std::fs::write(&f, mcap_with_chunk("", record.len() as u64, &record)).unwrap();
+    for args in [vec!["info"], vec!["run", "--no-model", "--input"]] {
+        let mut a: Vec<&dyn AsRef<std::ffi::OsStr>> = args.iter().map(|s| s as &dyn AsRef<std::ffi::OsStr>).collect();
+        a.push(&f);
+        let o = evox(&a);
+        no_panic(&o);
+        let e = stderr(&o) + &String::from_utf8_lossy(&o.stdout);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
+        assert!(e.contains("overlong-record.mcap: stopped reading after 0 messages"), "{args:?}: {e}");
+    }
+}
+
+/// An attachment record too short for its own fields (the `mcap` fuzz target's find, 2026-12-18):
+/// mcap 0.26.0's `parse_record` slices it by its declared lengths and panicked (`evox info` exited
+/// 101). evox parses only the schema, channel and message records, so the file reads to its end.
+#[test]
+fn a_short_attachment_record_is_no_panic() {
+    let dir = tmp();
+    let f = dir.path().join("short-attachment.mcap");
+    let record = |op: u8, body: &[u8], out: &mut Vec<u8>| {
+        out.push(op);
+        out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        out.extend_from_slice(body);
+    };
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    record(0x01, &[0; 8], &mut bytes); // header: empty profile and library
+    record(0x09, &[0; 32], &mut bytes); // times, two empty strings, data_len 0 and no crc
+    record(0x0F, &0u32.to_le_bytes(), &mut bytes);
+    record(0x02, &[0u8; 20], &mut bytes);
+    bytes.extend_from_slice(b"\x89MCAP0\r\n");
+    std::fs::write(&f, bytes).unwrap();
+    for args in [vec!["info"], vec!["run", "--no-model", "--input"]] {
+        let mut a: Vec<&dyn AsRef<std::ffi::OsStr>> = args.iter().map(|s| s as &dyn AsRef<std::ffi::OsStr>).collect();
+        a.push(&f);
+        let o = evox(&a);
+        no_panic(&o);
+        let e = stderr(&o) + &String::from_utf8_lossy(&o.stdout);
+        assert_ne!(o.status.code(), Some(101), "{args:?}: {e}");
+        assert!(e.contains("short-attachment.mcap"), "{args:?}: {e}");
+    }
+}
+
 #[test]
 fn a_reader_that_closes_stdout_early_ends_the_command_with_exit_0() {
     // `evox info F | head -c 0`: the pipe's read end is gone before evox writes.

@@ -131,26 +131,35 @@ fn kill_9_leaves_only_the_partial_file_with_its_complete_scans() {
     assert_eq!(evox(&[&"recover", &partial]).status.code(), Some(2));
 }
 
-/// `--split-scans 1` on the default recording (two scans): two files that each stand alone
-/// (their own /tf_static, read by the Python reader) and hold, in order, the grids of one file.
+/// `--split-scans 1 --frames` on the default recording (two scans): a part per scan, each standing
+/// alone (its own /tf_static, read by the Python reader) and holding its scan's 100 frames; the
+/// frames after the last scan open a part of their own. Together the parts hold, in order, the
+/// grids of one file.
 #[test]
 fn a_split_output_is_parts_that_each_stand_alone_and_together_hold_every_grid() {
     let dir = tmp();
     let want = crate::transport::offline_grids(dir.path());
     assert_eq!(want.len(), 2);
     let out = dir.path().join("split.mcap");
-    let o = evox(&[&"run", &"--output", &out, &"--split-scans", &"1"]);
+    let o = evox(&[&"run", &"--output", &out, &"--split-scans", &"1", &"--frames"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let mut names: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with("split")).collect();
     names.sort();
-    assert_eq!(names, ["split_0.mcap", "split_1.mcap"], "{}", stderr(&o));
+    assert!(names.len() >= 2 && names.iter().enumerate().all(|(i, n)| *n == format!("split_{i}.mcap")), "{names:?}");
     let mut got = Vec::new();
-    for n in &names {
-        assert!(stderr(&o).contains(&format!("{n}: 1 scan(s)")), "{}", stderr(&o));
+    for (i, n) in names.iter().enumerate() {
         let j: serde_json::Value = serde_json::from_str(py("read_mcap.py", &[&dir.path().join(n)]).trim()).unwrap();
-        assert_eq!(j["topics"]["/tf_static"]["count"], 1, "{n}");
-        assert_eq!(j["first"]["/tf_static"]["transforms"][0][0], "world", "{n}");
-        got.extend(j["grids"]["/evox/voxels"].as_array().unwrap().iter().map(|g| (g[0].as_u64().unwrap(), g[1].as_str().unwrap().to_string())));
+        let grids = j["grids"]["/evox/voxels"].as_array().cloned().unwrap_or_default();
+        if i < 2 {
+            assert!(stderr(&o).contains(&format!("{n}: 1 scan(s)")), "{}", stderr(&o));
+            assert_eq!(grids.len(), 1, "{n}");
+            assert_eq!(j["topics"]["/evox/frames"]["count"], 100, "{n}: the frames of its own scan");
+            assert_eq!(j["topics"]["/tf_static"]["count"], 1, "{n}");
+            assert_eq!(j["first"]["/tf_static"]["transforms"][0][0], "world", "{n}");
+        } else {
+            assert!(grids.is_empty() && j["topics"]["/evox/frames"]["count"].as_u64().unwrap_or(0) > 0, "{n}: only the frames after the last scan");
+        }
+        got.extend(grids.iter().map(|g| (g[0].as_u64().unwrap(), g[1].as_str().unwrap().to_string())));
     }
     assert_eq!(got, want);
 }

@@ -233,8 +233,12 @@ impl McapSink {
         Ok(Self { writer, ch, tf_pending: true, out: out.clone(), path: path.into(), scans: 0, earlier_scans: 0, part })
     }
 
-    /// Finishes the current file and opens the next part.
-    fn next_part(&mut self) -> Result<(), SinkError> {
+    /// Once the current part holds its `split_scans`, finishes it and opens the next, before the
+    /// first message of the next scan (its frames, or its grid) is written.
+    fn next_part_if_due(&mut self) -> Result<(), SinkError> {
+        if self.part.is_none() || self.scans < self.out.split_scans {
+            return Ok(());
+        }
         self.writer.finish()?;
         tracing::info!("{}: {} scan(s)", self.writer.path.display(), self.scans);
         self.earlier_scans += std::mem::take(&mut self.scans);
@@ -246,9 +250,7 @@ impl McapSink {
     }
 
     fn write_voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
-        if self.part.is_some() && self.scans == self.out.split_scans {
-            self.next_part()?;
-        }
+        self.next_part_if_due()?;
         if let Some(ch) = self.ch.tf_static.filter(|_| self.tf_pending)
             && let Some(tf) = super::grid_transform(&self.out, r.stamp_ns)
         {
@@ -303,7 +305,7 @@ impl Sink for McapSink {
     fn frame(&mut self, f: &EventFrame) -> Result<(), SinkError> {
         let Some(ch) = self.ch.frames else { return Ok(()) };
         let image = frame_to_image(f, &self.out.frame_id);
-        self.writer.write(ch, f.stamp_ns, &image).map_err(|e| self.salvaged(e))
+        self.next_part_if_due().and_then(|()| self.writer.write(ch, f.stamp_ns, &image)).map_err(|e| self.salvaged(e))
     }
     fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         self.write_voxels(r).map_err(|e| self.salvaged(e))

@@ -70,7 +70,7 @@ impl McapFile {
         // inside chunks and reserves what a chunk or record declares, so a 55 KB file declaring a
         // 3 EB record aborted the process. This reader takes the limit for every length it reads.
         let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES);
-        Ok(Messages { file: self, reader: mcap::sans_io::MessageReader::new_with_options(options), at: 0, read: 0, failed: false })
+        Ok(Messages { file: self, reader: mcap::sans_io::LinearReader::new_with_options(options), channels: Default::default(), at: 0, read: 0, failed: false })
     }
 
     /// The summary section, when the file has one.
@@ -107,7 +107,12 @@ impl Message<'_> {
 /// The messages of an [`McapFile`]; after the first error it ends.
 pub struct Messages<'a> {
     file: &'a McapFile,
-    reader: mcap::sans_io::MessageReader,
+    /// The records, chunks opened. Not the crate's `MessageReader`: that one parses every record,
+    /// and mcap 0.26.0's parser slices an attachment by its declared lengths unchecked, so a
+    /// 1 KB file with a short attachment panicked (the `mcap` fuzz target, 2026-12-18). Only the
+    /// schema, channel and message records that messages need are parsed here.
+    reader: mcap::sans_io::LinearReader,
+    channels: mcap::read::ChannelAccumulator<'static>,
     /// Bytes of the map handed to the reader so far.
     at: usize,
     read: u64,
@@ -121,25 +126,45 @@ impl<'a> Iterator for Messages<'a> {
         if self.failed {
             return None;
         }
+        use mcap::records::op;
+        use mcap::sans_io::LinearReadEvent;
         let fail = |this: &mut Self, source| {
             this.failed = true;
             Some(Err(RecordingError::Read { path: this.file.path.clone(), messages: this.read, source }))
         };
         loop {
-            match self.reader.next_event()? {
-                Ok(mcap::sans_io::MessageReadEvent::ReadRequest(need)) => {
+            let (channels, file) = (&mut self.channels, self.file);
+            let step = match self.reader.next_event()? {
+                Ok(LinearReadEvent::ReadRequest(need)) => Err(need),
+                // Schemas and channels also come again in the summary; identical repeats are fine.
+                Ok(LinearReadEvent::Record { opcode: opcode @ (op::SCHEMA | op::CHANNEL | op::MESSAGE), data }) => Ok(match mcap::parse_record(opcode, data) {
+                    Ok(mcap::records::Record::Schema { header, data }) => channels.add_schema_from_slice(header, &data).map(|()| None),
+                    Ok(mcap::records::Record::Channel(c)) => channels.add_channel(c).map(|()| None),
+                    Ok(mcap::records::Record::Message { header, data }) => match channels.get(header.channel_id) {
+                        Some(channel) => Ok(Some(Message { channel, sequence: header.sequence, log_time: header.log_time, data: std::borrow::Cow::Owned(data.into_owned()) })),
+                        None => Err(mcap::McapError::UnknownChannel(header.sequence, header.channel_id)),
+                    },
+                    Ok(_) => Ok(None),
+                    Err(e) => Err(e),
+                }),
+                Ok(LinearReadEvent::Record { .. }) => Ok(Ok(None)),
+                Err(e) => Ok(Err(e)),
+            };
+            match step {
+                Err(need) => {
                     // Never more than the file has left: a record length is only a claim.
-                    let rest = &self.file.map[self.at..];
+                    let rest = &file.map[self.at..];
                     let n = need.min(rest.len());
                     self.reader.insert(n)[..n].copy_from_slice(&rest[..n]);
                     self.reader.notify_read(n);
                     self.at += n;
                 }
-                Ok(mcap::sans_io::MessageReadEvent::Message(m)) => {
+                Ok(Ok(Some(m))) => {
                     self.read += 1;
-                    return Some(Ok(Message { channel: m.channel, sequence: m.sequence, log_time: m.log_time, data: m.data }));
+                    return Some(Ok(m));
                 }
-                Err(e) => return fail(self, e),
+                Ok(Ok(None)) => {}
+                Ok(Err(e)) => return fail(self, e),
             }
         }
     }
