@@ -73,9 +73,9 @@ impl McapFile {
         Ok(Messages { file: self, reader: mcap::sans_io::LinearReader::new_with_options(options), channels: Default::default(), at: 0, read: 0, failed: false })
     }
 
-    /// The summary section, when the file has one.
+    /// The summary section, when the file has one (and it holds only summary records).
     pub fn summary(&self) -> Option<mcap::Summary> {
-        mcap::Summary::read(&self.map).ok().flatten()
+        summary_is_plain(&self.map).then(|| mcap::Summary::read(&self.map).ok().flatten()).flatten()
     }
 
     /// Every metadata record the summary indexes, as (name, key-value pairs).
@@ -83,6 +83,32 @@ impl McapFile {
         let Some(summary) = self.summary() else { return Vec::new() };
         summary.metadata_indexes.iter().filter_map(|idx| mcap::read::metadata(&self.map, idx).ok()).map(|m| (m.name, m.metadata)).collect()
     }
+}
+
+/// Whether the summary section the footer points at is a run of whole summary records. mcap
+/// 0.26.0's `Summary::read` parses every record there, and its parser panics on a short
+/// attachment (the same find as in [`Messages`]); a summary is only an index, so one that holds
+/// anything else is not used and the file is read from its start.
+fn summary_is_plain(map: &[u8]) -> bool {
+    use mcap::records::op;
+    const FOOTER: usize = 1 + 8 + 20 + 8; // opcode, length, fields, magic
+    let Some(footer) = map.len().checked_sub(FOOTER).map(|at| &map[at..]) else { return false };
+    let u64_at = |b: &[u8], i: usize| b.get(i..i + 8).map(|v| u64::from_le_bytes(v.try_into().expect("8 bytes")));
+    let Some(start) = u64_at(footer, 9).and_then(|s| usize::try_from(s).ok()) else { return false };
+    if start == 0 {
+        return true; // no summary: `Summary::read` says so
+    }
+    let end = map.len() - FOOTER;
+    let mut at = start;
+    while at < end {
+        let (Some(&opcode), Some(len)) = (map.get(at), u64_at(map, at + 1)) else { return false };
+        let summary_record = matches!(opcode, op::SCHEMA | op::CHANNEL | op::CHUNK_INDEX | op::ATTACHMENT_INDEX | op::METADATA_INDEX | op::STATISTICS | op::SUMMARY_OFFSET);
+        match usize::try_from(len).ok().and_then(|len| (at + 9).checked_add(len)) {
+            Some(next) if summary_record && next <= end => at = next,
+            _ => return false,
+        }
+    }
+    at == end
 }
 
 /// One message and its channel.
