@@ -216,6 +216,20 @@ fn a_packet_declaring_a_huge_sensor_is_refused_before_allocation_and_the_good_on
 
 /// A minimal MCAP: magic, a header, one chunk whose compressed records are `records` and whose
 /// declared uncompressed size is `uncompressed`, then data end, footer and magic.
+/// `evox info F` and `evox run --no-model --input F`, each through `evox` (or a variant of it) and
+/// checked for no panic: (the command, its exit code, stderr then stdout).
+fn info_and_run(f: &std::path::Path, evox: fn(&[&dyn AsRef<std::ffi::OsStr>]) -> std::process::Output) -> Vec<(&'static str, Option<i32>, String)> {
+    [("info", vec![&"info" as &dyn AsRef<std::ffi::OsStr>]), ("run", vec![&"run", &"--no-model", &"--input"])]
+        .into_iter()
+        .map(|(name, mut args)| {
+            args.push(&f);
+            let o = evox(&args);
+            no_panic(&o);
+            (name, o.status.code(), stderr(&o) + &String::from_utf8_lossy(&o.stdout))
+        })
+        .collect()
+}
+
 fn mcap_with_chunk(compression: &str, uncompressed: u64, records: &[u8]) -> Vec<u8> {
     fn record(op: u8, body: &[u8], out: &mut Vec<u8>) {
         out.push(op);
@@ -259,14 +273,9 @@ fn an_mcap_declaring_huge_records_is_refused_by_name_within_512_mib() {
         let f = dir.path().join(name);
         std::fs::write(&f, &bytes).unwrap();
         assert!(bytes.len() < 200);
-        for args in [vec!["info"], vec!["run", "--no-model", "--input"]] {
-            let mut a: Vec<&dyn AsRef<std::ffi::OsStr>> = args.iter().map(|s| s as &dyn AsRef<std::ffi::OsStr>).collect();
-            a.push(&f);
-            let o = evox_in_512_mib(&a);
-            no_panic(&o);
-            let e = stderr(&o) + &String::from_utf8_lossy(&o.stdout);
+        for (args, code, e) in info_and_run(&f, evox_in_512_mib) {
             assert!(!e.contains("memory allocation"), "{name} {args:?}: {e}");
-            assert_eq!(o.status.code(), Some(1), "{name} {args:?}: {e}");
+            assert_eq!(code, Some(1), "{name} {args:?}: {e}");
             assert!(e.contains(name), "{name} {args:?}: {e}");
         }
     }
@@ -283,20 +292,16 @@ fn a_record_longer_than_its_chunk_is_refused_by_name() {
     let mut record = vec![0x05u8];
     record.extend_from_slice(&40u64.to_le_bytes());
     std::fs::write(&f, mcap_with_chunk("", record.len() as u64, &record)).unwrap();
-    for args in [vec!["info"], vec!["run", "--no-model", "--input"]] {
-        let mut a: Vec<&dyn AsRef<std::ffi::OsStr>> = args.iter().map(|s| s as &dyn AsRef<std::ffi::OsStr>).collect();
-        a.push(&f);
-        let o = evox(&a);
-        no_panic(&o);
-        let e = stderr(&o) + &String::from_utf8_lossy(&o.stdout);
-        assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
+    for (args, code, e) in info_and_run(&f, evox) {
+        assert_eq!(code, Some(1), "{args:?}: {e}");
         assert!(e.contains("overlong-record.mcap: stopped reading after 0 messages"), "{args:?}: {e}");
     }
 }
 
 /// An attachment record too short for its own fields (the `mcap` fuzz target's find, 2026-12-18):
 /// mcap 0.26.0's `parse_record` slices it by its declared lengths and panicked (`evox info` exited
-/// 101). evox parses only the schema, channel and message records, so the file reads to its end.
+/// 101), in the data section and in the summary. evox parses only the schema, channel and message
+/// records, and uses no summary that holds anything but summary records.
 #[test]
 fn a_short_attachment_record_is_no_panic() {
     let dir = tmp();
@@ -313,14 +318,23 @@ fn a_short_attachment_record_is_no_panic() {
     record(0x02, &[0u8; 20], &mut bytes);
     bytes.extend_from_slice(b"\x89MCAP0\r\n");
     std::fs::write(&f, bytes).unwrap();
-    for args in [vec!["info"], vec!["run", "--no-model", "--input"]] {
-        let mut a: Vec<&dyn AsRef<std::ffi::OsStr>> = args.iter().map(|s| s as &dyn AsRef<std::ffi::OsStr>).collect();
-        a.push(&f);
-        let o = evox(&a);
-        no_panic(&o);
-        let e = stderr(&o) + &String::from_utf8_lossy(&o.stdout);
-        assert_ne!(o.status.code(), Some(101), "{args:?}: {e}");
-        assert!(e.contains("short-attachment.mcap"), "{args:?}: {e}");
+    // The same record in the summary section, which the crate's `Summary::read` parses.
+    let summary = dir.path().join("short-attachment-summary.mcap");
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    record(0x01, &[0; 8], &mut bytes);
+    record(0x0F, &0u32.to_le_bytes(), &mut bytes);
+    let start = bytes.len() as u64;
+    record(0x09, &[0; 32], &mut bytes);
+    let mut footer = start.to_le_bytes().to_vec();
+    footer.extend_from_slice(&[0; 12]);
+    record(0x02, &footer, &mut bytes);
+    bytes.extend_from_slice(b"\x89MCAP0\r\n");
+    std::fs::write(&summary, bytes).unwrap();
+    for f in [&f, &summary] {
+        for (args, code, e) in info_and_run(f, evox) {
+            assert_ne!(code, Some(101), "{f:?} {args:?}: {e}");
+            assert!(e.contains(&*f.file_name().unwrap().to_string_lossy()), "{f:?} {args:?}: {e}");
+        }
     }
 }
 
