@@ -159,38 +159,51 @@ impl<'a> Iterator for Messages<'a> {
             Some(Err(RecordingError::Read { path: this.file.path.clone(), messages: this.read, source }))
         };
         loop {
-            let (channels, file) = (&mut self.channels, self.file);
+            // What the event asks for, decided while its record borrows the reader.
+            enum Step<'m> {
+                Feed(usize),
+                Got(Message<'m>),
+                Skip,
+                Fail(mcap::McapError),
+            }
+            let channels = &mut self.channels;
+            let mut record = |opcode, data| -> Result<Option<Message<'static>>, mcap::McapError> {
+                Ok(match mcap::parse_record(opcode, data)? {
+                    mcap::records::Record::Schema { header, data } => channels.add_schema_from_slice(header, &data).map(|()| None)?,
+                    mcap::records::Record::Channel(c) => channels.add_channel(c).map(|()| None)?,
+                    mcap::records::Record::Message { header, data } => {
+                        let channel = channels.get(header.channel_id).ok_or(mcap::McapError::UnknownChannel(header.sequence, header.channel_id))?;
+                        Some(Message { channel, sequence: header.sequence, log_time: header.log_time, data: Cow::Owned(data.into_owned()) })
+                    }
+                    _ => None,
+                })
+            };
             let step = match self.reader.next_event()? {
-                Ok(LinearReadEvent::ReadRequest(need)) => Err(need),
+                Ok(LinearReadEvent::ReadRequest(need)) => Step::Feed(need),
                 // Schemas and channels also come again in the summary; identical repeats are fine.
-                Ok(LinearReadEvent::Record { opcode: opcode @ (op::SCHEMA | op::CHANNEL | op::MESSAGE), data }) => Ok(match mcap::parse_record(opcode, data) {
-                    Ok(mcap::records::Record::Schema { header, data }) => channels.add_schema_from_slice(header, &data).map(|()| None),
-                    Ok(mcap::records::Record::Channel(c)) => channels.add_channel(c).map(|()| None),
-                    Ok(mcap::records::Record::Message { header, data }) => match channels.get(header.channel_id) {
-                        Some(channel) => Ok(Some(Message { channel, sequence: header.sequence, log_time: header.log_time, data: std::borrow::Cow::Owned(data.into_owned()) })),
-                        None => Err(mcap::McapError::UnknownChannel(header.sequence, header.channel_id)),
-                    },
-                    Ok(_) => Ok(None),
-                    Err(e) => Err(e),
-                }),
-                Ok(LinearReadEvent::Record { .. }) => Ok(Ok(None)),
-                Err(e) => Ok(Err(e)),
+                Ok(LinearReadEvent::Record { opcode: opcode @ (op::SCHEMA | op::CHANNEL | op::MESSAGE), data }) => match record(opcode, data) {
+                    Ok(Some(m)) => Step::Got(m),
+                    Ok(None) => Step::Skip,
+                    Err(e) => Step::Fail(e),
+                },
+                Ok(LinearReadEvent::Record { .. }) => Step::Skip,
+                Err(e) => Step::Fail(e),
             };
             match step {
-                Err(need) => {
+                Step::Feed(need) => {
                     // Never more than the file has left: a record length is only a claim.
-                    let rest = &file.map[self.at..];
+                    let rest = &self.file.map[self.at..];
                     let n = need.min(rest.len());
                     self.reader.insert(n)[..n].copy_from_slice(&rest[..n]);
                     self.reader.notify_read(n);
                     self.at += n;
                 }
-                Ok(Ok(Some(m))) => {
+                Step::Got(m) => {
                     self.read += 1;
                     return Some(Ok(m));
                 }
-                Ok(Ok(None)) => {}
-                Ok(Err(e)) => return fail(self, e),
+                Step::Skip => {}
+                Step::Fail(e) => return fail(self, e),
             }
         }
     }
