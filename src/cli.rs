@@ -140,6 +140,10 @@ pub struct BenchArgs {
     /// burn backend: flex (fast pure-Rust CPU) or ndarray.
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendKind,
+    /// The model's worker threads in the node figures (0 = one fewer than the CPUs, as
+    /// model.threads; the model-only row always uses every CPU).
+    #[arg(long, default_value_t = 0)]
+    pub model_threads: usize,
     /// Grids timed per live transport (iceoryx2, ROS 2) into `evox listen` in another process;
     /// 0 skips the transport figures.
     #[arg(long, default_value_t = 200)]
@@ -268,6 +272,9 @@ pub struct RunArgs {
     /// burn backend for the model.
     #[arg(long, value_enum)]
     pub backend: Option<BackendKind>,
+    /// The model's worker threads (default: model.threads; 0 = one fewer than the CPUs).
+    #[arg(long, value_name = "N")]
+    pub model_threads: Option<usize>,
     /// Where event packets come from (default: source.transport, mcap).
     #[arg(long, value_enum)]
     pub source: Option<Transport>,

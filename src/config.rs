@@ -44,11 +44,27 @@ pub struct ModelSection {
     /// Model directory (model.toml + model.bpk); "" = no reconstruction (frames and scans only).
     pub path: PathBuf,
     pub backend: crate::model::BackendKind,
+    /// The model's own worker threads; 0 = one fewer than the CPUs (at least one), so decoding,
+    /// publishing and a busy-polling subscriber keep a core while the model runs.
+    pub threads: usize,
 }
+
+/// The most model threads a config may ask for.
+pub const MAX_MODEL_THREADS: usize = 1024;
 
 impl Default for ModelSection {
     fn default() -> Self {
-        Self { path: PathBuf::from(DEFAULT_MODEL), backend: crate::model::BackendKind::Flex }
+        Self { path: PathBuf::from(DEFAULT_MODEL), backend: crate::model::BackendKind::Flex, threads: 0 }
+    }
+}
+
+impl ModelSection {
+    /// The worker threads the model gets: `threads`, or for 0 one fewer than the CPUs (at least 1).
+    pub fn worker_threads(&self) -> usize {
+        match self.threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1).max(1)),
+            n => n,
+        }
     }
 }
 
@@ -182,6 +198,9 @@ impl Config {
         if self.ros2.linger_ms > 60_000 {
             return bad("ros2.linger_ms", "must be in 0..=60000", self.ros2.linger_ms.to_string());
         }
+        if self.model.threads > MAX_MODEL_THREADS {
+            return bad("model.threads", "must be 0 (one fewer than the CPUs) or in 1..=1024", self.model.threads.to_string());
+        }
         if self.pipeline.capacity == 0 {
             return bad("pipeline.capacity", "must be > 0", "0".into());
         }
@@ -244,9 +263,17 @@ mod tests {
         assert!(Config::from_toml("[source]\nrate = 1e-300\n").is_err());
         let e = Config::from_toml("[frame]\nwindow_us = 2305843009213693952\n").unwrap_err().to_string();
         assert!(e.contains("frame.window_us"), "{e}");
-        for (toml, key) in [("[ros2]\ndepth = 0\n", "ros2.depth"), ("[ros2]\nevents_depth = 0\n", "ros2.events_depth"), ("[ros2]\ndomain_id = 233\n", "ros2.domain_id"), ("[source]\nidle_timeout_s = -1.0\n", "source.idle_timeout_s")] {
+        for (toml, key) in [("[ros2]\ndepth = 0\n", "ros2.depth"), ("[ros2]\nevents_depth = 0\n", "ros2.events_depth"), ("[ros2]\ndomain_id = 233\n", "ros2.domain_id"), ("[source]\nidle_timeout_s = -1.0\n", "source.idle_timeout_s"), ("[model]\nthreads = 1025\n", "model.threads")] {
             let e = Config::from_toml(toml).unwrap_err().to_string();
             assert!(e.contains(key), "{toml}: {e}");
         }
+    }
+
+    #[test]
+    fn the_model_leaves_a_core_to_the_node_unless_told_otherwise() {
+        let cpus = std::thread::available_parallelism().unwrap().get();
+        let auto = Config::from_toml("[model]\nthreads = 0\n").unwrap().model.worker_threads();
+        assert_eq!(auto, (cpus - 1).max(1));
+        assert_eq!(Config::from_toml("[model]\nthreads = 3\n").unwrap().model.worker_threads(), 3);
     }
 }

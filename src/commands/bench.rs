@@ -255,6 +255,8 @@ struct Figures {
     input: std::path::PathBuf,
     wall_per_run: Duration,
     rss_mib: f64,
+    /// The model's worker threads in the node and hop figures.
+    model_threads: usize,
 }
 
 /// Model load and the model alone on each of the recording's scans, `n` times.
@@ -271,7 +273,7 @@ fn time_model(a: &BenchArgs, model: &Model, inputs: &[Vec<f32>]) -> Vec<f64> {
 
 /// The whole node, recording -> VoxelGrid in an MCAP, repeated `runs` times: per-scan latencies
 /// (ms) and the wall time of one run.
-fn time_node(a: &BenchArgs, spec: &crate::model::InputSpec, runs: usize, out: &std::path::Path) -> Result<(Vec<f64>, Duration), CommandError> {
+fn time_node(a: &BenchArgs, spec: &crate::model::InputSpec, runs: usize, threads: usize, out: &std::path::Path) -> Result<(Vec<f64>, Duration), CommandError> {
     let latencies = Arc::new(Mutex::new(Vec::new()));
     let mut cfg = Config::default();
     cfg.source.inputs = vec![a.input.clone()];
@@ -281,7 +283,7 @@ fn time_node(a: &BenchArgs, spec: &crate::model::InputSpec, runs: usize, out: &s
         let m = Model::load(&a.model, a.backend)?;
         let sink = TimedSink { inner: Box::new(McapSink::create(out, &Default::default())?), latencies: latencies.clone() };
         let t = Instant::now();
-        let report = crate::pipeline::run(&cfg, Box::new(McapSource::new(cfg.source.inputs.clone(), None, 0.0)), Some(Reconstructor::new(m, None)), sink, &AtomicBool::new(false), &|| {});
+        let report = crate::pipeline::run(&cfg, Box::new(McapSource::new(cfg.source.inputs.clone(), None, 0.0)), Some(Reconstructor::new(m, None, threads)?), sink, &AtomicBool::new(false), &|| {});
         wall += t.elapsed();
         if !report.clean() {
             return Err(anyhow::anyhow!("bench run failed:\n{report}").into());
@@ -308,11 +310,12 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     let inference = time_model(&a, &model, &inputs);
     let dir = tempfile::tempdir().context("temp dir")?;
     let out = dir.path().join("bench.mcap");
-    let (node, wall_per_run) = time_node(&a, &spec, a.scans.div_ceil(scans.len()).max(1), &out)?;
+    let model_threads = crate::config::ModelSection { threads: a.model_threads, ..Default::default() }.worker_threads();
+    let (node, wall_per_run) = time_node(&a, &spec, a.scans.div_ceil(scans.len()).max(1), model_threads, &out)?;
     let rss_mib = run_peak_rss(&a, &out)?;
     let mut hops = Vec::new();
     if a.transport_grids > 0 {
-        let mut reconstructor = Reconstructor::new(Model::load(&a.model, a.backend)?, None);
+        let mut reconstructor = Reconstructor::new(Model::load(&a.model, a.backend)?, None, model_threads)?;
         for (kind, before, name) in [
             (Transport::Shm, Before::Reconstruction, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,880 B; busy-polling subscriber), right after the model, on its thread"),
             (Transport::Shm, Before::Idle, "the same after 10 ms idle"),
@@ -333,6 +336,7 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
         input: a.input.clone(),
         wall_per_run,
         rss_mib,
+        model_threads,
     };
     super::print_stdout(&figures)
 }
@@ -341,11 +345,11 @@ impl std::fmt::Display for Figures {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let [c, d, h, w] = self.input_shape;
-        writeln!(f, "evox bench: {} on {:?}, {threads} threads, input {c}x{d}x{h}x{w}", self.model, self.backend)?;
+        writeln!(f, "evox bench: {} on {:?}, {threads} CPUs, input {c}x{d}x{h}x{w}; the node's model on {} worker thread(s)", self.model, self.backend, self.model_threads)?;
         writeln!(f)?;
         writeln!(f, "| latency (ms) | n | p50 | p99 | max |")?;
         writeln!(f, "|---|---:|---:|---:|---:|")?;
-        writeln!(f, "{}", row("reconstruction (model only, per scan)", self.inference.clone()))?;
+        writeln!(f, "{}", row("reconstruction (model only, per scan, on every CPU)", self.inference.clone()))?;
         writeln!(f, "{}", row("scan complete -> VoxelGrid + PointCloud2 written (whole node)", self.node.clone()))?;
         if !self.hops.is_empty() {
             writeln!(f)?;

@@ -46,6 +46,9 @@ pub fn resolve_config(a: &RunArgs) -> Result<Config, CommandError> {
     if let Some(b) = a.backend {
         cfg.model.backend = b;
     }
+    if let Some(n) = a.model_threads {
+        cfg.model.threads = n;
+    }
     if let Some(s) = a.source {
         cfg.source.transport = s;
     }
@@ -82,7 +85,9 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
     if truth.is_some() {
         tracing::info!("the input carries ground truth: per-scan IoU is logged");
     }
-    Ok(Some(Reconstructor::new(model, truth)))
+    let threads = cfg.model.worker_threads();
+    tracing::info!("the model runs on {threads} worker thread(s) (model.threads)");
+    Ok(Some(Reconstructor::new(model, truth, threads)?))
 }
 
 pub fn run(a: RunArgs) -> Result<(), CommandError> {

@@ -128,6 +128,9 @@ pub enum ModelError {
     Samples { split: &'static str, errors: Vec<String> },
     #[error("{data}: no {split} samples")]
     NoSamples { data: PathBuf, split: &'static str },
+    /// The model's worker threads could not be started.
+    #[error("{threads} model threads (model.threads): {reason}")]
+    Threads { threads: usize, reason: String },
 }
 
 /// What model operations return.

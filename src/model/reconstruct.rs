@@ -76,25 +76,39 @@ impl LatencyHistogram {
 
 pub struct Reconstructor {
     model: Model,
+    /// The model's own workers: fewer than the CPUs by default, so the threads that publish a
+    /// grid are not queued behind the model's (see `model.threads`).
+    pool: rayon::ThreadPool,
     label: String,
     ground_truth: Option<Vec<u8>>,
     pub report: ReconstructReport,
 }
 
 impl Reconstructor {
-    /// Loads nothing: `model` is loaded already. Runs one warm-up inference so the first scan does
-    /// not pay for allocation and kernel set-up.
-    pub fn new(model: Model, ground_truth: Option<Vec<u8>>) -> Self {
+    /// Loads nothing: `model` is loaded already. Starts `threads` workers for it and runs one
+    /// warm-up inference there, so the first scan does not pay for allocation and kernel set-up.
+    pub fn new(model: Model, ground_truth: Option<Vec<u8>>, threads: usize) -> Result<Self, ModelError> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads.max(1))
+            .thread_name(|i| format!("evox-model-{i}"))
+            .build()
+            .map_err(|e| ModelError::Threads { threads, reason: e.to_string() })?;
         let zeros = vec![0f32; model.manifest.model.input.len()];
-        let _ = model.probabilities(&zeros);
+        let _ = pool.install(|| model.probabilities(&zeros));
         let label = model.label();
-        Self { model, label, ground_truth: ground_truth.filter(|g| g.len() == VOXELS), report: ReconstructReport::default() }
+        Ok(Self { model, pool, label, ground_truth: ground_truth.filter(|g| g.len() == VOXELS), report: ReconstructReport::default() })
+    }
+
+    /// The model's worker threads.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
     }
 
     pub fn reconstruct(&mut self, scan: &Scan) -> Result<Reconstruction, ModelError> {
         let scan_complete = Instant::now();
         let input = scan_input(scan, &self.model.manifest.model.input)?;
-        let probability = self.model.probabilities(&input);
+        let model = &self.model;
+        let probability = self.pool.install(|| model.probabilities(&input));
         let inference = scan_complete.elapsed();
         let threshold = self.model.manifest.threshold.miou;
         let occupancy: Vec<u8> = probability.iter().map(|&p| u8::from(p >= threshold)).collect();

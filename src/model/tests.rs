@@ -259,3 +259,30 @@ fn two_replicas_give_the_gradients_of_one_network() {
     assert!(gap.compared > 10 && gap.compared == g1.len() && g1.len() == g2.len(), "{} of {} / {} gradients compared", gap.compared, g1.len(), g2.len());
     assert!(gap.worst < 1e-3, "largest gradient difference {} of the parameter's largest gradient", gap.worst);
 }
+
+#[test]
+fn the_reconstructor_runs_the_model_on_its_own_workers_with_the_same_result() {
+    let _turn = one_at_a_time();
+    let device = Device::flex();
+    let cfg = tiny(10);
+    let spec = cfg.input.clone();
+    let net = cfg.init(&device).unwrap().valid();
+    let manifest = Manifest { model: cfg, threshold: Thresholds { miou: 0.3, fscore: 0.3, chosen_on: "test".into() } };
+    let model = Model { manifest, net, device, dir: "tiny".into() };
+    let (frames, channels, size) = (spec.frames, spec.channels(), spec.size);
+    let mut rng = crate::sim::Rng::new(9);
+    let data: Vec<f32> = (0..frames * channels * size * size).map(|_| (rng.next_u64() % 1000) as f32 / 1000.0).collect();
+    let scan = Scan { seq: 4, start_ns: 0, end_ns: 1, frames, channels, height: size, width: size, events: 0, padded: 0, data, stamp_ns: 1 };
+    let on_every_cpu = model.probabilities(&scan_input(&scan, &spec).unwrap());
+    for threads in [1, 3] {
+        let model = Model { manifest: model.manifest.clone(), net: model.net.clone(), device: model.device.clone(), dir: model.dir.clone() };
+        let mut r = reconstruct::Reconstructor::new(model, None, threads).unwrap();
+        assert_eq!(r.threads(), threads);
+        let grid = r.reconstruct(&scan).unwrap();
+        assert_eq!(grid.scan_seq, 4);
+        let worst = grid.probability.iter().zip(&on_every_cpu).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        assert!(worst <= 1e-6, "{threads} workers: probabilities differ by up to {worst}");
+        let occupied: Vec<u8> = grid.probability.iter().map(|&p| u8::from(p >= 0.3)).collect();
+        assert_eq!(grid.occupancy, occupied);
+    }
+}
