@@ -21,6 +21,7 @@ pub mod config;
 pub mod dataset;
 pub mod frame;
 pub mod framing;
+pub mod memory;
 pub mod model;
 pub mod msgs;
 pub mod payload;

@@ -250,6 +250,7 @@ fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>, stop: &AtomicBool) ->
     let mut busy = Duration::ZERO;
     let mut error = None;
     let mut skipped = 0;
+    let mut grids = 0u64;
     for item in until_stopped(&rx, stop, &mut skipped) {
         let t = Instant::now();
         let r = match &item {
@@ -261,6 +262,14 @@ fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>, stop: &AtomicBool) ->
         if let Err(e) = r {
             error = Some(e.to_string());
             break;
+        }
+        // On this thread, which no subscriber waits on: the node's resident set stays near what
+        // it uses, however long it runs.
+        if matches!(item, NodeOutput::Voxels(_)) {
+            grids += 1;
+            if grids % crate::memory::RELEASE_EVERY_SCANS == 0 {
+                crate::memory::release_free_pages();
+            }
         }
     }
     drop(rx);

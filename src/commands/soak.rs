@@ -71,6 +71,9 @@ struct ProcessSample {
     /// Its anonymous part (heap, stacks), MiB: where a leak shows. The rest is mostly file pages
     /// (the binary, the memory-mapped recordings) that the kernel maps and reclaims at will.
     anon: f64,
+    /// Bytes allocated and not yet freed, MiB (`memory::heap_in_use`; NaN where unknown). A leak
+    /// grows this; the anonymous RSS also holds what the allocator keeps between trims.
+    heap: f64,
     fds: usize,
     threads: usize,
 }
@@ -79,7 +82,8 @@ fn process_sample() -> ProcessSample {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
     let field = |name: &str| status.lines().find_map(|l| l.strip_prefix(name)).and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok()).unwrap_or(0.0);
     let fds = std::fs::read_dir("/proc/self/fd").map_or(0, |d| d.count());
-    ProcessSample { rss: field("VmRSS:") / 1024.0, anon: field("RssAnon:") / 1024.0, fds, threads: field("Threads:") as usize }
+    let heap = crate::memory::heap_in_use().map_or(f64::NAN, |b| b as f64 / (1024.0 * 1024.0));
+    ProcessSample { rss: field("VmRSS:") / 1024.0, anon: field("RssAnon:") / 1024.0, heap, fds, threads: field("Threads:") as usize }
 }
 
 /// The mean and max of a minute's readings of `f`.
@@ -152,8 +156,8 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
 
     println!("evox bench --soak {minutes} min: {} in a loop at recorded speed, sinks mcap (a new file every {SOAK_SPLIT_SCANS} scans) + ros2 + shm, `evox listen --from shm` and `--from ros2` in other processes", inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
     println!();
-    println!("| minute | RSS mean / max (MiB) | anonymous mean / max (MiB) | fds | threads | scans | latency p50 / p99 (ms) | shm received | ROS 2 received | loops |");
-    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| minute | RSS mean / max (MiB) | anonymous mean / max (MiB) | heap in use mean / max (MiB) | fds | threads | scans | latency p50 / p99 (ms) | shm received | ROS 2 received | loops |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     let done = Arc::new(AtomicBool::new(false));
     let monitor = {
         let (done, stop, latencies, passes, shm_rx, ros2_rx) = (done.clone(), stop.clone(), latencies.clone(), passes.clone(), shm_rx.clone(), ros2_rx.clone());
@@ -182,9 +186,9 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
                 lat.sort_by(f64::total_cmp);
                 let now = process_sample();
                 seen.push(now);
-                let ((rss, rss_max), (anon, anon_max)) = (mean_max(&seen, |s| s.rss), mean_max(&seen, |s| s.anon));
+                let ((rss, rss_max), (anon, anon_max), (heap, heap_max)) = (mean_max(&seen, |s| s.rss), mean_max(&seen, |s| s.anon), mean_max(&seen, |s| s.heap));
                 println!(
-                    "| {minute} | {rss:.1} / {rss_max:.1} | {anon:.1} / {anon_max:.1} | {} | {} | {} | {:.1} / {:.1} | {} | {} | {} |",
+                    "| {minute} | {rss:.1} / {rss_max:.1} | {anon:.1} / {anon_max:.1} | {heap:.1} / {heap_max:.1} | {} | {} | {} | {:.1} / {:.1} | {} | {} | {} |",
                     now.fds,
                     now.threads,
                     lat.len(),
@@ -195,7 +199,7 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
                     passes.load(Ordering::Relaxed)
                 );
                 let _ = std::io::stdout().flush();
-                samples.push((minute as f64, ProcessSample { rss, anon, ..now }));
+                samples.push((minute as f64, ProcessSample { rss, anon, heap, ..now }));
                 all.extend(lat);
             }
             (samples, all)
@@ -233,8 +237,10 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     println!("| output files | {} |", std::fs::read_dir(work.path()).map_or(0, |d| d.filter_map(Result::ok).filter(|e| e.path().extension().is_some_and(|x| x == "mcap")).count()));
     println!("| RSS mean, first / last minute (MiB) | {:.1} / {:.1} |", first.rss, last.rss);
     println!("| anonymous RSS mean, first / last minute (MiB) | {:.1} / {:.1} |", first.anon, last.anon);
+    println!("| heap in use mean, first / last minute (MiB) | {:.1} / {:.1} |", first.heap, last.heap);
     println!("| RSS slope ({} minutes fitted) | {:.2} MiB/hour |", fitted.len(), slope(|s| s.rss));
     println!("| anonymous RSS slope (the same minutes) | {:.2} MiB/hour |", slope(|s| s.anon));
+    println!("| heap in use slope (the same minutes) | {:.2} MiB/hour |", slope(|s| s.heap));
     println!("| open fds min / max | {fd0} / {fd1} |");
     println!("| threads min / max | {th0} / {th1} |");
     println!("| run clean (inputs read, sinks delivered) | {} |", report.clean());
