@@ -72,7 +72,8 @@ struct ProcessSample {
     /// (the binary, the memory-mapped recordings) that the kernel maps and reclaims at will.
     anon: f64,
     /// Bytes allocated and not yet freed, MiB (`memory::heap_in_use`; NaN where unknown). A leak
-    /// grows this; the anonymous RSS also holds what the allocator keeps between trims.
+    /// grows this; the anonymous RSS also holds what the allocator keeps between trims, and lacks
+    /// allocated pages never written (zeroed blocks straight from mmap).
     heap: f64,
     fds: usize,
     threads: usize,
