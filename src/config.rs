@@ -59,12 +59,18 @@ impl Default for ModelSection {
 }
 
 impl ModelSection {
-    /// The worker threads the model gets: `threads`, or for 0 one fewer than the CPUs (at least 1).
+    /// The worker threads the model gets (see [`model_worker_threads`]).
     pub fn worker_threads(&self) -> usize {
-        match self.threads {
-            0 => std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1).max(1)),
-            n => n,
-        }
+        model_worker_threads(self.threads)
+    }
+}
+
+/// The model's worker threads for a `model.threads` value: itself, or for 0 one fewer than the
+/// CPUs (at least 1).
+pub fn model_worker_threads(threads: usize) -> usize {
+    match threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1).max(1)),
+        n => n,
     }
 }
 

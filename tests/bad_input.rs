@@ -214,8 +214,6 @@ fn a_packet_declaring_a_huge_sensor_is_refused_before_allocation_and_the_good_on
     assert!(npy.exists());
 }
 
-/// A minimal MCAP: magic, a header, one chunk whose compressed records are `records` and whose
-/// declared uncompressed size is `uncompressed`, then data end, footer and magic.
 /// `evox info F` and `evox run --no-model --input F`, each through `evox` (or a variant of it) and
 /// checked for no panic: (the command, its exit code, stderr then stdout).
 fn info_and_run(f: &std::path::Path, evox: fn(&[&dyn AsRef<std::ffi::OsStr>]) -> std::process::Output) -> Vec<(&'static str, Option<i32>, String)> {
@@ -230,6 +228,8 @@ fn info_and_run(f: &std::path::Path, evox: fn(&[&dyn AsRef<std::ffi::OsStr>]) ->
         .collect()
 }
 
+/// A minimal MCAP: magic, a header, one chunk whose compressed records are `records` and whose
+/// declared uncompressed size is `uncompressed`, then data end, footer and magic.
 fn mcap_with_chunk(compression: &str, uncompressed: u64, records: &[u8]) -> Vec<u8> {
     fn record(op: u8, body: &[u8], out: &mut Vec<u8>) {
         out.push(op);

@@ -310,7 +310,7 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     let inference = time_model(&a, &model, &inputs);
     let dir = tempfile::tempdir().context("temp dir")?;
     let out = dir.path().join("bench.mcap");
-    let model_threads = crate::config::ModelSection { threads: a.model_threads, ..Default::default() }.worker_threads();
+    let model_threads = crate::config::model_worker_threads(a.model_threads);
     let (node, wall_per_run) = time_node(&a, &spec, a.scans.div_ceil(scans.len()).max(1), model_threads, &out)?;
     let rss_mib = run_peak_rss(&a, &out)?;
     let mut hops = Vec::new();

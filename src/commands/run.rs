@@ -85,9 +85,9 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
     if truth.is_some() {
         tracing::info!("the input carries ground truth: per-scan IoU is logged");
     }
-    let threads = cfg.model.worker_threads();
-    tracing::info!("the model runs on {threads} worker thread(s) (model.threads)");
-    Ok(Some(Reconstructor::new(model, truth, threads)?))
+    let reconstructor = Reconstructor::new(model, truth, cfg.model.worker_threads())?;
+    tracing::info!("the model runs on {} worker thread(s) (model.threads)", reconstructor.threads());
+    Ok(Some(reconstructor))
 }
 
 pub fn run(a: RunArgs) -> Result<(), CommandError> {

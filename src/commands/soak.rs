@@ -206,8 +206,7 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
             (samples, all)
         })
     };
-    cfg.model.threads = a.model_threads;
-    let reconstructor = Some(Reconstructor::new(model, None, cfg.model.worker_threads())?);
+    let reconstructor = Some(Reconstructor::new(model, None, crate::config::model_worker_threads(a.model_threads))?);
     let report = crate::pipeline::run(&cfg, Box::new(source), reconstructor, sinks, &stop, &|| {});
     done.store(true, Ordering::Relaxed);
     let (samples, mut all) = monitor.join().map_err(|_| anyhow::anyhow!("soak monitor panicked"))?;
