@@ -1,25 +1,57 @@
-//! The heap as the allocator sees it. glibc keeps the pages of freed blocks inside its arenas,
-//! so a node that runs for days would hold the resident set of its busiest minute, and a leak
-//! would hide among what is merely kept. Here: what is in use, and a way to hand the rest back.
+//! The heap as the allocator sees it. A node that runs for days must hold what it uses, not the
+//! resident set of its busiest minute, and a leak must not hide among what is merely kept.
+//!
+//! evox brings its allocator (cargo feature `jemalloc`, on by default): jemalloc, in place of
+//! `malloc` for the Rust code and the C libraries alike. glibc's arenas each keep their
+//! high-water mark: in an hour's soak the anonymous RSS rose in steps of up to 6 MiB, at the
+//! moments an output file was split, and `malloc_trim` did not take them back. jemalloc hands
+//! pages back as they fall idle (see README, "Soak"). Without the feature, glibc's figures and
+//! trim are used.
 
-/// Bytes allocated and not yet freed, in every arena and in mmapped blocks (glibc's
-/// `mallinfo2`); None where the allocator cannot say.
+#[cfg(feature = "jemalloc")]
+#[global_allocator]
+static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
+/// Which allocator the process runs on, for reports.
+pub const ALLOCATOR_NAME: &str = if cfg!(feature = "jemalloc") { "jemalloc" } else { "the system's malloc" };
+
+/// Bytes allocated and not yet freed (jemalloc's `stats.allocated`, or glibc's `mallinfo2`: in
+/// every arena and in mmapped blocks); None where the allocator cannot say.
 pub fn heap_in_use() -> Option<u64> {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    #[cfg(feature = "jemalloc")]
+    {
+        // The statistics are cached until the epoch moves on.
+        tikv_jemalloc_ctl::epoch::advance().ok()?;
+        tikv_jemalloc_ctl::stats::allocated::read().ok().map(|b| b as u64)
+    }
+    #[cfg(all(not(feature = "jemalloc"), target_os = "linux", target_env = "gnu"))]
     {
         // SAFETY: mallinfo2 takes no arguments and returns a struct by value.
         let m = unsafe { libc::mallinfo2() };
         Some((m.uordblks + m.hblkhd) as u64)
     }
-    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    #[cfg(all(not(feature = "jemalloc"), not(all(target_os = "linux", target_env = "gnu"))))]
     None
 }
 
-/// Hands the free pages in every arena back to the kernel (glibc's `malloc_trim`); what is in
-/// use stays. Takes a fraction of a millisecond per few MiB, so it suits a slow, regular beat
-/// (the pipeline's sink thread calls it once per [`RELEASE_EVERY_SCANS`] grids).
+/// Hands the allocator's free pages back to the kernel now (jemalloc: every arena's unused
+/// pages, which it would otherwise return over the next seconds, and only in arenas that are
+/// still allocating; glibc: `malloc_trim`); what is in use stays. A fraction of a millisecond
+/// per few MiB, so it suits a slow, regular beat (the pipeline's sink thread calls it once per
+/// [`RELEASE_EVERY_SCANS`] grids).
 pub fn release_free_pages() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    #[cfg(feature = "jemalloc")]
+    {
+        // "arena.<MALLCTL_ARENAS_ALL>.purge": a void control, so no old or new value.
+        const PURGE_ALL: &[u8] = b"arena.4096.purge\0";
+        // SAFETY: a NUL-terminated name, and null pointers with a zero length for a control
+        // that reads and writes nothing.
+        let rc = unsafe {
+            tikv_jemalloc_sys::mallctl(PURGE_ALL.as_ptr().cast(), std::ptr::null_mut(), std::ptr::null_mut(), std::ptr::null_mut(), 0)
+        };
+        debug_assert_eq!(rc, 0, "jemalloc arena.all.purge");
+    }
+    #[cfg(all(not(feature = "jemalloc"), target_os = "linux", target_env = "gnu"))]
     // SAFETY: malloc_trim only walks the allocator's own free lists.
     unsafe {
         libc::malloc_trim(0);
@@ -29,7 +61,7 @@ pub fn release_free_pages() {
 /// Grids between two [`release_free_pages`] calls: a minute at the paper's 0.5 s scans.
 pub const RELEASE_EVERY_SCANS: u64 = 120;
 
-#[cfg(all(test, target_os = "linux", target_env = "gnu"))]
+#[cfg(all(test, target_os = "linux"))]
 mod tests {
     fn anon_rss_mib() -> f64 {
         let status = std::fs::read_to_string("/proc/self/status").unwrap();
@@ -38,9 +70,9 @@ mod tests {
     }
 
     #[test]
-    fn free_pages_kept_inside_the_heap_go_back_and_live_blocks_stay() {
-        // 64 MiB of small blocks, then all but one in 64 freed: the survivors pin the heap's
-        // top, so the allocator keeps the freed pages until asked.
+    fn free_pages_kept_by_the_allocator_go_back_and_live_blocks_stay() {
+        // 64 MiB of small blocks, then all but one in 64 freed: the allocator keeps the freed
+        // pages (glibc: the survivors pin its heap's top; jemalloc: until they decay) until asked.
         let mut blocks: Vec<Box<[u8; 256]>> = (0..1 << 18).map(|i| Box::new([i as u8; 256])).collect();
         let in_use_full = super::heap_in_use().unwrap();
         let mut i = 0;
@@ -56,5 +88,21 @@ mod tests {
         let released = anon_rss_mib();
         assert!(kept - released > 24.0, "anonymous RSS {kept:.1} -> {released:.1} MiB");
         assert!(blocks.iter().enumerate().all(|(k, b)| b[0] == ((k + 1) * 64 - 1) as u8 && b[255] == b[0]));
+    }
+
+    #[cfg(feature = "jemalloc")]
+    #[test]
+    fn the_c_libraries_allocate_from_the_same_heap() {
+        // malloc itself, as zstd and lz4 call it, must land in jemalloc (this thread's count of
+        // bytes allocated, which other tests running beside it do not move).
+        let allocated = || tikv_jemalloc_ctl::thread::allocatedp::read().unwrap().get();
+        let before = allocated();
+        // SAFETY: a plain allocation, written once and freed below.
+        let p = std::hint::black_box(unsafe { libc::malloc(32 << 20) });
+        assert!(!p.is_null());
+        unsafe { std::ptr::write_bytes(p.cast::<u8>(), 1, 32 << 20) };
+        let after = allocated();
+        unsafe { libc::free(p) };
+        assert!(after - before >= 32 << 20, "this thread's jemalloc allocations {before} -> {after} bytes across a 32 MiB malloc");
     }
 }

@@ -24,8 +24,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// The soak's own DDS domain (loopback only) and iceoryx2 service, away from a running node.
-const SOAK_DOMAIN: u32 = 229;
+/// The soak's own DDS domains (loopback only; one picked by the process id, as its iceoryx2
+/// service is named by it), away from a running node and from a second soak beside it.
+const SOAK_DOMAINS: std::ops::RangeInclusive<u32> = 200..=231;
 
 /// Ten minutes of scans at the default framing (0.5 s each) per output file.
 const SOAK_SPLIT_SCANS: u64 = 1200;
@@ -133,7 +134,8 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     let work = tempfile::tempdir().context("temp dir")?;
     let cfg_path = work.path().join("soak.toml");
     let service = format!("evox-soak/{}/voxels", std::process::id());
-    std::fs::write(&cfg_path, format!("[ros2]\ndomain_id = {SOAK_DOMAIN}\nlocalhost_only = true\nlinger_ms = 0\n\n[shm]\nvoxels_service = \"{service}\"\n")).context("writing the soak config")?;
+    let domain = SOAK_DOMAINS.start() + std::process::id() % (SOAK_DOMAINS.end() - SOAK_DOMAINS.start() + 1);
+    std::fs::write(&cfg_path, format!("[ros2]\ndomain_id = {domain}\nlocalhost_only = true\nlinger_ms = 0\n\n[shm]\nvoxels_service = \"{service}\"\n")).context("writing the soak config")?;
     let mut cfg = Config::load(&cfg_path)?;
     let model = Model::load(&a.model, a.backend).map_err(|e| CommandError::Usage(e.to_string()))?;
     cfg.adopt_framing(&model.manifest.model.input.framing()).map_err(|e| CommandError::Usage(e.to_string()))?;
@@ -155,7 +157,7 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     let source = LoopingSource { inputs: inputs.clone(), until, passes: passes.clone() };
     let sinks = crate::publish::Sinks { queued: Box::new(TimedSink { inner: sinks.queued, latencies: latencies.clone() }), ..sinks };
 
-    println!("evox bench --soak {minutes} min: {} in a loop at recorded speed, sinks mcap (a new file every {SOAK_SPLIT_SCANS} scans) + ros2 + shm, `evox listen --from shm` and `--from ros2` in other processes", inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+    println!("evox bench --soak {minutes} min: {} in a loop at recorded speed, sinks mcap (a new file every {SOAK_SPLIT_SCANS} scans) + ros2 + shm, `evox listen --from shm` and `--from ros2` in other processes (DDS domain {domain}), allocator {}", inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "), crate::memory::ALLOCATOR_NAME);
     println!();
     println!("| minute | RSS mean / max (MiB) | anonymous mean / max (MiB) | heap in use mean / max (MiB) | fds | threads | scans | latency p50 / p99 (ms) | shm received | ROS 2 received | loops |");
     println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
