@@ -10,7 +10,40 @@
 
 #[cfg(feature = "jemalloc")]
 #[global_allocator]
-static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+static ALLOCATOR: Jemalloc = Jemalloc;
+
+/// jemalloc, except for zeroed blocks. jemalloc zeroes a recycled large block by handing its
+/// pages to the kernel (MADV_DONTNEED) so that they fault in again as zeros: with a zeroed frame
+/// per 5 ms window and zeroed tensors per scan, that was 16,000 page faults a second and 25 ms
+/// more per scan than glibc. Clearing pages that are still resident is cheaper.
+#[cfg(feature = "jemalloc")]
+struct Jemalloc;
+
+#[cfg(feature = "jemalloc")]
+// SAFETY: every call goes to jemalloc with the caller's layout; `alloc_zeroed` clears the whole
+// block it got before handing it out.
+unsafe impl std::alloc::GlobalAlloc for Jemalloc {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        unsafe { tikv_jemallocator::Jemalloc.alloc(layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: std::alloc::Layout) -> *mut u8 {
+        // Opaque to the optimiser, which would otherwise fuse malloc + memset back into calloc.
+        let block = std::hint::black_box(unsafe { tikv_jemallocator::Jemalloc.alloc(layout) });
+        if !block.is_null() {
+            unsafe { block.write_bytes(0, layout.size()) };
+        }
+        block
+    }
+
+    unsafe fn dealloc(&self, block: *mut u8, layout: std::alloc::Layout) {
+        unsafe { tikv_jemallocator::Jemalloc.dealloc(block, layout) }
+    }
+
+    unsafe fn realloc(&self, block: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
+        unsafe { tikv_jemallocator::Jemalloc.realloc(block, layout, new_size) }
+    }
+}
 
 /// Which allocator the process runs on, for reports.
 pub const ALLOCATOR_NAME: &str = if cfg!(feature = "jemalloc") { "jemalloc" } else { "the system's malloc" };
@@ -104,5 +137,26 @@ mod tests {
         let after = allocated();
         unsafe { libc::free(p) };
         assert!(after - before >= 32 << 20, "this thread's jemalloc allocations {before} -> {after} bytes across a 32 MiB malloc");
+    }
+
+    #[cfg(feature = "jemalloc")]
+    #[test]
+    fn a_recycled_block_comes_back_zeroed_without_faulting_its_pages_in_again() {
+        let faults = || {
+            // SAFETY: getrusage fills the struct it is given.
+            let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+            assert_eq!(unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut u) }, 0);
+            u.ru_minflt
+        };
+        const MIB: usize = 1 << 20;
+        let mut warm = vec![0xABu8; 4 * MIB];
+        std::hint::black_box(&mut warm);
+        drop(warm);
+        let before = faults();
+        let zeroed = vec![0u8; 4 * MIB];
+        assert!(std::hint::black_box(&zeroed).iter().all(|&b| b == 0));
+        let after = faults();
+        // 1,024 pages: jemalloc's own calloc would hand them back and fault every one in again.
+        assert!(after - before < 64, "{} page faults for a zeroed 4 MiB block right after one was freed", after - before);
     }
 }
