@@ -13,9 +13,9 @@
 static ALLOCATOR: Jemalloc = Jemalloc;
 
 /// jemalloc, except for zeroed blocks. jemalloc zeroes a recycled large block by handing its
-/// pages to the kernel (MADV_DONTNEED) so that they fault in again as zeros: with a zeroed frame
-/// per 5 ms window and zeroed tensors per scan, that was 16,000 page faults a second and 25 ms
-/// more per scan than glibc. Clearing pages that are still resident is cheaper.
+/// pages to the kernel (MADV_DONTNEED) so that they fault in again as zeros: with zeroed frames
+/// per 5 ms window and zeroed tensors per scan, that was 16,000 page faults a second and a scan
+/// latency p50 of 78 ms where glibc took 65. Clearing pages that are still resident is cheaper.
 #[cfg(feature = "jemalloc")]
 struct Jemalloc;
 
@@ -94,7 +94,7 @@ pub fn release_free_pages() {
 /// Grids between two [`release_free_pages`] calls: a minute at the paper's 0.5 s scans.
 pub const RELEASE_EVERY_SCANS: u64 = 120;
 
-#[cfg(all(test, target_os = "linux"))]
+#[cfg(all(test, target_os = "linux", any(feature = "jemalloc", target_env = "gnu")))]
 mod tests {
     fn anon_rss_mib() -> f64 {
         let status = std::fs::read_to_string("/proc/self/status").unwrap();
