@@ -76,12 +76,9 @@ pub fn release_free_pages() {
     #[cfg(feature = "jemalloc")]
     {
         // "arena.<MALLCTL_ARENAS_ALL>.purge": a void control, so no old or new value.
-        const PURGE_ALL: &[u8] = b"arena.4096.purge\0";
-        // SAFETY: a NUL-terminated name, and null pointers with a zero length for a control
-        // that reads and writes nothing.
-        let rc = unsafe {
-            tikv_jemalloc_sys::mallctl(PURGE_ALL.as_ptr().cast(), std::ptr::null_mut(), std::ptr::null_mut(), std::ptr::null_mut(), 0)
-        };
+        // SAFETY: a C string, and null pointers with a zero length for a control that reads and
+        // writes nothing.
+        let rc = unsafe { tikv_jemalloc_sys::mallctl(c"arena.4096.purge".as_ptr(), std::ptr::null_mut(), std::ptr::null_mut(), std::ptr::null_mut(), 0) };
         debug_assert_eq!(rc, 0, "jemalloc arena.all.purge");
     }
     #[cfg(all(not(feature = "jemalloc"), target_os = "linux", target_env = "gnu"))]
