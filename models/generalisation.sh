@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# Generalisation of a model (default models/evox-tiny) beyond its training set, as issue 10 asks:
-#   1. a fresh seed (objects never seen), training appearance ranges, every sensor size;
+# Generalisation of a model (default models/evox-tiny) beyond its training set:
+#   1. a fresh seed (objects never seen), training appearance and rig ranges, every sensor size;
 #   2. the same objects at 256x256, 512x512 and 1280x720;
-#   3. the same objects with one appearance setting outside the training ranges at a time
-#      (config/appearance/heldout-*.toml);
-#   4. real meshes (tests/setup.sh fetches them) through `evox simulate --mesh`.
+#   3. the same objects with one rig setting fixed inside the training ranges at a time
+#      (config/appearance/rig-*.toml: distance, lens, elevation, period), and with one appearance or
+#      rig setting outside them (config/appearance/heldout-*.toml);
+#   4. objects of no category (composites) of a seed never trained on;
+#   5. real meshes (tests/setup.sh fetches them) through `evox simulate --mesh`.
 # p* is the model's stored one (none of these sets has a val split); nothing here is tuned on.
 # Sets go to data/eval/, reports to MODEL/generalisation/, the table to stdout.
 #   bash models/generalisation.sh [MODEL]
@@ -26,9 +28,13 @@ set_of fresh-seed
 set_of size-256 --size 256
 set_of size-512 --size 512
 set_of size-1280x720 --appearance config/appearance/sensor-1280x720.toml
-for h in config/appearance/heldout-*.toml; do
+for h in config/appearance/rig-*.toml config/appearance/heldout-*.toml; do
     set_of "$(basename "$h" .toml)" --appearance "$h"
 done
+if [ ! -f "data/eval/composites/data_split/tiny_data_split.csv" ]; then
+    "$EVOX" simulate --preset tiny --per-category 0 --composites 400 --split test --seed $SEED --jobs 2 --out data/eval/composites
+fi
+"$EVOX" eval --model "$MODEL" --data data/eval/composites --report "$OUT/composites.json" > /dev/null
 if [ -d target/testdata/meshes ]; then
     mkdir -p data/eval/meshes
     for spec in airplane.obj:y:airplane cow.obj:y:chair airplane.ply:z:airplane; do

@@ -180,6 +180,9 @@ pub struct SimulateArgs {
     /// Objects per category (default: the preset's, 80 for tiny).
     #[arg(long)]
     pub per_category: Option<usize>,
+    /// Objects of no category besides (random compositions of primitives, split 80/10/10 too).
+    #[arg(long, default_value_t = 0)]
+    pub composites: usize,
     /// Only this split of the dataset.
     #[arg(long, value_enum)]
     pub split: Option<crate::dataset::Split>,
@@ -204,9 +207,13 @@ pub struct SimulateArgs {
     /// 512). Given, it fixes the sensor in either mode.
     #[arg(long)]
     pub size: Option<u32>,
-    /// Full revolutions (0.5 s each) per recording.
+    /// Full revolutions per recording.
     #[arg(long, default_value_t = 1)]
     pub revolutions: u32,
+    /// The turntable's period, seconds, of a recording with fixed appearance (random appearance
+    /// draws it per sample).
+    #[arg(long, default_value_t = 0.5)]
+    pub revolution_s: f64,
     /// Sensor noise preset (with fixed appearance): v2e's noisy rates, or none.
     #[arg(long, value_enum, default_value = "noisy")]
     pub noise: Noise,
@@ -284,6 +291,11 @@ pub struct RunArgs {
     /// Live sources: end after this many seconds without a packet (0 = run until Ctrl-C).
     #[arg(long)]
     pub idle_timeout: Option<f64>,
+    /// The turntable's period, seconds: one scan is one revolution, in windows of S / frames
+    /// (default: scan.revolution_s, else the model's 100 x 5 ms = 0.5 s).
+    /// `auto` finds it in the events (0.1 to 4 s) and locks on it.
+    #[arg(long, value_name = "S|auto")]
+    pub revolution_s: Option<crate::config::Revolution>,
 }
 
 /// A live transport (`ros2`: the topics of `[ros2]`; `shm`: the services of `[shm]`), for `--to`

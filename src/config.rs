@@ -105,11 +105,40 @@ pub struct ScanConfig {
     /// Frames per scan (the paper: 100 x 5 ms = 0.5 s).
     pub frames: usize,
     pub partial: PartialScan,
+    /// The turntable's period: given (seconds, or "auto" to find it in the events), a window is
+    /// a revolution over `frames`, so a scan is one revolution whatever the period, and
+    /// `frame.window_us` is not used.
+    pub revolution_s: Option<Revolution>,
+}
+
+/// `scan.revolution_s` (`--revolution-s`): the turntable's period in seconds, or `auto`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Revolution {
+    Seconds(f64),
+    Find(Auto),
+}
+
+/// The word `auto`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Auto {
+    Auto,
+}
+
+impl std::str::FromStr for Revolution {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(Self::Find(Auto::Auto)),
+            _ => s.parse().map(Self::Seconds).map_err(|_| format!("{s:?}: expected seconds per revolution or \"auto\"")),
+        }
+    }
 }
 
 impl Default for ScanConfig {
     fn default() -> Self {
-        Self { frames: 100, partial: PartialScan::Drop }
+        Self { frames: 100, partial: PartialScan::Drop, revolution_s: None }
     }
 }
 
@@ -128,6 +157,12 @@ impl Default for PipelineConfig {
     }
 }
 
+/// The turntable periods `scan.revolution_s` accepts, seconds.
+pub const MIN_REVOLUTION_S: f64 = 0.01;
+pub const MAX_REVOLUTION_S: f64 = 100.0;
+/// The most scans `fusion.scans` may fuse.
+pub const MAX_FUSED_SCANS: usize = 64;
+
 /// The whole node configuration.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -138,6 +173,7 @@ pub struct Config {
     pub pipeline: PipelineConfig,
     pub model: ModelSection,
     pub output: OutputConfig,
+    pub fusion: crate::fusion::FusionConfig,
     pub ros2: crate::ros2::Ros2Config,
     pub shm: ShmConfig,
 }
@@ -174,6 +210,11 @@ impl Config {
         if (w == 0) != (h == 0) || w > 8192 || h > 8192 {
             return bad("frame.size", "must be [0, 0] (sensor size) or both in 1..=8192", format!("{:?}", self.frame.size));
         }
+        if let Some(Revolution::Seconds(r)) = self.scan.revolution_s
+            && !(MIN_REVOLUTION_S..=MAX_REVOLUTION_S).contains(&r)
+        {
+            return bad("scan.revolution_s", "must be in 0.01..=100 seconds", r.to_string());
+        }
         if self.scan.frames == 0 || self.scan.frames > 10_000 {
             return bad("scan.frames", "must be in 1..=10000", self.scan.frames.to_string());
         }
@@ -207,14 +248,24 @@ impl Config {
         if self.model.threads > MAX_MODEL_THREADS {
             return bad("model.threads", "must be 0 (one fewer than the CPUs) or in 1..=1024", self.model.threads.to_string());
         }
+        if self.fusion.scans > MAX_FUSED_SCANS {
+            return bad("fusion.scans", "must be in 0..=64", self.fusion.scans.to_string());
+        }
+        if !(0.0..=1.0).contains(&self.fusion.min_agreement) {
+            return bad("fusion.min_agreement", "must be in 0..=1", self.fusion.min_agreement.to_string());
+        }
         if self.pipeline.capacity == 0 {
             return bad("pipeline.capacity", "must be > 0", "0".into());
         }
         Ok(())
     }
 
+    /// `frame.window_us`, or the revolution over the scan's frames when the period is given.
     pub fn window_ns(&self) -> u64 {
-        self.frame.window_us * 1000
+        match self.scan.revolution_s {
+            Some(Revolution::Seconds(r)) => (r * 1e9) as u64 / self.scan.frames.max(1) as u64,
+            Some(Revolution::Find(_)) | None => self.frame.window_us * 1000,
+        }
     }
 
     /// The framing chain's settings.
@@ -227,6 +278,7 @@ impl Config {
             fit: self.frame.fit,
             scan_frames: self.scan.frames,
             partial: self.scan.partial,
+            find_revolution: matches!(self.scan.revolution_s, Some(Revolution::Find(_))),
         }
     }
 
@@ -269,7 +321,7 @@ mod tests {
         assert!(Config::from_toml("[source]\nrate = 1e-300\n").is_err());
         let e = Config::from_toml("[frame]\nwindow_us = 2305843009213693952\n").unwrap_err().to_string();
         assert!(e.contains("frame.window_us"), "{e}");
-        for (toml, key) in [("[ros2]\ndepth = 0\n", "ros2.depth"), ("[ros2]\nevents_depth = 0\n", "ros2.events_depth"), ("[ros2]\ndomain_id = 233\n", "ros2.domain_id"), ("[source]\nidle_timeout_s = -1.0\n", "source.idle_timeout_s"), ("[model]\nthreads = 1025\n", "model.threads")] {
+        for (toml, key) in [("[scan]\nrevolution_s = 0.0\n", "scan.revolution_s"), ("[ros2]\ndepth = 0\n", "ros2.depth"), ("[ros2]\nevents_depth = 0\n", "ros2.events_depth"), ("[ros2]\ndomain_id = 233\n", "ros2.domain_id"), ("[source]\nidle_timeout_s = -1.0\n", "source.idle_timeout_s"), ("[model]\nthreads = 1025\n", "model.threads")] {
             let e = Config::from_toml(toml).unwrap_err().to_string();
             assert!(e.contains(key), "{toml}: {e}");
         }

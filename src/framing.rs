@@ -1,11 +1,13 @@
-//! The framing chain, framer (decode + windows) -> renderer (mode, Sobel, resize) -> scan
-//! assembly, built from one validated [`FramingConfig`]. The node's threads, datasets, training,
+//! The framing chain, framer (decode + windows) -> [the turntable's period, when it is to be found]
+//! -> renderer (mode, Sobel, the object's crop, resize) -> scan assembly, built from one validated
+//! [`FramingConfig`]. The node's threads, datasets, training,
 //! evaluation and the benchmarks all build it here, so every path frames events the same way.
 
+use crate::frame::revolution::{FINE_NS, RevolutionLock};
 use crate::frame::{Fit, FrameMode, FrameRenderer, Framer, FramerReport, Representation};
 use crate::scan::{PartialScan, Scan, ScanAssembler, ScanOutput, ScanStage};
 use crate::payload::SourcePacket;
-use crate::stage::Stage;
+use crate::stage::{Chain, Stage};
 use std::ops::ControlFlow;
 
 /// Everything the three framing stages are built from.
@@ -21,6 +23,9 @@ pub struct FramingConfig {
     /// Frames per scan (the paper: 100).
     pub scan_frames: usize,
     pub partial: PartialScan,
+    /// Find the turntable's period in the events ([`crate::frame::revolution`]) and make each
+    /// scan one revolution of it; `window_ns` is then not used.
+    pub find_revolution: bool,
 }
 
 /// A framing setting out of range; each names the value and its bounds.
@@ -36,6 +41,14 @@ pub enum FramingError {
 }
 
 impl FramingConfig {
+    /// Windows that make one scan of a turntable revolution of `revolution_ns` (None: as set).
+    pub fn with_revolution(mut self, revolution_ns: Option<u64>) -> Self {
+        if let Some(r) = revolution_ns {
+            self.window_ns = r / self.scan_frames as u64;
+        }
+        self
+    }
+
     pub fn validate(&self) -> Result<(), FramingError> {
         if !(1_000..=10_000_000_000).contains(&self.window_ns) {
             return Err(FramingError::Window(self.window_ns));
@@ -52,10 +65,14 @@ impl FramingConfig {
     }
 }
 
-/// The three framing stages of one event stream.
+/// Windows -> frames: the period lock (when the period is to be found) and the renderer, on one
+/// thread.
+pub type Renderer = Chain<Option<RevolutionLock>, FrameRenderer>;
+
+/// The framing stages of one event stream.
 pub struct Framing {
     pub framer: Framer,
-    pub renderer: FrameRenderer,
+    pub renderer: Renderer,
     pub scans: ScanStage,
 }
 
@@ -67,9 +84,11 @@ impl Framing {
         // Frames at the sensor's size grow with it: one scan of them must fit the budget.
         let per_pixel = cfg.scan_frames as u64 * cfg.mode.channels() as u64 * 4;
         let max_pixels = if cfg.out_size.is_none() { crate::frame::framer::SCAN_BUDGET_BYTES / per_pixel.max(1) } else { u64::MAX };
+        let (window_ns, framer_scan) = if cfg.find_revolution { (FINE_NS, 1) } else { (cfg.window_ns, cfg.scan_frames as u64) };
+        let lock = cfg.find_revolution.then(|| RevolutionLock::new(cfg.scan_frames));
         Self {
-            framer: Framer::new(cfg.window_ns, cfg.scan_frames as u64).with_max_pixels(max_pixels),
-            renderer: FrameRenderer::new(cfg.mode, cfg.representation, cfg.out_size).with_fit(cfg.fit),
+            framer: Framer::new(window_ns, framer_scan).with_max_pixels(max_pixels),
+            renderer: Chain::new(lock, FrameRenderer::new(cfg.mode, cfg.representation, cfg.out_size).with_fit(cfg.fit, cfg.scan_frames)),
             scans: ScanStage::new(ScanAssembler::new(cfg.scan_frames, cfg.window_ns, cfg.partial), forward_frames),
         }
     }
@@ -77,7 +96,7 @@ impl Framing {
     /// Runs the chain in the calling thread over `packets`: the same stages the threaded pipeline
     /// runs, for datasets, training and benchmarks. Hands each complete scan to `each` as soon as
     /// it is made, and stops when `each` says so.
-    pub fn offline_each(mut self, packets: impl IntoIterator<Item = SourcePacket>, mut each: impl FnMut(Scan) -> ControlFlow<()>) -> FramerReport {
+    pub fn offline_each(&mut self, packets: impl IntoIterator<Item = SourcePacket>, mut each: impl FnMut(Scan) -> ControlFlow<()>) -> FramerReport {
         let mut windows = Vec::new();
         let mut out = Handoff { frames: Vec::new(), outputs: Vec::new(), each: &mut each };
         for p in packets {
@@ -88,6 +107,11 @@ impl Framing {
         }
         self.framer.finish(&mut windows);
         if out.windows(&mut self.renderer, &mut self.scans, &mut windows).is_continue() {
+            // What the renderer still holds (a scan's windows, for the object's crop).
+            self.renderer.finish(&mut out.frames);
+            for f in out.frames.drain(..) {
+                self.scans.process(f, &mut out.outputs);
+            }
             self.scans.finish(&mut out.outputs);
             let _ = out.scans();
         }
@@ -95,7 +119,7 @@ impl Framing {
     }
 
     /// The first `limit` complete scans of [`Self::offline_each`].
-    pub fn offline(self, packets: impl IntoIterator<Item = SourcePacket>, limit: usize) -> (Vec<Scan>, FramerReport) {
+    pub fn offline(mut self, packets: impl IntoIterator<Item = SourcePacket>, limit: usize) -> (Vec<Scan>, FramerReport) {
         let mut scans = Vec::new();
         let report = self.offline_each(packets, |s| {
             if scans.len() < limit {
@@ -117,7 +141,7 @@ struct Handoff<'a, F> {
 }
 
 impl<F: FnMut(Scan) -> ControlFlow<()>> Handoff<'_, F> {
-    fn windows(&mut self, renderer: &mut FrameRenderer, scans: &mut ScanStage, windows: &mut Vec<crate::payload::EventWindow>) -> ControlFlow<()> {
+    fn windows(&mut self, renderer: &mut Renderer, scans: &mut ScanStage, windows: &mut Vec<crate::payload::EventWindow>) -> ControlFlow<()> {
         for w in windows.drain(..) {
             renderer.process(w, &mut self.frames);
             for f in self.frames.drain(..) {
@@ -157,6 +181,7 @@ mod tests {
             fit: Fit::Crop,
             scan_frames: 100,
             partial: PartialScan::Drop,
+            find_revolution: false,
         };
         assert_eq!(ok.validate(), Ok(()));
         assert_eq!(FramingConfig { scan_frames: 0, ..ok.clone() }.validate(), Err(FramingError::ScanFrames(0)));

@@ -1,9 +1,9 @@
 //! evox: event camera -> Sobel event frames -> 0.5 s scans -> voxels, as a streaming node.
 //!
 //! The data's way, one module per stage: [`source`] (MCAP, ...) -> [`codec`] (EVT3, mono, dvs)
-//! -> [`frame`] (5 ms windows, the five modes, Sobel, resize) -> [`scan`] (100 frames) ->
-//! [`model`] (ECA 3D ResNet + E2V decoder -> 32^3 voxels) -> [`publish`] (MCAP, ...), wired by
-//! [`pipeline`].
+//! -> [`frame`] (windows, the five modes, Sobel, the object's crop, resize) -> [`scan`] (100
+//! frames, one revolution) -> [`model`] (ECA 3D ResNet + E2V decoder -> 32^3 voxels) and
+//! [`fusion`] (over revolutions) -> [`publish`] (MCAP, ...), wired by [`pipeline`].
 //!
 //! ```no_run
 //! use evox::{config::Config, pipeline, publish::NullSink, source::McapSource};
@@ -21,6 +21,7 @@ pub mod config;
 pub mod dataset;
 pub mod frame;
 pub mod framing;
+pub mod fusion;
 pub mod memory;
 pub mod model;
 pub mod msgs;

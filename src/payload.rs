@@ -133,6 +133,17 @@ impl WindowState {
     }
 }
 
+/// The part of the sensor a frame shows, pixels: columns `x .. x + width`, rows `y .. y + height`.
+/// With object-centred input it moves from scan to scan; a consumer maps a frame's pixel (u, v) back
+/// to the sensor as (x + (u + 0.5) * width / frame_width, y + (v + 0.5) * height / frame_height).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct CropBox {
+    pub x: u32,
+    pub y: u32,
+    pub width: u32,
+    pub height: u32,
+}
+
 /// One frame, `channels` planes of `height` x `width` f32, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EventFrame {
@@ -148,6 +159,8 @@ pub struct EventFrame {
     pub restart: bool,
     /// ROS time of the frame's end (see [`EventWindow::stamp_ns`]).
     pub stamp_ns: u64,
+    /// The part of the sensor this frame shows.
+    pub crop: CropBox,
 }
 
 /// One scan: frames stacked as [T, C, H, W], row-major.
@@ -168,6 +181,8 @@ pub struct Scan {
     pub data: Vec<f32>,
     /// ROS time of the scan's end: `end_ns` mapped as its latest frame was (header stamps of outputs).
     pub stamp_ns: u64,
+    /// The part of the sensor the scan's frames show (its latest frame's).
+    pub crop: CropBox,
 }
 
 impl Scan {
@@ -200,6 +215,8 @@ pub struct Reconstruction {
     pub model: String,
     /// IoU against the recording's ground truth, when it has one.
     pub iou: Option<f64>,
+    /// The part of the sensor the scan's frames showed.
+    pub crop: CropBox,
     /// When the complete scan reached this stage (latency measurements start here).
     pub scan_complete: Instant,
     pub inference: Duration,
@@ -211,6 +228,8 @@ pub enum NodeOutput {
     Frame(EventFrame),
     Scan(Scan),
     Voxels(Reconstruction),
+    /// The fused grid over the last revolutions, right after its newest scan's grid.
+    Fused(Reconstruction),
 }
 
 impl From<ScanOutput> for NodeOutput {

@@ -122,6 +122,8 @@ pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, mut emit: impl FnM
 pub struct RunReport {
     pub source: SourceReport,
     pub framer: FramerReport,
+    /// What the period lock found (`scan.revolution_s = "auto"`).
+    pub revolution: Option<crate::frame::revolution::RevolutionReport>,
     pub frames: u64,
     pub scans: u64,
     pub leftover: Leftover,
@@ -179,6 +181,20 @@ impl fmt::Display for RunReport {
             writeln!(f, "  bad times         {} events dropped, their time past 2^62 ns (a corrupt time base)", r.bad_time_events)?;
         }
         writeln!(f, "  other words       {} triggers, {} other", d.triggers, d.other_words)?;
+        if let Some(rv) = &self.revolution {
+            match (rv.period_ns, rv.first_lock_ns) {
+                (Some(p), Some(at)) => writeln!(
+                    f,
+                    "  turntable period  {:.4} s (confidence {:.2}), locked {} time(s), first at {:.3} s; {} ms of events before it are in no scan",
+                    p as f64 * 1e-9,
+                    rv.confidence,
+                    rv.locks,
+                    at as f64 * 1e-9,
+                    rv.before_lock
+                )?,
+                _ => writeln!(f, "  turntable period  not found in {} ms of events (none of them is in a scan)", rv.before_lock)?,
+            }
+        }
         writeln!(f, "  frames            {}", self.frames)?;
         let left = match (self.leftover.frames, self.leftover.padded) {
             (0, _) => String::new(),
@@ -196,6 +212,9 @@ impl fmt::Display for RunReport {
             write!(f, "  voxel grids       {} ({} scans refused), inference p50 {p50:.1} ms", rc.reconstructed, rc.rejected)?;
             if let Some(iou) = rc.mean_iou() {
                 write!(f, ", mean IoU {iou:.3} against the ground truth")?;
+            }
+            if let Some(iou) = rc.mean_fused_iou() {
+                write!(f, ", fused {iou:.3}")?;
             }
             writeln!(f)?;
             if let Some(why) = &rc.first_rejection {
@@ -257,6 +276,7 @@ fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>, stop: &AtomicBool) ->
             NodeOutput::Frame(f) => sink.frame(f),
             NodeOutput::Scan(sc) => sink.scan(sc),
             NodeOutput::Voxels(v) => sink.voxels(v),
+            NodeOutput::Fused(v) => sink.fused(v),
         };
         busy += t.elapsed();
         if let Err(e) = r {
@@ -289,14 +309,18 @@ struct ImmediateSinks {
 
 impl ImmediateSinks {
     fn give(&mut self, item: &NodeOutput) {
-        if let (NodeOutput::Voxels(v), Some(sink), None) = (item, &mut self.sink, &self.error) {
-            let t = Instant::now();
-            if let Err(e) = sink.voxels(v) {
-                tracing::error!("{e}; the other sinks go on");
-                self.error = Some(e);
-            }
-            self.busy += t.elapsed();
+        let Some(sink) = self.sink.as_mut().filter(|_| self.error.is_none()) else { return };
+        let t = Instant::now();
+        let r = match item {
+            NodeOutput::Voxels(v) => sink.voxels(v),
+            NodeOutput::Fused(v) => sink.fused(v),
+            NodeOutput::Frame(_) | NodeOutput::Scan(_) => return,
+        };
+        if let Err(e) = r {
+            tracing::error!("{e}; the other sinks go on");
+            self.error = Some(e);
         }
+        self.busy += t.elapsed();
     }
 
     /// Still taking grids.
@@ -357,7 +381,7 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
         let sk = s.spawn(move || run_sink(sink.as_mut(), v_rx, stop));
         let (source, src_busy) = src.join().expect("source thread panicked");
         let (framer, fr_busy, fr_skip) = fr.join().expect("framer thread panicked");
-        let (_, rd_busy, rd_skip) = rd.join().expect("renderer thread panicked");
+        let (renderer, rd_busy, rd_skip) = rd.join().expect("renderer thread panicked");
         let (scans, sc_busy, sc_skip) = sc.join().expect("scan thread panicked");
         let (reconstruct, rc_busy, rc_skip, (immediate_error, immediate_busy, immediate_dropped)) = rc.join().expect("reconstruction thread panicked");
         let sink_run = sk.join().expect("sink thread panicked");
@@ -369,6 +393,7 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
             source,
             framer: framer.report(),
             sensor: framer.sensor(),
+            revolution: renderer.first.map(|l| l.report),
             frames: scans.frames,
             scans: scans.scans,
             leftover: scans.leftover,
@@ -423,7 +448,7 @@ mod tests {
 
     fn grid(seq: u64) -> NodeOutput {
         let t = Instant::now();
-        NodeOutput::Voxels(crate::payload::Reconstruction { scan_seq: seq, start_ns: 0, end_ns: 0, stamp_ns: 0, threshold: 0.5, occupancy: vec![], probability: vec![], model: String::new(), iou: None, scan_complete: t, inference: Duration::ZERO })
+        NodeOutput::Voxels(crate::payload::Reconstruction { scan_seq: seq, start_ns: 0, end_ns: 0, stamp_ns: 0, threshold: 0.5, occupancy: vec![], probability: vec![], model: String::new(), iou: None, crop: Default::default(), scan_complete: t, inference: Duration::ZERO })
     }
 
     /// Immediate sinks get each grid before it is queued; they go on when the queued sinks' thread

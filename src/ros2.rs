@@ -89,6 +89,8 @@ pub struct Ros2Config {
     pub points_topic: String,
     /// visualization_msgs/msg/MarkerArray: a CUBE_LIST of the occupied voxels (RViz, Foxglove).
     pub markers_topic: String,
+    /// The grid fused over the last revolutions (evox_msgs/msg/VoxelGrid; `[fusion]`).
+    pub fused_topic: String,
     /// The voxel topics' reliability and durability (ROS 2's defaults).
     pub reliability: Reliability,
     pub durability: DurabilityKind,
@@ -121,6 +123,7 @@ impl Default for Ros2Config {
             voxels_topic: "evox/voxels".into(),
             points_topic: "evox/voxels/points".into(),
             markers_topic: "evox/voxels/markers".into(),
+            fused_topic: "evox/voxels/fused".into(),
             reliability: Reliability::Reliable,
             durability: DurabilityKind::Volatile,
             events_reliability: Reliability::BestEffort,

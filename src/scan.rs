@@ -64,10 +64,12 @@ impl ScanAssembler {
                 padded: 0,
                 data: vec![0.0; n * per as usize],
                 stamp_ns: 0,
+                crop: f.crop,
             }
         });
         // The scan's end in ROS time, by the latest frame's sensor-to-ROS offset.
         scan.stamp_ns = scan.end_ns.wrapping_add(f.stamp_ns.wrapping_sub(f.end_ns));
+        scan.crop = f.crop;
         scan.data[pos * n..(pos + 1) * n].copy_from_slice(&f.data);
         scan.events += f.events;
         self.filled += 1;
@@ -160,7 +162,7 @@ mod tests {
     use super::*;
 
     fn frame(index: u64) -> EventFrame {
-        EventFrame { index, start_ns: index * 10, end_ns: index * 10 + 10, events: 1, channels: 1, height: 1, width: 2, data: vec![index as f32; 2], restart: false, stamp_ns: index * 10 + 10 }
+        EventFrame { index, start_ns: index * 10, end_ns: index * 10 + 10, events: 1, channels: 1, height: 1, width: 2, data: vec![index as f32; 2], restart: false, stamp_ns: index * 10 + 10, crop: Default::default() }
     }
 
     #[test]

@@ -53,11 +53,12 @@ pub type Result<T, E = ShmError> = std::result::Result<T, E>;
 pub type Svc = ipc_threadsafe::Service;
 
 pub const VOXELS_SERVICE: &str = "evox/voxels";
+pub const FUSED_SERVICE: &str = "evox/voxels/fused";
 pub const EVENTS_SERVICE: &str = "evox/events";
 pub use crate::msgs::VOXELS;
 
 /// One scan's voxels. Same order as evox_msgs/msg/VoxelGrid: index = (x*32 + y)*32 + z.
-/// 163,880 bytes, alignment 8, no padding.
+/// 163,896 bytes, alignment 8, no padding.
 #[repr(C)]
 #[derive(Debug, ZeroCopySend)]
 #[type_name("evox::VoxelFrame32")]
@@ -67,15 +68,17 @@ pub struct VoxelFrame32 {
     pub scan_end_ns: u64,
     pub size: [u32; 3],
     pub threshold: f32,
+    /// The part of the sensor the scan's frames showed, pixels: x, y, width, height.
+    pub crop: [u32; 4],
     pub occupancy: [u8; VOXELS],
     pub probability: [f32; VOXELS],
 }
 
 const _: () = {
-    assert!(size_of::<VoxelFrame32>() == 163_880);
+    assert!(size_of::<VoxelFrame32>() == 163_896);
     assert!(align_of::<VoxelFrame32>() == 8);
-    assert!(std::mem::offset_of!(VoxelFrame32, occupancy) == 40);
-    assert!(std::mem::offset_of!(VoxelFrame32, probability) == 40 + VOXELS);
+    assert!(std::mem::offset_of!(VoxelFrame32, occupancy) == 56);
+    assert!(std::mem::offset_of!(VoxelFrame32, probability) == 56 + VOXELS);
 };
 
 /// User header of an `evox/events` sample; the payload is the packet's encoded bytes.
@@ -208,10 +211,12 @@ pub fn event_service(node: &Node<Svc>, name: &str) -> Result<EventService> {
 pub struct ShmConfig {
     pub events_service: String,
     pub voxels_service: String,
+    /// The grid fused over the last revolutions (`[fusion]`), as [`VoxelFrame32`] too.
+    pub fused_service: String,
 }
 
 impl Default for ShmConfig {
     fn default() -> Self {
-        Self { events_service: EVENTS_SERVICE.into(), voxels_service: VOXELS_SERVICE.into() }
+        Self { events_service: EVENTS_SERVICE.into(), voxels_service: VOXELS_SERVICE.into(), fused_service: FUSED_SERVICE.into() }
     }
 }

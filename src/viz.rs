@@ -4,7 +4,6 @@
 
 use crate::dataset::generate::{Job, Simulated, prepare, run_job};
 use crate::payload::GRID;
-use crate::sim::render::{Camera, Renderer};
 use crate::sim::{Appearance, SimConfig};
 use crate::model::metrics::SweepPoint;
 use crate::scan::Scan;
@@ -182,6 +181,9 @@ mod tests {
     }
 }
 
+/// Side of the preview's Sobel frames, pixels.
+const PREVIEW_FRAME: usize = 128;
+
 /// PNGs of a simulated sample in `dir`: the rendered first view, the Sobel Pos frames of its scan
 /// (through the node's own framing), and the ground-truth voxels. Returns the files' common stem.
 pub fn sample_preview(dir: &std::path::Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<String, VizError> {
@@ -193,22 +195,22 @@ pub fn sample_preview(dir: &std::path::Path, job: &Job, base: &SimConfig, appear
     let stem = format!("{}_{}", job.category.name(), job.model_id);
     let mut events = Vec::new();
     let Simulated { mesh, occupancy, orbit, cfg } = run_job(prepare(job, base, appearance), |e| events.extend_from_slice(e));
-    let mut r = Renderer::new(cfg.width, cfg.height, cfg.fov_deg);
-    r.shading = cfg.shading;
-    let view = r.render(&mesh, &Camera::orbit(orbit.azimuth_deg.to_radians(), orbit.elevation_deg.to_radians(), cfg.distance));
+    let view = cfg.renderer().render(&mesh, &cfg.camera(&orbit, 0.0));
     let grey = image::RgbImage::from_fn(cfg.width, cfg.height, |x, y| image::Rgb([(view[(y * cfg.width + x) as usize] * 255.0) as u8; 3]));
     save(&grey, format!("{stem}_view.png"))?;
-    // The paper's frames (5 ms windows, Pos, Sobel, 100 per scan) at the sensor's own size.
-    let native = crate::framing::FramingConfig {
+    // The paper's frames (Pos, Sobel, 100 per revolution), cut to the object as a model sees them.
+    let framing = crate::framing::FramingConfig {
         window_ns: 5_000_000,
         mode: crate::frame::FrameMode::Pos,
         representation: crate::frame::Representation::Sobel,
-        out_size: None,
-        fit: crate::frame::Fit::Stretch,
+        out_size: Some((PREVIEW_FRAME, PREVIEW_FRAME)),
+        fit: crate::frame::Fit::Object,
         scan_frames: 100,
         partial: crate::scan::PartialScan::Drop,
-    };
-    let (scans, _) = crate::framing::scans_offline(&native, crate::dataset::events_to_packets(&events, cfg.width, cfg.height), 1);
+        find_revolution: false,
+    }
+    .with_revolution(Some((cfg.revolution_s * 1e9) as u64));
+    let (scans, _) = crate::framing::scans_offline(&framing, crate::dataset::events_to_packets(&events, cfg.width, cfg.height), 1);
     if let Some(scan) = scans.first() {
         save(&contact_sheet(scan), format!("{stem}_sobel_pos.png"))?;
     }

@@ -211,3 +211,124 @@ fn a_dataset_request_with_no_objects_is_refused() {
     assert!(stderr(&o).contains("no test objects"), "{}", stderr(&o));
     assert!(!out.exists());
 }
+
+/// One simulated scan of `mesh` on the rig `cfg` (clean sensor, no pose jitter) through the node's
+/// framing for `spec`, given the turntable's period: the network inputs of each revolution.
+fn rig_inputs(mesh: &Mesh, cfg: &evox::sim::SimConfig, spec: &evox::model::InputSpec) -> Vec<Vec<f32>> {
+    let mut events = Vec::new();
+    evox::sim::simulate(mesh, cfg, &mut evox::sim::Rng::new(3), |e| events.extend_from_slice(e));
+    let framing = spec.framing().with_revolution(Some((cfg.revolution_s * 1e9) as u64));
+    let (scans, _) = evox::framing::scans_offline(&framing, events_to_packets(&events, cfg.width, cfg.height), usize::MAX);
+    scans.iter().map(|s| evox::model::scan_input(s, spec).unwrap()).collect()
+}
+
+/// Mean absolute difference of two inputs over the reference's mean absolute value.
+fn relative_l1(a: &[f32], reference: &[f32]) -> f64 {
+    let d: f64 = a.iter().zip(reference).map(|(x, y)| f64::from((x - y).abs())).sum();
+    d / reference.iter().map(|v| f64::from(v.abs())).sum::<f64>()
+}
+
+fn rig(width: u32, height: u32) -> evox::sim::SimConfig {
+    evox::sim::SimConfig { width, height, events: evox::sim::EventConfig::CLEAN, jitter_deg: 0.0, render_hz: 1000.0, ..Default::default() }
+}
+
+/// Object-centred input: the same object nearer or farther, through a wider or narrower lens, or
+/// off the image centre, reaches the network nearly as it does on the training rig; the centre
+/// crop of the same scans does not.
+#[test]
+fn object_centred_inputs_match_across_distance_field_of_view_and_offset() {
+    use evox::frame::Fit;
+    use evox::sim::SimConfig;
+    let mesh = evox::sim::Category::Chair.generate(&mut evox::sim::Rng::new(11));
+    let object = evox::model::ModelConfig::cpu().input;
+    assert_eq!(object.fit, Fit::Object);
+    let centre = evox::model::InputSpec { fit: Fit::Crop, ..object.clone() };
+    let base = rig(256, 256);
+    let (reference, reference_centre) = (&rig_inputs(&mesh, &base, &object)[0], &rig_inputs(&mesh, &base, &centre)[0]);
+    for (name, cfg) in [
+        ("distance 3.2", SimConfig { distance: 3.2, ..base.clone() }),
+        ("distance 1.7", SimConfig { distance: 1.7, ..base.clone() }),
+        ("FOV 60", SimConfig { fov_deg: 60.0, ..base.clone() }),
+        ("FOV 30", SimConfig { fov_deg: 30.0, ..base.clone() }),
+        ("offset right", SimConfig { offset: [0.18, 0.0], ..base.clone() }),
+        ("offset up left", SimConfig { offset: [-0.12, -0.12], ..base.clone() }),
+    ] {
+        let (o, c) = (relative_l1(&rig_inputs(&mesh, &cfg, &object)[0], reference), relative_l1(&rig_inputs(&mesh, &cfg, &centre)[0], reference_centre));
+        eprintln!("{name}: object-centred {o:.3}, centre crop {c:.3}");
+        assert!(o < RIG_TOLERANCE, "{name}: object-centred inputs differ by {o:.3} (tolerance {RIG_TOLERANCE})");
+        assert!(c > o, "{name}: the centre crop ({c:.3}) should differ more than the object crop ({o:.3})");
+    }
+}
+
+/// How far (relative L1) object-centred inputs of one object may move when one rig setting does.
+const RIG_TOLERANCE: f64 = 0.5;
+
+/// A scan is one revolution whatever the turntable's period, when the period is given.
+#[test]
+fn the_turntable_period_makes_one_scan_per_revolution_at_any_speed() {
+    use evox::sim::SimConfig;
+    let mesh = evox::sim::Category::Table.generate(&mut evox::sim::Rng::new(4));
+    let spec = evox::model::ModelConfig::cpu().input;
+    let base = rig(128, 128);
+    let reference = &rig_inputs(&mesh, &base, &spec)[0];
+    for period in [0.25, 1.0, 2.0] {
+        // The same steps per revolution as the 0.5 s scan: only time is stretched.
+        let cfg = SimConfig { revolution_s: period, revolutions: 2, render_hz: base.render_hz * 0.5 / period, ..base.clone() };
+        let inputs = rig_inputs(&mesh, &cfg, &spec);
+        assert_eq!(inputs.len(), 2, "{period} s: two revolutions, two scans");
+        for x in &inputs {
+            let d = relative_l1(x, reference);
+            eprintln!("{period} s per revolution: {d:.4}");
+            assert!(d < 0.05, "{period} s: a revolution's input differs from the 0.5 s one by {d:.3}");
+        }
+    }
+}
+
+/// `scan.revolution_s = "auto"` on simulated turntables: the period is found within 2% after at
+/// most 3 revolutions, and the scans it makes match those of the period given by hand.
+#[test]
+fn the_turntable_period_is_found_in_the_events_and_locked_again_when_it_changes() {
+    use evox::sim::SimConfig;
+    let mesh = evox::sim::Category::Airplane.generate(&mut evox::sim::Rng::new(8));
+    let spec = evox::model::ModelConfig::cpu().input;
+    let noisy = |period: f64, revolutions: u32| SimConfig { revolution_s: period, revolutions, render_hz: 500.0 / period, events: evox::sim::EventConfig::NOISY, ..rig(128, 128) };
+    let events_of = |cfg: &SimConfig| {
+        let mut events = Vec::new();
+        evox::sim::simulate(&mesh, cfg, &mut evox::sim::Rng::new(3), |e| events.extend_from_slice(e));
+        events
+    };
+    let auto = evox::framing::FramingConfig { find_revolution: true, ..spec.framing() };
+    for period in [0.25, 1.0, 2.0] {
+        let cfg = noisy(period, 5);
+        let events = events_of(&cfg);
+        let mut framing = evox::framing::Framing::new(&auto, false);
+        let mut scans = Vec::new();
+        framing.offline_each(events_to_packets(&events, 128, 128), |s| {
+            scans.push(s);
+            std::ops::ControlFlow::Continue(())
+        });
+        let lock = framing.renderer.first.as_ref().unwrap().report.clone();
+        let found = lock.period_ns.unwrap() as f64 * 1e-9;
+        eprintln!("{period} s: found {found:.4} s (confidence {:.2}), first lock at {:.3} s, {} scans", lock.confidence, lock.first_lock_ns.unwrap() as f64 * 1e-9, scans.len());
+        assert!((found / period - 1.0).abs() < 0.02, "{period} s: found {found} s");
+        assert!(lock.first_lock_ns.unwrap() as f64 * 1e-9 <= 3.0 * period, "{period} s: locked after {:?}", lock.first_lock_ns);
+        assert!(scans.len() >= 2, "{period} s: {} scans", scans.len());
+        // Successive scans start one period apart: the same phase of the turn.
+        let step = (scans[1].start_ns - scans[0].start_ns) as f64 * 1e-9;
+        assert!((step / period - 1.0).abs() < 0.02, "{period} s: scans {step} s apart");
+    }
+    // One turntable that speeds up half way: 1 s, then 0.6 s per revolution.
+    let (slow, fast) = (events_of(&noisy(1.0, 4)), events_of(&noisy(0.6, 6)));
+    let offset = slow.last().unwrap().t + 1000;
+    let events: Vec<_> = slow.iter().copied().chain(fast.iter().map(|e| evox::codec::Event { t: e.t + offset, ..*e })).collect();
+    let mut framing = evox::framing::Framing::new(&auto, false);
+    let mut scans = Vec::new();
+    framing.offline_each(events_to_packets(&events, 128, 128), |s| {
+        scans.push(s);
+        std::ops::ControlFlow::Continue(())
+    });
+    let lock = framing.renderer.first.as_ref().unwrap().report.clone();
+    let found = lock.period_ns.unwrap() as f64 * 1e-9;
+    eprintln!("1 s then 0.6 s: {} locks, last {found:.4} s, {} scans", lock.locks, scans.len());
+    assert!(lock.locks >= 2 && (found / 0.6 - 1.0).abs() < 0.02, "{lock:?}");
+}

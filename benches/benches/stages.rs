@@ -27,7 +27,7 @@ fn windows(s: &Stream) -> Vec<EventWindow> {
 /// The frame renderer the node builds for this model's input.
 fn renderer(spec: &InputSpec) -> FrameRenderer {
     let f = spec.framing();
-    FrameRenderer::new(f.mode, f.representation, f.out_size).with_fit(f.fit)
+    FrameRenderer::new(f.mode, f.representation, f.out_size).with_fit(f.fit, f.scan_frames)
 }
 
 fn bench(c: &mut Criterion) {

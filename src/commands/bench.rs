@@ -148,7 +148,7 @@ fn transport_hop(kind: Transport, reconstructor: &mut Reconstructor, scans: &[cr
     let result = (|| {
         let hello = rx.recv_timeout(Duration::from_secs(30)).context("evox listen did not start")?;
         anyhow::ensure!(hello["listening"].is_string(), "evox listen said {hello}");
-        let (sinks, _) = crate::publish::open(&OutputConfig { sinks: vec![kind], ..cfg.output.clone() }, &crate::ros2::Participant::new(&cfg.ros2), &cfg.shm)?;
+        let (sinks, _) = crate::publish::open(&OutputConfig { sinks: vec![kind], ..cfg.output.clone() }, &crate::ros2::Participant::new(&cfg.ros2), &cfg.shm, false)?;
         let mut route = match sinks.immediate {
             Some(sink) => Route::Here(sink),
             None => Route::thread(sinks.queued),
@@ -317,7 +317,7 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
     if a.transport_grids > 0 {
         let mut reconstructor = Reconstructor::new(Model::load(&a.model, a.backend)?, None, model_threads)?;
         for (kind, before, name) in [
-            (Transport::Shm, Before::Reconstruction, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,880 B; busy-polling subscriber), right after the model, on its thread"),
+            (Transport::Shm, Before::Reconstruction, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,896 B; busy-polling subscriber), right after the model, on its thread"),
             (Transport::Shm, Before::Idle, "the same after 10 ms idle"),
             (Transport::Ros2, Before::Reconstruction, "ROS 2 loopback `/evox/voxels` (VoxelGrid, reliable; then PointCloud2), right after the model, through the sink thread"),
         ] {

@@ -58,6 +58,9 @@ pub fn resolve_config(a: &RunArgs) -> Result<Config, CommandError> {
     if let Some(t) = a.idle_timeout {
         cfg.source.idle_timeout_s = t;
     }
+    if let Some(r) = a.revolution_s {
+        cfg.scan.revolution_s = Some(r);
+    }
     cfg.validate()?;
     Ok(cfg)
 }
@@ -71,21 +74,23 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
     let spec = &model.manifest.model.input;
     cfg.adopt_framing(&spec.framing()).map_err(|e| CommandError::Usage(format!("{}: {e}", cfg.model.path.display())))?;
     tracing::info!(
-        "model {} (p* = {:.2}): frames {:?} {:?} {}x{}, scans of {} frames",
+        "model {} (p* = {:.2}): frames {:?} {:?} {}x{} ({:?}), scans of {} frames of {} us",
         model.label(),
         model.manifest.threshold.miou,
         spec.mode,
         spec.representation,
         spec.size,
         spec.size,
-        spec.frames
+        spec.fit,
+        spec.frames,
+        cfg.window_ns() / 1000
     );
     let recorded = cfg.source.transport == Transport::Mcap;
     let truth = if recorded { cfg.source.inputs.iter().find_map(|p| crate::dataset::read_ground_truth(p).ok().flatten()) } else { None };
     if truth.is_some() {
         tracing::info!("the input carries ground truth: per-scan IoU is logged");
     }
-    let reconstructor = Reconstructor::new(model, truth, cfg.model.worker_threads())?;
+    let reconstructor = Reconstructor::new(model, truth, cfg.model.worker_threads())?.with_fusion(cfg.fusion.clone());
     tracing::info!("the model runs on {} worker thread(s) (model.threads)", reconstructor.threads());
     Ok(Some(reconstructor))
 }
@@ -100,11 +105,11 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
     })?;
     let stop = stop_on_signals()?;
     let reconstructor = load_reconstructor(&mut cfg)?;
-    let (sink, outputs) = crate::publish::open(&cfg.output, &participant, &cfg.shm)?;
+    let (sink, outputs) = crate::publish::open(&cfg.output, &participant, &cfg.shm, cfg.fusion.scans > 0)?;
     if reconstructor.is_none() {
         tracing::info!(
             "no model: frames {:?} {:?}, {} us windows, {:?}; scans of {} frames",
-            cfg.frame.mode, cfg.frame.representation, cfg.frame.window_us, cfg.frame.out_size(), cfg.scan.frames
+            cfg.frame.mode, cfg.frame.representation, cfg.window_ns() / 1000, cfg.frame.out_size(), cfg.scan.frames
         );
     }
     let pb = progress_bar(expected, "packets");

@@ -11,6 +11,7 @@ fn sim_config(a: &SimulateArgs) -> SimConfig {
         width: a.size.unwrap_or(512),
         height: a.size.unwrap_or(512),
         revolutions: a.revolutions,
+        revolution_s: a.revolution_s,
         events: match a.noise {
             Noise::Clean => EventConfig::CLEAN,
             Noise::Noisy => EventConfig::NOISY,
@@ -32,8 +33,8 @@ fn appearance(a: &SimulateArgs) -> Result<Option<Appearance>, CommandError> {
 }
 
 pub fn simulate(a: SimulateArgs) -> Result<(), CommandError> {
-    if a.size.is_some_and(|s| s == 0 || s > 2048) || a.revolutions == 0 {
-        return Err(CommandError::Usage("--size must be in 1..=2048 and --revolutions > 0".into()));
+    if a.size.is_some_and(|s| s == 0 || s > 2048) || a.revolutions == 0 || !(0.01..=100.0).contains(&a.revolution_s) {
+        return Err(CommandError::Usage("--size must be in 1..=2048, --revolutions > 0 and --revolution-s in 0.01..=100".into()));
     }
     if a.mesh.is_some() && (a.preset.is_some() || a.per_category.is_some()) {
         return Err(CommandError::Usage("--mesh makes one recording: leave out --preset and --per-category".into()));
@@ -72,11 +73,11 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>, 
     let per_category = a.per_category.unwrap_or(match preset {
         Preset::Tiny => 80,
     });
-    if per_category == 0 {
-        return Err(CommandError::Usage("--per-category must be > 0".into()));
+    if per_category == 0 && a.composites == 0 {
+        return Err(CommandError::Usage("--per-category must be > 0 (or --composites, for a set of composites only)".into()));
     }
     let threads = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let req = DatasetRequest { out: &a.out, seed: a.seed, per_category, split: a.split, format: a.format, base: cfg, appearance, threads };
+    let req = DatasetRequest { out: &a.out, seed: a.seed, per_category, composites: a.composites, split: a.split, format: a.format, base: cfg, appearance, threads };
     let pb = progress_bar(Some(req.jobs().len() as u64), "objects");
     let summary = match generate_dataset(&req, &|| pb.inc(1)) {
         Ok(s) => s,
@@ -85,10 +86,11 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>, 
     };
     pb.finish_and_clear();
     eprintln!(
-        "{}: {} objects ({} categories x {per_category}{}) in {:.1} s on {threads} threads, {} events, {}",
+        "{}: {} objects ({} categories x {per_category}, {} composites{}) in {:.1} s on {threads} threads, {} events, {}",
         a.out.display(),
         summary.objects,
         Category::ALL.len(),
+        a.composites,
         a.split.map_or(String::new(), |s| format!(", split {}", s.as_str())),
         summary.seconds,
         summary.events,

@@ -147,7 +147,7 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     let stop = super::stop_on_signals()?;
     let (shm_rx, ros2_rx) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
     let participant = crate::ros2::Participant::new(&cfg.ros2);
-    let (sinks, _) = crate::publish::open(&cfg.output, &participant, &cfg.shm)?;
+    let (sinks, _) = crate::publish::open(&cfg.output, &participant, &cfg.shm, false)?;
     let mut children = vec![listener("shm", &cfg_path, shm_rx.clone())?, listener("ros2", &cfg_path, ros2_rx.clone())?];
     let latencies = Arc::new(Mutex::new(Vec::new()));
     let passes = Arc::new(AtomicU64::new(0));

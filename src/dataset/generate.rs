@@ -56,7 +56,7 @@ pub struct Job {
 impl Job {
     /// Object `index` of `per_category` procedural ones of `category` in the dataset of `seed`.
     pub fn procedural(category: Category, index: usize, per_category: usize, seed: u64) -> Self {
-        let k = (Category::ALL.iter().position(|&c| c == category).expect("listed") * 1_000_000 + index) as u64;
+        let k = (category as usize * 1_000_000 + index) as u64;
         Self { category, model_id: format!("evox{seed}_{index:04}"), split: Split::of_index(index, per_category), seed: Rng::derive(seed, k).next_u64(), mesh: None }
     }
 }
@@ -128,6 +128,8 @@ pub fn write_mcap(path: &Path, job: &Job, base: &SimConfig, appearance: Option<&
         ("elevation_deg", format!("{:.4}", orbit.elevation_deg)),
         ("distance", cfg.distance.to_string()),
         ("fov_deg", cfg.fov_deg.to_string()),
+        ("roll_deg", format!("{:.4}", cfg.roll_deg)),
+        ("offset", format!("{:.4},{:.4}", cfg.offset[0], cfg.offset[1])),
         ("render_hz", cfg.render_hz.to_string()),
         ("threshold", cfg.events.threshold.to_string()),
         ("threshold_sigma", cfg.events.threshold_sigma.to_string()),
@@ -204,12 +206,13 @@ fn earlier_requests(path: &Path) -> Vec<Request> {
     }
 }
 
-/// A dataset to write: `per_category` procedural objects of every category (only `split`'s when
-/// given), into `out` in the SynthEVox3D layout.
+/// A dataset to write: `per_category` procedural objects of every category and `composites`
+/// objects of no category (only `split`'s when given), into `out` in the SynthEVox3D layout.
 pub struct DatasetRequest<'a> {
     pub out: &'a Path,
     pub seed: u64,
     pub per_category: usize,
+    pub composites: usize,
     pub split: Option<Split>,
     pub format: DataFormat,
     pub base: &'a SimConfig,
@@ -220,9 +223,10 @@ pub struct DatasetRequest<'a> {
 impl DatasetRequest<'_> {
     /// The objects this request writes, in order.
     pub fn jobs(&self) -> Vec<Job> {
-        Category::ALL
-            .iter()
-            .flat_map(|&c| (0..self.per_category).map(move |i| Job::procedural(c, i, self.per_category, self.seed)))
+        let families = Category::ALL.iter().flat_map(|&c| (0..self.per_category).map(move |i| Job::procedural(c, i, self.per_category, self.seed)));
+        let composites = (0..self.composites).map(|i| Job::procedural(Category::Composite, i, self.composites, self.seed));
+        families
+            .chain(composites)
             .filter(|j| self.split.is_none_or(|s| s == j.split))
             .collect()
     }

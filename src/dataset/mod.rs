@@ -324,7 +324,7 @@ impl Dataset {
         let npz = dir.join("events.npz");
         if npz.exists() {
             let ground_truth = Some(read_voxels(&dir.join("model_normalized.npz"))?);
-            return Ok(Recording { events: read_events(&npz)?, sensor: SYNTHEVOX_SENSOR, ground_truth });
+            return Ok(Recording { events: read_events(&npz)?, sensor: SYNTHEVOX_SENSOR, ground_truth, revolution_ns: Some(SYNTHEVOX_REVOLUTION_NS) });
         }
         let path = dir.join("scan.mcap");
         let rec = read_recording(&path)?;
@@ -337,6 +337,8 @@ impl Dataset {
 
 /// Sensor size of SynthEVox3D's event files, which do not record it.
 pub const SYNTHEVOX_SENSOR: (u32, u32) = (512, 512);
+/// SynthEVox3D's turntable period: one revolution in 0.5 s.
+pub const SYNTHEVOX_REVOLUTION_NS: u64 = 500_000_000;
 
 /// An MCAP recording read whole: decoded events, sensor size, and the first ground-truth grid.
 #[derive(Debug, Clone, Default)]
@@ -344,6 +346,8 @@ pub struct Recording {
     pub events: Vec<Event>,
     pub sensor: (u32, u32),
     pub ground_truth: Option<Vec<u8>>,
+    /// The turntable's period, from the ground truth's scan span (SynthEVox3D: 0.5 s).
+    pub revolution_ns: Option<u64>,
 }
 
 /// Reads a recording's events (first event stream, any encoding evox decodes) and ground truth.
@@ -359,7 +363,10 @@ pub fn read_recording(path: &Path) -> Result<Recording> {
         let schema = m.schema();
         if schema == <crate::msgs::VoxelGrid as crate::msgs::RosMessage>::NAME {
             if rec.ground_truth.is_none() {
-                rec.ground_truth = Some(ground_truth_grid(path, &m.data)?);
+                let g = ground_truth_grid(path, &m.data)?;
+                let span = crate::msgs::time_to_ns(&g.scan_end).saturating_sub(crate::msgs::time_to_ns(&g.scan_start));
+                rec.revolution_ns = (span > 0).then_some(span);
+                rec.ground_truth = Some(g.occupancy);
             }
             continue;
         }
@@ -381,13 +388,13 @@ pub fn read_recording(path: &Path) -> Result<Recording> {
     Ok(rec)
 }
 
-/// A ground-truth VoxelGrid message's 32^3 occupancy.
-fn ground_truth_grid(path: &Path, cdr: &[u8]) -> Result<Vec<u8>> {
+/// A ground-truth VoxelGrid message, checked to be 32^3.
+fn ground_truth_grid(path: &Path, cdr: &[u8]) -> Result<crate::msgs::VoxelGrid> {
     let g: crate::msgs::VoxelGrid = crate::msgs::from_cdr(cdr).map_err(|e| format(path, format!("ground truth: {e}")))?;
     if (g.size_x, g.size_y, g.size_z) != (GRID as u32, GRID as u32, GRID as u32) || g.occupancy.len() != GRID * GRID * GRID {
         return Err(format(path, format!("ground truth is {}x{}x{}, expected {GRID}^3", g.size_x, g.size_y, g.size_z)));
     }
-    Ok(g.occupancy)
+    Ok(g)
 }
 
 /// The first ground-truth VoxelGrid of a recording, if it has one.
@@ -395,7 +402,7 @@ pub fn read_ground_truth(path: &Path) -> Result<Option<Vec<u8>>> {
     for m in crate::recording::McapFile::open(path)?.messages()? {
         let m = m?;
         if m.schema() == <crate::msgs::VoxelGrid as crate::msgs::RosMessage>::NAME {
-            return ground_truth_grid(path, &m.data).map(Some);
+            return ground_truth_grid(path, &m.data).map(|g| Some(g.occupancy));
         }
     }
     Ok(None)

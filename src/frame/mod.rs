@@ -1,16 +1,21 @@
 //! Event frames: [`EventWindow`]s (per-pixel state of one 5 ms window) -> [`EventFrame`]s in one of
 //! the paper's five modes, plain or as Sobel Event Frames, resized to the model input.
 //!
-//! Consumes one window per 5 ms of sensor time; emits one frame per window, in order.
+//! Consumes one window per 5 ms of sensor time; emits one frame per window, in order. With
+//! object-centred input ([`Fit::Object`]) a scan's windows are held until the scan is complete,
+//! since its crop depends on all of them, and then emitted at once.
 
 pub mod framer;
+pub mod object;
 pub mod resize;
+pub mod revolution;
 pub mod sobel;
 pub mod window;
 
 pub use framer::{Framer, FramerReport};
 pub use resize::{AreaResizer, Fit};
-pub use crate::payload::{EventFrame, EventWindow, WindowState};
+pub use object::ObjectBounds;
+pub use crate::payload::{CropBox, EventFrame, EventWindow, WindowState};
 pub use window::WindowAccumulator;
 
 use serde::{Deserialize, Serialize};
@@ -78,13 +83,39 @@ pub struct FrameRenderer {
     mark: Vec<bool>,
     values: Vec<(u32, i8)>,
     magnitudes: Vec<(u32, f32)>,
+    /// With [`Fit::Object`]: the open scan's windows and their bounds.
+    held: HeldScan,
+}
+
+/// The windows of one scan, held for object-centred framing.
+#[derive(Debug, Clone, Default)]
+struct HeldScan {
+    frames_per_scan: u64,
+    windows: Vec<EventWindow>,
+    bounds: ObjectBounds,
 }
 
 impl crate::stage::Stage for FrameRenderer {
     type In = EventWindow;
     type Out = EventFrame;
     fn process(&mut self, win: EventWindow, out: &mut Vec<EventFrame>) {
-        out.push(self.render(&win));
+        if self.fit != Fit::Object {
+            out.push(self.render(&win));
+            return;
+        }
+        let per = self.held.frames_per_scan.max(1);
+        if win.restart || self.held.windows.last().is_some_and(|w| w.index / per != win.index / per) {
+            self.release(out);
+        }
+        let last = win.index % per == per - 1;
+        self.held.bounds.add(&win);
+        self.held.windows.push(win);
+        if last {
+            self.release(out);
+        }
+    }
+    fn finish(&mut self, out: &mut Vec<EventFrame>) {
+        self.release(out);
     }
 }
 
@@ -104,13 +135,33 @@ impl FrameRenderer {
             mark: Vec::new(),
             values: Vec::new(),
             magnitudes: Vec::new(),
+            held: HeldScan::default(),
         }
     }
 
-    /// How a sensor of another aspect ratio fills the output.
-    pub fn with_fit(mut self, fit: Fit) -> Self {
+    /// How a sensor of another aspect ratio fills the output. With [`Fit::Object`],
+    /// `frames_per_scan` says which windows make one scan.
+    pub fn with_fit(mut self, fit: Fit, frames_per_scan: usize) -> Self {
         self.fit = fit;
+        self.held.frames_per_scan = frames_per_scan as u64;
         self
+    }
+
+    /// The held scan's frames, all cut to its events' crop.
+    fn release(&mut self, out: &mut Vec<EventFrame>) {
+        let Some(first) = self.held.windows.first() else { return };
+        let (sw, sh) = (first.width as usize, first.height as usize);
+        let (ow, oh) = self.output_size(sw, sh);
+        let crop = self.held.bounds.crop(ow, oh).unwrap_or_else(|| resize::centre_crop(sw, sh, ow, oh, Fit::Object));
+        let windows = std::mem::take(&mut self.held.windows);
+        for w in &windows {
+            // A sensor change inside a scan comes with a restart, which released the scan before.
+            let crop = if (w.width as usize, w.height as usize) == (sw, sh) { crop } else { resize::centre_crop(w.width as usize, w.height as usize, ow, oh, Fit::Object) };
+            out.push(self.render_crop(w, crop));
+        }
+        self.held.windows = windows;
+        self.held.windows.clear();
+        self.held.bounds.reset();
     }
 
     /// Output (width, height) for a sensor of the given size.
@@ -118,20 +169,29 @@ impl FrameRenderer {
         self.out_size.unwrap_or((sensor_w, sensor_h))
     }
 
+    /// One window's frame, by the renderer's fit alone (`Fit::Object`: the centre crop; the stage
+    /// holds a scan's windows to find their crop).
     pub fn render(&mut self, win: &EventWindow) -> EventFrame {
+        let (sw, sh) = (win.width as usize, win.height as usize);
+        let (ow, oh) = self.output_size(sw, sh);
+        self.render_crop(win, resize::centre_crop(sw, sh, ow, oh, self.fit))
+    }
+
+    /// One window's frame showing `crop` of the sensor.
+    pub fn render_crop(&mut self, win: &EventWindow, crop: CropBox) -> EventFrame {
         let (sw, sh) = (win.width as usize, win.height as usize);
         let (ow, oh) = self.output_size(sw, sh);
         let ch = self.mode.channels();
         let mut data = vec![0.0f32; ch * ow * oh];
-        if self.resizer.as_ref().map(AreaResizer::sizes) != Some((sw, sh, ow, oh, self.fit)) {
-            self.resizer = Some(AreaResizer::with_fit(sw, sh, ow, oh, self.fit));
+        if self.resizer.as_ref().map(AreaResizer::sizes) != Some((sw, sh, ow, oh, crop)) {
+            self.resizer = Some(AreaResizer::with_crop(sw, sh, ow, oh, crop));
         }
         match &win.state {
             WindowState::Empty => {}
             WindowState::Dense(state) => self.render_dense(state, sw, sh, ow * oh, &mut data),
             WindowState::Sparse(entries) => self.render_sparse(entries, sw, sh, ow * oh, &mut data),
         }
-        EventFrame { index: win.index, start_ns: win.start_ns, end_ns: win.end_ns, events: win.events, channels: ch, height: oh, width: ow, data, restart: win.restart, stamp_ns: win.stamp_ns }
+        EventFrame { index: win.index, start_ns: win.start_ns, end_ns: win.end_ns, events: win.events, channels: ch, height: oh, width: ow, data, restart: win.restart, stamp_ns: win.stamp_ns, crop }
     }
 
     fn render_dense(&mut self, state: &[u8], sw: usize, sh: usize, plane_out: usize, data: &mut [f32]) {

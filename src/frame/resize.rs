@@ -1,7 +1,10 @@
 //! Resizing by area averaging: each output pixel is the mean of the input area it covers,
 //! partial pixels weighted by their overlap (OpenCV's INTER_AREA for downscaling). With
 //! [`Fit::Crop`] the input is first cut to the output's aspect ratio about its centre, so a
-//! 1280x720 sensor gives a square model input without squashing the object.
+//! 1280x720 sensor gives a square model input without squashing the object; with [`Fit::Object`]
+//! it is cut to where each scan's events lie ([`super::object`]).
+
+use crate::payload::CropBox;
 
 /// How a sensor of one aspect ratio fills a model input of another.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
@@ -13,6 +16,20 @@ pub enum Fit {
     /// The largest centred part of the sensor with the output's aspect ratio; pixels outside it
     /// are not used.
     Crop,
+    /// Per scan, the part of the sensor where that scan's events lie, with the output's aspect
+    /// ratio ([`super::object::ObjectBounds`]); the centre crop when a scan shows too little.
+    Object,
+}
+
+/// The whole input (`Stretch`), or the largest centred part with the output's aspect ratio: the
+/// full extent of the axis that limits, the other centred.
+pub fn centre_crop(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize, fit: Fit) -> CropBox {
+    let (cw, ch) = match fit {
+        Fit::Stretch => (src_w, src_h),
+        Fit::Crop | Fit::Object if src_w * dst_h > src_h * dst_w => ((src_h * dst_w).div_ceil(dst_h).min(src_w), src_h),
+        Fit::Crop | Fit::Object => (src_w, (src_w * dst_h).div_ceil(dst_w).min(src_h)),
+    };
+    CropBox { x: ((src_w - cw) / 2) as u32, y: ((src_h - ch) / 2) as u32, width: cw as u32, height: ch as u32 }
 }
 
 /// For one axis: per output index, the first input index and the overlap weights from there.
@@ -55,7 +72,7 @@ pub struct AreaResizer {
     src_h: usize,
     dst_w: usize,
     dst_h: usize,
-    fit: Fit,
+    crop: CropBox,
     x: Axis,
     y: Axis,
 }
@@ -66,24 +83,25 @@ impl AreaResizer {
         Self::with_fit(src_w, src_h, dst_w, dst_h, Fit::Stretch)
     }
 
+    /// `Fit::Object` without a scan to locate the object in is the centre crop.
     pub fn with_fit(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize, fit: Fit) -> Self {
-        // Crop: keep the full extent of the axis that limits, centre the other.
-        let (cw, ch) = match fit {
-            Fit::Stretch => (src_w, src_h),
-            Fit::Crop if src_w * dst_h > src_h * dst_w => ((src_h * dst_w).div_ceil(dst_h).min(src_w), src_h),
-            Fit::Crop => (src_w, (src_w * dst_h).div_ceil(dst_w).min(src_h)),
-        };
-        let (ox, oy) = ((src_w - cw) / 2, (src_h - ch) / 2);
-        Self { src_w, src_h, dst_w, dst_h, fit, x: Axis::new(src_w, ox, cw, dst_w), y: Axis::new(src_h, oy, ch, dst_h) }
+        Self::with_crop(src_w, src_h, dst_w, dst_h, centre_crop(src_w, src_h, dst_w, dst_h, fit))
     }
 
-    /// (src_w, src_h, dst_w, dst_h, fit)
-    pub fn sizes(&self) -> (usize, usize, usize, usize, Fit) {
-        (self.src_w, self.src_h, self.dst_w, self.dst_h, self.fit)
+    /// The part `crop` of the input (inside it) onto the whole output.
+    pub fn with_crop(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize, crop: CropBox) -> Self {
+        let (x, y, w, h) = (crop.x as usize, crop.y as usize, crop.width as usize, crop.height as usize);
+        assert!(x + w <= src_w && y + h <= src_h && w > 0 && h > 0, "{crop:?} is not inside {src_w}x{src_h}");
+        Self { src_w, src_h, dst_w, dst_h, crop, x: Axis::new(src_w, x, w, dst_w), y: Axis::new(src_h, y, h, dst_h) }
+    }
+
+    /// (src_w, src_h, dst_w, dst_h, crop)
+    pub fn sizes(&self) -> (usize, usize, usize, usize, CropBox) {
+        (self.src_w, self.src_h, self.dst_w, self.dst_h, self.crop)
     }
 
     pub fn is_identity(&self) -> bool {
-        self.src_w == self.dst_w && self.src_h == self.dst_h
+        (self.src_w, self.src_h) == (self.dst_w, self.dst_h) && (self.crop.width as usize, self.crop.height as usize) == (self.src_w, self.src_h)
     }
 
     /// Resizes one plane `src` (src_w x src_h) into `dst` (dst_w x dst_h).

@@ -31,7 +31,8 @@ impl Sample {
 pub fn load_sample(ds: &Dataset, e: &Entry, spec: &InputSpec) -> Result<Sample, ModelError> {
     let rec = ds.recording(e)?;
     let (w, h) = rec.sensor;
-    let (scans, _) = crate::framing::scans_offline(&spec.framing(), events_to_packets(&rec.events, w, h), 1);
+    let framing = spec.framing().with_revolution(rec.revolution_ns);
+    let (scans, _) = crate::framing::scans_offline(&framing, events_to_packets(&rec.events, w, h), 1);
     let scan = scans.first().ok_or_else(|| ModelError::NoScan { path: ds.sample_dir(e), frames: spec.frames })?;
     let input = scan_input(scan, spec)?;
     Ok(Sample { entry: e.clone(), input, target: rec.ground_truth.expect("recording() checks it") })
@@ -68,7 +69,7 @@ impl SplitLoad<'_> {
 
     fn cache_path_of(&self, entries: &[&Entry]) -> PathBuf {
         let mut h = Fnv::default();
-        h.write(b"evox input cache v1");
+        h.write(b"evox input cache v2");
         h.write(toml::to_string(self.spec).expect("spec serialises").as_bytes());
         for e in entries {
             h.write(e.synset.as_bytes());

@@ -41,27 +41,37 @@ pub struct InputSpec {
     pub frames: usize,
     /// Consecutive frames averaged into one network frame (1 = none).
     pub time_pool: usize,
-    /// Window length, microseconds (the paper: 5 ms; absent in older model.toml).
+    /// Window length, microseconds, when the turntable's period is not given (the paper: 5 ms;
+    /// absent in older model.toml). Given a period, a window is the period over `frames`.
     #[serde(default = "paper_window_us")]
     pub window_us: u64,
+    /// Which part of the sensor the frames show: `object` (each scan cut to its events) or
+    /// `crop` (the centre; models from before object-centred input, which lack the key).
+    #[serde(default = "centre_crop")]
+    pub fit: Fit,
 }
 
 fn paper_window_us() -> u64 {
     5_000
 }
 
+fn centre_crop() -> Fit {
+    Fit::Crop
+}
+
 impl InputSpec {
     /// How the node must frame events for this input: the one place the spec becomes framing
-    /// settings (a sensor of another aspect ratio is centre-cropped, as in training).
+    /// settings (the sensor cut as in training).
     pub fn framing(&self) -> FramingConfig {
         FramingConfig {
             window_ns: self.window_us * 1000,
             mode: self.mode,
             representation: self.representation,
             out_size: Some((self.size, self.size)),
-            fit: Fit::Crop,
+            fit: self.fit,
             scan_frames: self.frames,
             partial: PartialScan::Drop,
+            find_revolution: false,
         }
     }
 
@@ -141,7 +151,7 @@ impl ModelConfig {
     pub fn paper() -> Self {
         Self {
             name: "paper".into(),
-            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 256, frames: 100, time_pool: 1, window_us: 5_000 },
+            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 256, frames: 100, time_pool: 1, window_us: 5_000, fit: Fit::Object },
             depth: 152,
             stem_width: 64,
             stem_kernel: [7, 7, 7],
@@ -159,7 +169,7 @@ impl ModelConfig {
     pub fn cpu() -> Self {
         Self {
             name: "cpu".into(),
-            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 64, frames: 100, time_pool: 5, window_us: 5_000 },
+            input: InputSpec { mode: FrameMode::Pos, representation: Representation::Sobel, size: 64, frames: 100, time_pool: 5, window_us: 5_000, fit: Fit::Object },
             depth: 10,
             stem_width: 12,
             stem_kernel: [3, 5, 5],

@@ -18,11 +18,19 @@ pub struct ReconstructReport {
     /// Scans compared with the recording's ground truth, and the sum of their IoUs.
     pub iou_scans: u64,
     pub iou_sum: f64,
+    /// The same for the fused grids, and how often fusion started again.
+    pub fused_iou_scans: u64,
+    pub fused_iou_sum: f64,
+    pub fusion_resets: u64,
 }
 
 impl ReconstructReport {
     pub fn mean_iou(&self) -> Option<f64> {
         (self.iou_scans > 0).then(|| self.iou_sum / self.iou_scans as f64)
+    }
+
+    pub fn mean_fused_iou(&self) -> Option<f64> {
+        (self.fused_iou_scans > 0).then(|| self.fused_iou_sum / self.fused_iou_scans as f64)
     }
 }
 
@@ -81,6 +89,7 @@ pub struct Reconstructor {
     pool: rayon::ThreadPool,
     label: String,
     ground_truth: Option<Vec<u8>>,
+    fusion: crate::fusion::Fusion,
     pub report: ReconstructReport,
 }
 
@@ -96,7 +105,14 @@ impl Reconstructor {
         let zeros = vec![0f32; model.manifest.model.input.len()];
         let _ = pool.install(|| model.probabilities(&zeros));
         let label = model.label();
-        Ok(Self { model, pool, label, ground_truth: ground_truth.filter(|g| g.len() == VOXELS), report: ReconstructReport::default() })
+        let fusion = crate::fusion::Fusion::new(crate::fusion::FusionConfig { scans: 0, ..Default::default() });
+        Ok(Self { model, pool, label, ground_truth: ground_truth.filter(|g| g.len() == VOXELS), fusion, report: ReconstructReport::default() })
+    }
+
+    /// Also a fused grid after each scan's (none by default).
+    pub fn with_fusion(mut self, cfg: crate::fusion::FusionConfig) -> Self {
+        self.fusion = crate::fusion::Fusion::new(cfg);
+        self
     }
 
     /// The model's worker threads.
@@ -123,6 +139,7 @@ impl Reconstructor {
             probability,
             model: self.label.clone(),
             iou,
+            crop: scan.crop,
             scan_complete,
             inference,
         })
@@ -149,7 +166,22 @@ impl crate::stage::Stage for Reconstructor {
                     }
                     None => tracing::info!("scan {}: {} occupied voxels ({:.0} ms)", r.scan_seq, r.occupancy.iter().filter(|&&v| v == 1).count(), r.inference.as_secs_f64() * 1e3),
                 }
+                let (fused, reset) = self.fusion.add(&r);
                 out.push(NodeOutput::Voxels(r));
+                if let Some(reset) = reset {
+                    self.report.fusion_resets += 1;
+                    tracing::info!("fusion starts again: {reset:?}");
+                }
+                if let Some(mut f) = fused {
+                    if let Some(g) = &self.ground_truth {
+                        let iou = Confusion::of(&f.probability, g, f.threshold).iou();
+                        f.iou = Some(iou);
+                        self.report.fused_iou_scans += 1;
+                        self.report.fused_iou_sum += iou;
+                        tracing::info!("scan {}: fused over {} scan(s), IoU {iou:.3}", f.scan_seq, self.fusion.len());
+                    }
+                    out.push(NodeOutput::Fused(f));
+                }
             }
             Err(e) => {
                 tracing::warn!("{e}");

@@ -124,9 +124,9 @@ fn sweep_covers_the_paper_range_and_picks_the_argmax() {
 #[test]
 fn scan_input_averages_consecutive_frames() {
     let _turn = one_at_a_time();
-    let spec = InputSpec { mode: crate::frame::FrameMode::Pos, representation: crate::frame::Representation::Sobel, size: 2, frames: 4, time_pool: 2, window_us: 5_000 };
+    let spec = InputSpec { mode: crate::frame::FrameMode::Pos, representation: crate::frame::Representation::Sobel, size: 2, frames: 4, time_pool: 2, window_us: 5_000, fit: crate::frame::Fit::Crop };
     let data: Vec<f32> = (0..16).map(|v| v as f32).collect(); // frame t holds 4t..4t+3
-    let scan = Scan { seq: 0, start_ns: 0, end_ns: 1, frames: 4, channels: 1, height: 2, width: 2, events: 0, padded: 0, data, stamp_ns: 1 };
+    let scan = Scan { seq: 0, start_ns: 0, end_ns: 1, frames: 4, channels: 1, height: 2, width: 2, events: 0, padded: 0, data, stamp_ns: 1, crop: Default::default() };
     assert_eq!(scan_input(&scan, &spec).unwrap(), vec![2.0, 3.0, 4.0, 5.0, 10.0, 11.0, 12.0, 13.0]);
     let wrong = Scan { width: 3, data: vec![0.0; 24], ..scan };
     assert!(scan_input(&wrong, &spec).unwrap_err().to_string().contains("scan 0"));
@@ -185,7 +185,7 @@ fn saved_and_loaded_weights_give_identical_logits() {
 #[test]
 fn a_quarter_turn_shifts_the_frames_and_turns_the_label() {
     let _turn = one_at_a_time();
-    let spec = InputSpec { mode: crate::frame::FrameMode::Sep, representation: crate::frame::Representation::Sobel, size: 2, frames: 8, time_pool: 1, window_us: 5_000 };
+    let spec = InputSpec { mode: crate::frame::FrameMode::Sep, representation: crate::frame::Representation::Sobel, size: 2, frames: 8, time_pool: 1, window_us: 5_000, fit: crate::frame::Fit::Crop };
     assert!(data::quarter_turns_divide(&spec));
     let input: Vec<f32> = (0..spec.len()).map(|v| v as f32).collect();
     let target: Vec<u8> = (0..VOXELS).map(|i| u8::from(i % 7 == 0 || i / 1024 < 3)).collect();
@@ -272,7 +272,7 @@ fn the_reconstructor_runs_the_model_on_its_own_workers_with_the_same_result() {
     let (frames, channels, size) = (spec.frames, spec.channels(), spec.size);
     let mut rng = crate::sim::Rng::new(9);
     let data: Vec<f32> = (0..frames * channels * size * size).map(|_| (rng.next_u64() % 1000) as f32 / 1000.0).collect();
-    let scan = Scan { seq: 4, start_ns: 0, end_ns: 1, frames, channels, height: size, width: size, events: 0, padded: 0, data, stamp_ns: 1 };
+    let scan = Scan { seq: 4, start_ns: 0, end_ns: 1, frames, channels, height: size, width: size, events: 0, padded: 0, data, stamp_ns: 1, crop: Default::default() };
     let on_every_cpu = model.probabilities(&scan_input(&scan, &spec).unwrap());
     for threads in [1, 3] {
         let model = Model { manifest: model.manifest.clone(), net: model.net.clone(), device: model.device.clone(), dir: model.dir.clone() };

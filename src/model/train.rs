@@ -30,6 +30,8 @@ pub struct TrainConfig {
     pub mode: Option<FrameMode>,
     pub representation: Option<Representation>,
     pub eca: Option<bool>,
+    /// Which part of the sensor the frames show (the presets: `object`).
+    pub fit: Option<crate::frame::Fit>,
     /// Dataset root (SynthEVox3D layout).
     pub data: PathBuf,
     /// Model directory written.
@@ -68,6 +70,7 @@ impl Default for TrainConfig {
             mode: None,
             representation: None,
             eca: None,
+            fit: None,
             data: "data/tiny".into(),
             out: "models/evox-cpu".into(),
             epochs: 6,
@@ -142,6 +145,9 @@ impl TrainConfig {
         }
         if let Some(e) = self.eca {
             m.eca = e;
+        }
+        if let Some(f) = self.fit {
+            m.input.fit = f;
         }
         m.validate()?;
         Ok(m)

@@ -130,6 +130,11 @@ pub struct VoxelGrid {
     pub occupancy: Vec<u8>,
     pub probability: Vec<f32>,
     pub model: String,
+    /// The part of the sensor the scan's frames showed (pixels; all 0 when unknown).
+    pub crop_x: u32,
+    pub crop_y: u32,
+    pub crop_width: u32,
+    pub crop_height: u32,
 }
 
 impl VoxelGrid {
@@ -151,6 +156,10 @@ impl VoxelGrid {
             occupancy,
             probability,
             model: model.into(),
+            crop_x: 0,
+            crop_y: 0,
+            crop_width: 0,
+            crop_height: 0,
         }
     }
 

@@ -189,6 +189,8 @@ struct Channels {
     points: u16,
     markers: u16,
     tf_static: Option<u16>,
+    /// Registered with the first fused grid (a file of a run without fusion has no such topic).
+    fused: Option<u16>,
 }
 
 impl Channels {
@@ -199,6 +201,7 @@ impl Channels {
             points: w.channel::<PointCloud2>(super::POINTS_TOPIC)?,
             markers: w.channel::<MarkerArray>(super::MARKERS_TOPIC)?,
             tf_static: if out.parent_frame.is_empty() { None } else { Some(w.channel::<TfMessage>(super::TF_STATIC_TOPIC)?) },
+            fused: None,
         })
     }
 }
@@ -267,6 +270,16 @@ impl McapSink {
         Ok(())
     }
 
+    /// The fused grid, in the part of the scan it follows.
+    fn write_fused(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
+        let ch = match self.ch.fused {
+            Some(ch) => ch,
+            None => *self.ch.fused.insert(self.writer.channel::<VoxelGrid>(super::FUSED_TOPIC)?),
+        };
+        self.writer.write(ch, r.stamp_ns, &super::voxel_grid(r, &self.out.frame_id))?;
+        self.writer.checkpoint()
+    }
+
     /// Ends the file at its last complete scan after `e`, and says so in the error.
     fn salvaged(&mut self, e: SinkError) -> SinkError {
         let earlier = if self.earlier_scans > 0 { format!(" ({} more in the earlier parts)", self.earlier_scans) } else { String::new() };
@@ -309,6 +322,9 @@ impl Sink for McapSink {
     }
     fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         self.write_voxels(r).map_err(|e| self.salvaged(e))
+    }
+    fn fused(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
+        self.write_fused(r).map_err(|e| self.salvaged(e))
     }
     fn finish(&mut self) -> Result<(), SinkError> {
         if self.writer.inner.is_none() {

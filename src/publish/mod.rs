@@ -1,6 +1,7 @@
 //! Sinks: where the node's results go (MCAP now; ROS 2 and iceoryx2 implement the same trait).
-//! Voxels are published as evox_msgs/msg/VoxelGrid on [`VOXELS_TOPIC`] and the occupied voxel
-//! centres as sensor_msgs/msg/PointCloud2 on [`POINTS_TOPIC`].
+//! Voxels are published as evox_msgs/msg/VoxelGrid on [`VOXELS_TOPIC`] (the grid fused over the
+//! last revolutions on [`FUSED_TOPIC`]) and the occupied voxel centres as
+//! sensor_msgs/msg/PointCloud2 on [`POINTS_TOPIC`].
 
 pub mod listen;
 pub mod mcap;
@@ -21,6 +22,7 @@ use crate::payload::Scan;
 pub const VOXELS_TOPIC: &str = "/evox/voxels";
 pub const POINTS_TOPIC: &str = "/evox/voxels/points";
 pub const MARKERS_TOPIC: &str = "/evox/voxels/markers";
+pub const FUSED_TOPIC: &str = "/evox/voxels/fused";
 /// tf2's static transforms (global, never namespaced).
 pub const TF_STATIC_TOPIC: &str = "/tf_static";
 
@@ -43,6 +45,7 @@ pub fn grid_transform(out: &OutputConfig, stamp_ns: u64) -> Option<crate::msgs::
 pub fn voxel_grid(r: &Reconstruction, frame_id: &str) -> crate::msgs::VoxelGrid {
     let mut g = crate::msgs::VoxelGrid::cube(frame_id, r.scan_seq, (r.start_ns, r.end_ns), crate::payload::GRID, r.threshold, r.occupancy.clone(), r.probability.clone(), &r.model);
     g.header.stamp = crate::msgs::ns_to_time(r.stamp_ns);
+    (g.crop_x, g.crop_y, g.crop_width, g.crop_height) = (r.crop.x, r.crop.y, r.crop.width, r.crop.height);
     g
 }
 
@@ -96,6 +99,10 @@ pub trait Sink: Send {
     }
     /// Every scan's reconstruction.
     fn voxels(&mut self, _voxels: &Reconstruction) -> Result<()> {
+        Ok(())
+    }
+    /// The grid fused over the last revolutions, after its newest scan's (`[fusion]`).
+    fn fused(&mut self, _fused: &Reconstruction) -> Result<()> {
         Ok(())
     }
     /// End of stream: flush and close. Errors surface here, never in Drop.
@@ -155,6 +162,9 @@ impl Sink for Fanout {
     }
     fn voxels(&mut self, voxels: &Reconstruction) -> Result<()> {
         self.each(|s| s.voxels(voxels))
+    }
+    fn fused(&mut self, fused: &Reconstruction) -> Result<()> {
+        self.each(|s| s.fused(fused))
     }
     fn dropped(&self) -> u64 {
         self.sinks.iter().map(|s| s.dropped()).sum()
@@ -258,8 +268,8 @@ fn joined(mut sinks: Vec<Box<dyn Sink>>) -> Box<dyn Sink> {
 }
 
 /// The configured sinks, and a line per sink saying where its output goes. An `mcap` sink without
-/// `output.path` is none.
-pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig) -> Result<(Sinks, Vec<String>)> {
+/// `output.path` is none. `fused`: the live sinks publish fused grids too.
+pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig, fused: bool) -> Result<(Sinks, Vec<String>)> {
     let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
     let mut immediate: Vec<Box<dyn Sink>> = Vec::new();
     let mut places = Vec::new();
@@ -271,14 +281,19 @@ pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::sh
                 places.push(format!("MCAP {}", out.path.display()));
             }
             Transport::Ros2 => {
-                sinks.push(Box::new(Ros2Sink::new(ros2, out)?));
+                sinks.push(Box::new(Ros2Sink::new(ros2, out, fused)?));
                 let c = ros2.config();
-                let topics = [&c.voxels_topic, &c.points_topic, &c.markers_topic].map(|t| c.resolve(t)).join(", ");
+                let mut topics = vec![&c.voxels_topic, &c.points_topic, &c.markers_topic];
+                if fused {
+                    topics.push(&c.fused_topic);
+                }
+                let topics = topics.into_iter().map(|t| c.resolve(t)).collect::<Vec<_>>().join(", ");
                 places.push(format!("ROS 2 {topics} (domain {})", c.domain()?));
             }
             Transport::Shm => {
-                immediate.push(Box::new(ShmSink::new(&shm.voxels_service)?));
-                places.push(format!("iceoryx2 service {}", shm.voxels_service));
+                let fused_service = fused.then_some(shm.fused_service.as_str());
+                immediate.push(Box::new(ShmSink::new(&shm.voxels_service, fused_service)?));
+                places.push(format!("iceoryx2 service {}{}", shm.voxels_service, fused_service.map_or(String::new(), |f| format!(" and {f}"))));
             }
         }
     }

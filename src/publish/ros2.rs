@@ -13,6 +13,7 @@ pub struct Ros2Sink {
     voxels: (Publisher<VoxelGrid>, String),
     points: (Publisher<PointCloud2>, String),
     markers: (Publisher<MarkerArray>, String),
+    fused: Option<(Publisher<VoxelGrid>, String)>,
     /// Kept for the node's life: transient local, so late listeners still get the transform.
     _tf_static: Option<Publisher<TfMessage>>,
     frame_id: String,
@@ -24,15 +25,17 @@ pub struct Ros2Sink {
 }
 
 impl Ros2Sink {
-    /// Publishers of the grid, its points and markers on the configured topics (in the node's
-    /// namespace), and the grid frame's pose on /tf_static once, now.
-    pub fn new(participant: &Participant, out: &OutputConfig) -> Result<Self, SinkError> {
+    /// Publishers of the grid, its points and markers (and with `fused`, the fused grid) on the
+    /// configured topics (in the node's namespace), and the grid frame's pose on /tf_static once,
+    /// now.
+    pub fn new(participant: &Participant, out: &OutputConfig, fused: bool) -> Result<Self, SinkError> {
         let cfg = participant.config();
         let mut node = participant.node("")?;
         let qos = cfg.qos();
         let voxels = publisher(cfg, &mut node, &cfg.voxels_topic, VoxelGrid::NAME, &qos)?;
         let points = publisher(cfg, &mut node, &cfg.points_topic, PointCloud2::NAME, &qos)?;
         let markers = publisher(cfg, &mut node, &cfg.markers_topic, MarkerArray::NAME, &qos)?;
+        let fused = if fused { Some(publisher(cfg, &mut node, &cfg.fused_topic, VoxelGrid::NAME, &qos)?) } else { None };
         let tf_static = match super::grid_transform(out, crate::ros2::now_ns()) {
             Some(tf) => {
                 let (p, _) = publisher(cfg, &mut node, TF_STATIC_TOPIC, TfMessage::NAME, &cfg.tf_static_qos())?;
@@ -42,7 +45,7 @@ impl Ros2Sink {
             None => None,
         };
         let linger = std::time::Duration::from_millis(cfg.linger_ms);
-        Ok(Self { voxels, points, markers, _tf_static: tf_static, frame_id: out.frame_id.clone(), linger, dropped: 0, published: 0, _node: node })
+        Ok(Self { voxels, points, markers, fused, _tf_static: tf_static, frame_id: out.frame_id.clone(), linger, dropped: 0, published: 0, _node: node })
     }
 }
 
@@ -65,6 +68,12 @@ impl Sink for Ros2Sink {
         publish(&self.points, points, &mut self.dropped)?;
         publish(&self.markers, markers, &mut self.dropped)?;
         self.published += 1;
+        Ok(())
+    }
+    fn fused(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
+        if let Some(p) = &self.fused {
+            publish(p, voxel_grid(r, &self.frame_id), &mut self.dropped)?;
+        }
         Ok(())
     }
     fn dropped(&self) -> u64 {

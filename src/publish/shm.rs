@@ -20,14 +20,18 @@ pub struct ShmSink {
     _node: Node<Svc>,
     service: String,
     pub sent: u64,
+    /// The fused grids' service, when there is one.
+    fused: Option<Box<ShmSink>>,
 }
 
 impl ShmSink {
-    pub fn new(service: &str) -> crate::shm::Result<Self> {
+    /// A publisher on `service`, and one on `fused` for the fused grids.
+    pub fn new(service: &str, fused: Option<&str>) -> crate::shm::Result<Self> {
         let node = node("evox")?;
         let svc = voxel_service(&node, service)?;
         let publisher = svc.publisher_builder().max_loaned_samples(2).create().map_err(|source| ShmError::Publisher { service: service.into(), source })?;
-        let mut sink = Self { next: None, publisher, _service: svc, _node: node, service: service.into(), sent: 0 };
+        let fused = fused.map(|f| Self::new(f, None).map(Box::new)).transpose()?;
+        let mut sink = Self { next: None, publisher, _service: svc, _node: node, service: service.into(), sent: 0, fused };
         sink.next = Some(sink.loan()?);
         Ok(sink)
     }
@@ -61,6 +65,7 @@ impl Sink for ShmSink {
             (&raw mut (*p).scan_end_ns).write(r.end_ns);
             (&raw mut (*p).size).write([32; 3]);
             (&raw mut (*p).threshold).write(r.threshold);
+            (&raw mut (*p).crop).write([r.crop.x, r.crop.y, r.crop.width, r.crop.height]);
             std::ptr::copy_nonoverlapping(r.occupancy.as_ptr(), (&raw mut (*p).occupancy).cast::<u8>(), VOXELS);
             std::ptr::copy_nonoverlapping(r.probability.as_ptr(), (&raw mut (*p).probability).cast::<f32>(), VOXELS);
             sample.assume_init()
@@ -70,6 +75,12 @@ impl Sink for ShmSink {
         // A failed loan here is not a lost grid: the next call loans again and reports its error.
         self.next = self.loan().ok();
         Ok(())
+    }
+    fn fused(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
+        match &mut self.fused {
+            Some(f) => f.voxels(r),
+            None => Ok(()),
+        }
     }
     fn finish(&mut self) -> Result<(), SinkError> {
         Ok(())

@@ -61,6 +61,12 @@ fn apply(r: &Rot, v: V3) -> V3 {
     [dot(r[0], v), dot(r[1], v), dot(r[2], v)]
 }
 
+/// The rotation `a` after `b`.
+pub fn compose(a: Rot, b: Rot) -> Rot {
+    let col = |j: usize| [b[0][j], b[1][j], b[2][j]];
+    a.map(|row| [dot(row, col(0)), dot(row, col(1)), dot(row, col(2))])
+}
+
 impl Mesh {
     fn push(&mut self, triangles: Vec<[V3; 3]>, albedo: f64) {
         self.parts.push(Part { triangles, albedo });
@@ -127,6 +133,38 @@ impl Mesh {
                 }
                 if i != LAT - 1 {
                     t.push([d, b, c]);
+                }
+            }
+        }
+        self.push(t, albedo);
+    }
+
+    /// A torus about the local y axis (ring radius `ring`, tube radius `tube`), rotated by `rot`,
+    /// at `centre`: a solid with a hole through it.
+    pub fn torus(&mut self, centre: V3, ring: f64, tube: f64, rot: Rot, albedo: f64) {
+        const U: usize = 48;
+        const V: usize = 16;
+        let at = |i: usize, k: usize| {
+            // Indices wrap exactly, so the seams share their vertices bit for bit.
+            let (u, v) = (std::f64::consts::TAU * (i % U) as f64 / U as f64, std::f64::consts::TAU * (k % V) as f64 / V as f64);
+            let rr = ring + tube * v.cos();
+            let p = apply(&rot, [rr * u.cos(), tube * v.sin(), -rr * u.sin()]);
+            [centre[0] + p[0], centre[1] + p[1], centre[2] + p[2]]
+        };
+        let mut t = Vec::with_capacity(U * V * 2);
+        for i in 0..U {
+            // The tube's axis at this ring angle: faces point away from it.
+            let u = std::f64::consts::TAU * (i as f64 + 0.5) / U as f64;
+            let axis = apply(&rot, [ring * u.cos(), 0.0, -ring * u.sin()]);
+            let axis = [centre[0] + axis[0], centre[1] + axis[1], centre[2] + axis[2]];
+            for k in 0..V {
+                for mut tri in [[at(i, k), at(i + 1, k), at(i + 1, k + 1)], [at(i, k), at(i + 1, k + 1), at(i, k + 1)]] {
+                    let n = cross(sub(tri[1], tri[0]), sub(tri[2], tri[0]));
+                    let mid = [0, 1, 2].map(|a| (tri[0][a] + tri[1][a] + tri[2][a]) / 3.0);
+                    if dot(n, sub(mid, axis)) < 0.0 {
+                        tri.swap(1, 2);
+                    }
+                    t.push(tri);
                 }
             }
         }

@@ -7,14 +7,15 @@
 //! - [`events`]: the per-pixel event model with noise;
 //! - [`generate`]: recordings and whole datasets written from jobs, on a pool of threads.
 //!
-//! A scan: the camera orbits the object once in `revolution_s` (0.5 s) from a fixed start azimuth
-//! and elevation, each jittered per sample by up to `jitter_deg`, so time in the scan stays tied to
-//! the viewing angle (the network gets no trajectory).
+//! A scan: the camera orbits the object once in `revolution_s` from a fixed start azimuth and
+//! elevation, each jittered per sample by up to `jitter_deg`, so time in the scan stays tied to the
+//! viewing angle (the network gets no trajectory).
 //!
 //! [`Appearance`] draws everything that changes how a sample looks but not what it is (lights,
-//! albedo, shading, texture, background, sensor size, thresholds, noise, render rate, camera
-//! distance and elevation) per sample from documented ranges, so that a model learns shapes, not
-//! one renderer's look.
+//! albedo, shading, texture, background, sensor size, thresholds, noise, render rate) and the rig
+//! (the object's share of the frame, its offset from the centre, field of view, elevation, roll,
+//! the turntable's period) per sample from documented ranges, so that a model learns shapes, not
+//! one renderer's look or one rig.
 
 pub mod events;
 pub mod mesh;
@@ -48,6 +49,11 @@ pub struct SimConfig {
     /// of view.
     pub distance: f64,
     pub fov_deg: f64,
+    /// Camera roll about its view axis, degrees.
+    pub roll_deg: f64,
+    /// Where the object's centre appears, from the image centre, in shares of the frame height
+    /// (right, down).
+    pub offset: [f64; 2],
     /// Lights, surface and background.
     pub shading: Shading,
 }
@@ -66,6 +72,8 @@ impl Default for SimConfig {
             jitter_deg: 3.0,
             distance: 2.2,
             fov_deg: 40.0,
+            roll_deg: 0.0,
+            offset: [0.0, 0.0],
             shading: Shading::default(),
         }
     }
@@ -88,8 +96,8 @@ impl Range {
     }
 }
 
-/// The per-sample randomisation of appearance and sensor (README, "Simulator"). Geometry and the
-/// turntable path (start azimuth, one revolution in 0.5 s) are not touched. Shares are
+/// The per-sample randomisation of appearance, sensor and rig (README, "Simulator"). Geometry and
+/// the start azimuth are not touched; a scan is always one whole revolution. Shares are
 /// probabilities in [0, 1]. Written next to every generated dataset (`evox_dataset.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -115,9 +123,20 @@ pub struct Appearance {
     pub shot_hz: Range,
     pub leak_hz: Range,
     pub refractory_us: Range,
-    pub render_hz: Range,
-    pub distance: Range,
+    /// Render steps per revolution (the render rate is this over the period).
+    pub steps_per_revolution: Range,
+    /// The unit cube's extent (the object's largest) as a share of the frame height; sets the
+    /// camera distance for the drawn field of view (never nearer than [`MIN_DISTANCE`]).
+    pub coverage: Range,
+    /// Vertical field of view, degrees.
+    pub fov_deg: Range,
+    /// Distance of the object's centre from the image centre, in shares of the frame height
+    /// (direction uniform; never so far that the object leaves the frame).
+    pub offset: Range,
+    pub roll_deg: Range,
     pub elevation_deg: Range,
+    /// The turntable's period, seconds (drawn log-uniformly).
+    pub revolution_s: Range,
     /// Sensor (width, height) and the weight of each.
     pub sensors: Vec<(u32, u32, f64)>,
 }
@@ -142,9 +161,13 @@ impl Default for Appearance {
             shot_hz: Range(0.5, 5.0),
             leak_hz: Range(0.0, 0.2),
             refractory_us: Range(0.0, 500.0),
-            render_hz: Range(1000.0, 2500.0),
-            distance: Range(2.0, 2.6),
-            elevation_deg: Range(15.0, 35.0),
+            steps_per_revolution: Range(500.0, 1250.0),
+            coverage: Range(0.2, 0.95),
+            fov_deg: Range(30.0, 75.0),
+            offset: Range(0.0, 0.25),
+            roll_deg: Range(-10.0, 10.0),
+            elevation_deg: Range(0.0, 60.0),
+            revolution_s: Range(0.25, 2.0),
             sensors: vec![(256, 256, 0.35), (346, 260, 0.2), (320, 240, 0.1), (480, 360, 0.1), (512, 512, 0.1), (640, 480, 0.1), (1280, 720, 0.05)],
         }
     }
@@ -172,9 +195,16 @@ impl Appearance {
         self.shot_hz.check("shot_hz", 0.0, 1000.0)?;
         self.leak_hz.check("leak_hz", 0.0, 100.0)?;
         self.refractory_us.check("refractory_us", 0.0, 100_000.0)?;
-        self.render_hz.check("render_hz", 100.0, 100_000.0)?;
-        self.distance.check("distance", 1.0, 100.0)?;
+        self.steps_per_revolution.check("steps_per_revolution", 50.0, 100_000.0)?;
+        self.coverage.check("coverage", 0.01, 2.0)?;
+        self.fov_deg.check("fov_deg", 5.0, 150.0)?;
+        self.offset.check("offset", 0.0, 1.0)?;
+        self.roll_deg.check("roll_deg", -90.0, 90.0)?;
         self.elevation_deg.check("elevation_deg", -89.0, 89.0)?;
+        self.revolution_s.check("revolution_s", 0.01, 100.0)?;
+        if self.revolution_s.0 <= 0.0 {
+            return Err("revolution_s must be above 0".into());
+        }
         for (name, p) in [("smooth_share", self.smooth_share), ("textured_share", self.textured_share), ("textured_background_share", self.textured_background_share), ("clean_share", self.clean_share)] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(format!("{name} = {p}: must be in [0, 1]"));
@@ -187,7 +217,7 @@ impl Appearance {
     }
 
     /// Draws one sample's settings from `rng`: the returned config, and `mesh` with new albedos.
-    /// Everything not randomised (revolution, start azimuth, jitter, field of view) comes from `base`.
+    /// Everything not randomised (start azimuth, jitter, revolutions) comes from `base`.
     pub fn draw(&self, base: &SimConfig, mesh: &mut Mesh, rng: &mut Rng) -> SimConfig {
         let (az, el) = (self.light_azimuth_deg.draw(rng).to_radians(), self.light_elevation_deg.draw(rng).to_radians());
         let mut share = |p: f64| rng.uniform() < p;
@@ -215,17 +245,34 @@ impl Appearance {
         let total: f64 = self.sensors.iter().map(|s| s.2).sum();
         let mut pick = rng.uniform() * total;
         let &(width, height, _) = self.sensors.iter().find(|s| { pick -= s.2; pick < 0.0 }).unwrap_or(&self.sensors[self.sensors.len() - 1]);
+        let revolution_s = rng.range(self.revolution_s.0.ln(), self.revolution_s.1.ln()).exp();
+        let (fov_deg, coverage) = (self.fov_deg.draw(rng), self.coverage.draw(rng));
+        let offset = self.offset.draw(rng).min((1.0 - coverage).max(0.0) / 2.0);
+        let direction = rng.uniform() * std::f64::consts::TAU;
         SimConfig {
             width,
             height,
-            render_hz: self.render_hz.draw(rng),
+            revolution_s,
+            render_hz: self.steps_per_revolution.draw(rng) / revolution_s,
             events,
             elevation_deg: self.elevation_deg.draw(rng),
-            distance: self.distance.draw(rng),
+            distance: distance_for_coverage(coverage, fov_deg),
+            fov_deg,
+            roll_deg: self.roll_deg.draw(rng),
+            offset: [offset * direction.cos(), offset * direction.sin()],
             shading,
             ..base.clone()
         }
     }
+}
+
+/// The nearest the camera comes to the object's centre: outside the unit cube's bounding sphere
+/// (radius 0.87) with room to spare.
+pub const MIN_DISTANCE: f64 = 1.3;
+
+/// Camera distance at which the unit cube's extent covers `coverage` of the frame height.
+pub fn distance_for_coverage(coverage: f64, fov_deg: f64) -> f64 {
+    (1.0 / (2.0 * coverage * (fov_deg.to_radians() / 2.0).tan())).max(MIN_DISTANCE)
 }
 
 /// A small deterministic generator (SplitMix64): same seed, same scan, on every machine.
@@ -299,18 +346,28 @@ impl SimConfig {
     pub fn steps(&self) -> u64 {
         (self.revolution_s * f64::from(self.revolutions) * self.render_hz).round() as u64
     }
+
+    /// The renderer of this rig: sensor, field of view, the object's offset in the frame.
+    pub fn renderer(&self) -> Renderer {
+        let h = f64::from(self.height);
+        let mut r = Renderer::new(self.width, self.height, self.fov_deg).with_offset(self.offset[0] * h, self.offset[1] * h);
+        r.shading = self.shading;
+        r
+    }
+
+    /// The camera `t_s` seconds into the scan of `orbit`.
+    pub fn camera(&self, orbit: &Orbit, t_s: f64) -> Camera {
+        let az = orbit.azimuth_deg.to_radians() + std::f64::consts::TAU * t_s / self.revolution_s;
+        Camera::orbit(az, orbit.elevation_deg.to_radians(), self.distance).rolled(self.roll_deg.to_radians())
+    }
 }
 
 /// Simulates a turntable scan of `mesh`, calling `emit` with each render step's events (time-sorted,
 /// times continuing across steps). Returns the pose used.
 pub fn simulate(mesh: &Mesh, cfg: &SimConfig, rng: &mut Rng, mut emit: impl FnMut(&[Event])) -> Orbit {
     let orbit = cfg.orbit(rng);
-    let mut renderer = Renderer::new(cfg.width, cfg.height, cfg.fov_deg);
-    renderer.shading = cfg.shading;
-    let camera_at = |t_s: f64| {
-        let az = orbit.azimuth_deg.to_radians() + std::f64::consts::TAU * t_s / cfg.revolution_s;
-        Camera::orbit(az, orbit.elevation_deg.to_radians(), cfg.distance)
-    };
+    let mut renderer = cfg.renderer();
+    let camera_at = |t_s: f64| cfg.camera(&orbit, t_s);
     let step_ns = (1e9 / cfg.render_hz) as u64;
     let mut image = vec![0.0f32; (cfg.width * cfg.height) as usize];
     renderer.render_into(mesh, &camera_at(0.0), &mut image, events::log_intensity);
@@ -365,7 +422,11 @@ mod tests {
         for seed in 0..200 {
             let (c, m) = draw(seed);
             assert_eq!(draw(seed).0, c);
-            assert!((15.0..=35.0).contains(&c.elevation_deg) && (0.15..=0.35).contains(&c.events.threshold));
+            assert!((0.0..=60.0).contains(&c.elevation_deg) && (0.15..=0.35).contains(&c.events.threshold));
+            assert!((0.25..=2.0).contains(&c.revolution_s) && (30.0..=75.0).contains(&c.fov_deg) && c.roll_deg.abs() <= 10.0);
+            assert!(c.distance >= MIN_DISTANCE && c.offset[0].hypot(c.offset[1]) <= 0.25 + 1e-12);
+            // The render steps per revolution stay in range whatever the period.
+            assert!((500.0..=1250.0).contains(&(c.render_hz * c.revolution_s)), "{} steps", c.render_hz * c.revolution_s);
             assert!(m.parts.iter().all(|p| (0.45..=0.95).contains(&p.albedo)));
             assert!(c.shading.light[2] > 0.0, "the light is on the camera's side");
             sensors.insert((c.width, c.height));

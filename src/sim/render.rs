@@ -3,8 +3,8 @@
 //!
 //! Camera: looks at the origin from `distance` at azimuth `az` (about +y, from +z towards +x) and
 //! elevation `el`; focal length f = (H/2) / tan(fov/2) pixels (fov is vertical, so a wide sensor
-//! sees more to the sides, not a smaller object), principal point at the image centre, pixel centres
-//! sampled. Light: directional and fixed to the camera, as on a turntable where the object turns
+//! sees more to the sides, not a smaller object), principal point at the image centre or offset from
+//! it, an optional roll about the view axis, pixel centres sampled. Light: directional and fixed to the camera, as on a turntable where the object turns
 //! under fixed lights (which is what makes a quarter-turn shift of a scan the same as the object
 //! turned by 90 degrees): I = albedo * texture * (ambient + (1 - ambient) * intensity * max(0, n.l)).
 //! Background: a constant level (fires no events), or a world-fixed checker on the view sphere,
@@ -29,6 +29,14 @@ impl Camera {
         let right = norm(cross(fwd, [0.0, 1.0, 0.0]));
         let up = cross(right, fwd);
         Self { pos, right, up, fwd }
+    }
+
+    /// The same camera turned by `roll` radians about its view axis (clockwise in the image).
+    pub fn rolled(self, roll: f64) -> Self {
+        let (s, c) = roll.sin_cos();
+        let right = [0, 1, 2].map(|a| c * self.right[a] - s * self.up[a]);
+        let up = [0, 1, 2].map(|a| s * self.right[a] + c * self.up[a]);
+        Self { right, up, ..self }
     }
 }
 
@@ -122,6 +130,9 @@ pub struct Renderer {
     height: u32,
     focal: f64,
     pub shading: Shading,
+    /// Principal point's offset from the image centre, pixels (right, down): a camera whose
+    /// optical axis misses the object, so the object sits off centre in the frame.
+    offset: (f64, f64),
     depth: Vec<f32>,
     normals: VertexNormals,
     /// Identity of the mesh `normals` belong to (address and triangle count).
@@ -141,10 +152,17 @@ impl Renderer {
             height,
             focal: f64::from(height) / 2.0 / (fov_deg.to_radians() / 2.0).tan(),
             shading: Shading::default(),
+            offset: (0.0, 0.0),
             depth: Vec::new(),
             normals: VertexNormals::default(),
             normals_of: (0, 0),
         }
+    }
+
+    /// The object `dx`, `dy` pixels right of and below the image centre.
+    pub fn with_offset(mut self, dx: f64, dy: f64) -> Self {
+        self.offset = (dx, dy);
+        self
     }
 
     /// The image, intensities in [0, 1].
@@ -166,7 +184,7 @@ impl Renderer {
             }
         }
         let (w, h) = (self.width as usize, self.height as usize);
-        let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+        let (cx, cy) = (w as f64 / 2.0 + self.offset.0, h as f64 / 2.0 + self.offset.1);
         let bg = [map((sh.background * 1.4).min(1.0)), map(sh.background * 0.6)];
         if sh.textured_background {
             for y in 0..h {

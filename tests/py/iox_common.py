@@ -19,6 +19,7 @@ class VoxelFrame32(ctypes.Structure):
         ("scan_end_ns", ctypes.c_uint64),
         ("size", ctypes.c_uint32 * 3),
         ("threshold", ctypes.c_float),
+        ("crop", ctypes.c_uint32 * 4),
         ("occupancy", ctypes.c_uint8 * VOXELS),
         ("probability", ctypes.c_float * VOXELS),
     ]
@@ -43,8 +44,8 @@ class EventPacketHeader(ctypes.Structure):
         return "evox::EventPacketHeader"
 
 
-assert ctypes.sizeof(VoxelFrame32) == 163_880 and ctypes.alignment(VoxelFrame32) == 8
-assert VoxelFrame32.occupancy.offset == 40 and VoxelFrame32.probability.offset == 40 + VOXELS
+assert ctypes.sizeof(VoxelFrame32) == 163_896 and ctypes.alignment(VoxelFrame32) == 8
+assert VoxelFrame32.occupancy.offset == 56 and VoxelFrame32.probability.offset == 56 + VOXELS
 assert ctypes.sizeof(EventPacketHeader) == 32 and ctypes.alignment(EventPacketHeader) == 8
 
 # src/shm.rs `mod qos`: whoever creates a service fixes these.
