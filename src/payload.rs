@@ -134,12 +134,14 @@ impl WindowState {
 }
 
 /// The part of the sensor a frame shows, pixels: columns `x .. x + width`, rows `y .. y + height`.
-/// With object-centred input it moves from scan to scan; a consumer maps a frame's pixel (u, v) back
-/// to the sensor as (x + (u + 0.5) * width / frame_width, y + (v + 0.5) * height / frame_height).
+/// With object-centred input it moves from scan to scan, and may reach past the sensor's edges
+/// (nothing fires there), so that an object near an edge still sits in the middle of the input. A
+/// consumer maps a frame's pixel (u, v) back to the sensor as
+/// (x + (u + 0.5) * width / frame_width, y + (v + 0.5) * height / frame_height).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct CropBox {
-    pub x: u32,
-    pub y: u32,
+    pub x: i32,
+    pub y: i32,
     pub width: u32,
     pub height: u32,
 }

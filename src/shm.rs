@@ -68,8 +68,9 @@ pub struct VoxelFrame32 {
     pub scan_end_ns: u64,
     pub size: [u32; 3],
     pub threshold: f32,
-    /// The part of the sensor the scan's frames showed, pixels: x, y, width, height.
-    pub crop: [u32; 4],
+    /// The part of the sensor the scan's frames showed, pixels: x, y (negative past the sensor's
+    /// left and top edges), width, height.
+    pub crop: [i32; 4],
     pub occupancy: [u8; VOXELS],
     pub probability: [f32; VOXELS],
 }

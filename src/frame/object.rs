@@ -7,7 +7,9 @@
 //! - over the whole scan, a cell belongs to the object when its count is well above the noise
 //!   floor (a low quantile of all cells' counts);
 //! - the 1st to 99th percentile of the object cells' columns and rows (by count), widened by a
-//!   margin, made the output's shape and kept on the sensor, is the crop.
+//!   margin and made the output's shape, is the crop. It may reach past the sensor's edges (the
+//!   frame sees nothing there): an object near an edge, or one that fills the frame, keeps its
+//!   place and size in the input.
 
 pub use crate::payload::CropBox;
 use crate::payload::{EventWindow, WindowState};
@@ -132,16 +134,12 @@ impl ObjectBounds {
         let (x0, x1, y0, y1) = ((x0 - half).max(0.0), (x1 + half - 1.0).min(self.width as f64), (y0 - half).max(0.0), (y1 + half - 1.0).min(self.height as f64));
         let aspect = out_w as f64 / out_h as f64;
         let (bw, bh) = ((x1 - x0) * (1.0 + 2.0 * MARGIN), (y1 - y0) * (1.0 + 2.0 * MARGIN));
-        // The output's shape around the robust box, then onto the sensor.
-        let mut cw = bw.max(bh * aspect).max(f64::from(MIN_SIDE));
-        let (sw, sh) = (self.width as f64, self.height as f64);
-        cw = cw.min(sw).min(sh * aspect);
+        // The output's shape around the robust box.
+        let cw = bw.max(bh * aspect).max(f64::from(MIN_SIDE));
         let ch = cw / aspect;
         let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
         let (w, h) = (cw.round().max(1.0) as u32, ch.round().max(1.0) as u32);
-        let x = (cx - cw / 2.0).round().clamp(0.0, sw - f64::from(w)) as u32;
-        let y = (cy - ch / 2.0).round().clamp(0.0, sh - f64::from(h)) as u32;
-        Some(CropBox { x, y, width: w, height: h })
+        Some(CropBox { x: (cx - cw / 2.0).round() as i32, y: (cy - ch / 2.0).round() as i32, width: w, height: h })
     }
 
     /// Forgets the scan (keeps the buffers).
@@ -212,11 +210,13 @@ mod tests {
     }
 
     #[test]
-    fn a_crop_stays_on_the_sensor_and_too_little_support_gives_none() {
+    fn a_crop_reaches_past_the_sensor_for_an_object_at_its_edge_and_too_little_support_gives_none() {
         let mut b = ObjectBounds::default();
         b.add(&block(0, 0, 90, 100, &[]));
         let c = b.crop(64, 64).unwrap();
-        assert_eq!((c.x, c.y, c.width, c.height), (0, 0, 100, 100), "the largest square the sensor holds");
+        // 100 rows plus the margins, centred on the block: past the top, left and bottom edges.
+        let side = (100.0 * (1.0 + 2.0 * MARGIN)).round() as i32;
+        assert_eq!((c.x, c.y, c.width, c.height), (45 - side / 2, 50 - side / 2, side as u32, side as u32));
         let mut few = ObjectBounds::default();
         few.add(&block(10, 10, 4, 4, &[]));
         assert_eq!(few.crop(64, 64), None);

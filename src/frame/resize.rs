@@ -29,7 +29,7 @@ pub fn centre_crop(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize, fit: 
         Fit::Crop | Fit::Object if src_w * dst_h > src_h * dst_w => ((src_h * dst_w).div_ceil(dst_h).min(src_w), src_h),
         Fit::Crop | Fit::Object => (src_w, (src_w * dst_h).div_ceil(dst_w).min(src_h)),
     };
-    CropBox { x: ((src_w - cw) / 2) as u32, y: ((src_h - ch) / 2) as u32, width: cw as u32, height: ch as u32 }
+    CropBox { x: ((src_w - cw) / 2) as i32, y: ((src_h - ch) / 2) as i32, width: cw as u32, height: ch as u32 }
 }
 
 /// For one axis: per output index, the first input index and the overlap weights from there.
@@ -41,18 +41,17 @@ struct Axis {
 }
 
 impl Axis {
-    /// Input indices `offset..offset + len` of `src` onto `dst` outputs.
-    fn new(src: usize, offset: usize, len: usize, dst: usize) -> Self {
+    /// Input indices `offset..offset + len` onto `dst` outputs; the indices outside `0..src` (a
+    /// crop past the edge) are not read, as if they were zero.
+    fn new(src: usize, offset: i64, len: usize, dst: usize) -> Self {
         let scale = len as f64 / dst as f64;
         let taps = (0..dst)
             .map(|o| {
                 let (a, b) = (offset as f64 + o as f64 * scale, offset as f64 + (o + 1) as f64 * scale);
-                let first = a.floor() as usize;
-                let last = (b.ceil() as usize).min(offset + len);
-                let w = (first..last)
-                    .map(|i| ((b.min(i as f64 + 1.0) - a.max(i as f64)) / scale) as f32)
-                    .collect();
-                (first, w)
+                let first = (a.floor() as i64).max(0);
+                let last = (b.ceil() as i64).min(offset + len as i64).min(src as i64);
+                let w: Vec<f32> = (first..last).map(|i| ((b.min(i as f64 + 1.0) - a.max(i as f64)) / scale) as f32).collect();
+                (first.min(src as i64) as usize, w)
             })
             .collect::<Vec<(usize, Vec<f32>)>>();
         let mut inverse = vec![Vec::new(); src];
@@ -88,11 +87,12 @@ impl AreaResizer {
         Self::with_crop(src_w, src_h, dst_w, dst_h, centre_crop(src_w, src_h, dst_w, dst_h, fit))
     }
 
-    /// The part `crop` of the input (inside it) onto the whole output.
+    /// The part `crop` of the input onto the whole output; where it reaches past the input's
+    /// edges, the output sees zeros.
     pub fn with_crop(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize, crop: CropBox) -> Self {
-        let (x, y, w, h) = (crop.x as usize, crop.y as usize, crop.width as usize, crop.height as usize);
-        assert!(x + w <= src_w && y + h <= src_h && w > 0 && h > 0, "{crop:?} is not inside {src_w}x{src_h}");
-        Self { src_w, src_h, dst_w, dst_h, crop, x: Axis::new(src_w, x, w, dst_w), y: Axis::new(src_h, y, h, dst_h) }
+        assert!(crop.width > 0 && crop.height > 0, "{crop:?} is empty");
+        let (x, y) = (Axis::new(src_w, i64::from(crop.x), crop.width as usize, dst_w), Axis::new(src_h, i64::from(crop.y), crop.height as usize, dst_h));
+        Self { src_w, src_h, dst_w, dst_h, crop, x, y }
     }
 
     /// (src_w, src_h, dst_w, dst_h, crop)
@@ -101,7 +101,7 @@ impl AreaResizer {
     }
 
     pub fn is_identity(&self) -> bool {
-        (self.src_w, self.src_h) == (self.dst_w, self.dst_h) && (self.crop.width as usize, self.crop.height as usize) == (self.src_w, self.src_h)
+        (self.src_w, self.src_h) == (self.dst_w, self.dst_h) && self.crop == CropBox { x: 0, y: 0, width: self.src_w as u32, height: self.src_h as u32 }
     }
 
     /// Resizes one plane `src` (src_w x src_h) into `dst` (dst_w x dst_h).

@@ -2,9 +2,9 @@
 //!
 //! The framer cuts the stream into fine windows ([`FINE_NS`]). Each fine window's touched pixels,
 //! counted on a coarse grid, describe what the camera saw then; a turntable makes that description
-//! repeat once a revolution. [`RevolutionLock`] finds the lag at which the latest revolution best
-//! matches the one before it (the smallest of the near-deepest dips, so two revolutions are not
-//! taken for one), refines it to a fraction of a fine window, and locks once two estimates in a row
+//! repeat once a revolution. [`RevolutionLock`] finds the lag at which the latest stretch of the
+//! turn best matches the same stretch earlier (half of it when that matches as well: an object
+//! that looks the same after half a turn), refines it to a fraction of a fine window, and locks once two estimates in a row
 //! agree. From then on it merges the fine windows into frames of a revolution / `frames` each,
 //! numbered so that every scan starts at the same phase of the turn (successive grids are in one
 //! object frame). It keeps estimating: a period that has moved (the turntable changed speed) is
@@ -36,8 +36,9 @@ const AGREE: f64 = 0.01;
 const DRIFT: f64 = 0.02;
 /// Estimates below this confidence are not used.
 pub const MIN_CONFIDENCE: f64 = 0.3;
-/// A dip within this share of the deepest one is as good: the smallest such lag is the period.
-const NEAR_DEEPEST: f64 = 0.15;
+/// A dip this close to the deepest (in shares of the mean mismatch above it) is as good: the
+/// shortest such lag is the period (an object that looks the same after half a turn locks on half).
+const NEAR_DEEPEST: f64 = 0.2;
 
 /// What the lock did, for the run's report.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -279,6 +280,12 @@ impl crate::stage::Stage for RevolutionLock {
     }
 }
 
+/// How much of the latest history a lag compares: an eighth of it (at least 8 bins), so that
+/// twice a candidate period (and some) can be searched within 2.5 turns.
+fn span(lag: usize) -> usize {
+    (lag / 8).max(8)
+}
+
 /// The mismatch of the last `span` descriptions with those `lag` earlier: summed absolute
 /// difference over summed mass, 0 (the same) .. 1.
 fn mismatch(d: &[[f32; CELLS]], lag: usize, span: usize) -> f64 {
@@ -294,9 +301,9 @@ fn mismatch(d: &[[f32; CELLS]], lag: usize, span: usize) -> f64 {
     if mass > 0.0 { diff / mass } else { 1.0 }
 }
 
-/// The period of a history of fine windows' descriptions, once it holds two revolutions of the
-/// period found: the coarse search over bins of [`BIN`] windows, then a parabola through the fine
-/// mismatches around it.
+/// The period of a history of fine windows' descriptions, once it holds about 2.5 revolutions
+/// of the period found (enough to search 2.2 times that lag too): the coarse search over
+/// bins of [`BIN`] windows, then a parabola through the fine mismatches around it.
 pub fn estimate(history: &VecDeque<[f32; CELLS]>) -> Option<Estimate> {
     let fine: Vec<[f32; CELLS]> = history.iter().copied().collect();
     let bins: Vec<[f32; CELLS]> = fine[fine.len() % BIN..]
@@ -307,24 +314,32 @@ pub fn estimate(history: &VecDeque<[f32; CELLS]>) -> Option<Estimate> {
             s
         })
         .collect();
-    let (lo, hi) = ((MIN_PERIOD_NS / FINE_NS) as usize / BIN, ((MAX_PERIOD_NS / FINE_NS) as usize / BIN).min(bins.len() / 2));
+    // Every lag whose span fits in the history.
+    let max_lag = (MAX_PERIOD_NS / FINE_NS) as usize / BIN;
+    let (lo, hi) = ((MIN_PERIOD_NS / FINE_NS) as usize / BIN, (0..=max_lag).rev().find(|&l| l + span(l) <= bins.len()).unwrap_or(0));
     if hi < lo + 2 {
         return None;
     }
-    // The latest revolution against the one before, at every lag.
-    let m: Vec<f64> = (lo..=hi).map(|lag| mismatch(&bins, lag, lag)).collect();
+    // The latest stretch of the turn against the same stretch `lag` earlier, at every lag.
+    let m: Vec<f64> = (lo..=hi).map(|lag| mismatch(&bins, lag, span(lag))).collect();
     let dips: Vec<usize> = (1..m.len() - 1).filter(|&i| m[i] <= m[i - 1] && m[i] <= m[i + 1]).collect();
     let deepest = dips.iter().map(|&i| m[i]).fold(f64::INFINITY, f64::min);
     let mean = m.iter().sum::<f64>() / m.len() as f64;
+    // Two turns (and three ...) match as well as one: the shortest lag whose dip is as deep.
     let &best = dips.iter().find(|&&i| m[i] <= deepest + NEAR_DEEPEST * (mean - deepest))?;
+    // Not yet, while twice the lag (and some) is beyond the history: it may be half the period.
+    let twice = (lo + best) * 22 / 10 + 1;
+    if twice > hi && twice <= max_lag {
+        return None;
+    }
     let confidence = if mean > 0.0 { 1.0 - m[best] / mean } else { 0.0 };
     if confidence < MIN_CONFIDENCE {
         return None;
     }
     // Refine on the fine windows around the coarse lag.
     let centre = (lo + best) * BIN;
-    let lags: Vec<usize> = (centre.saturating_sub(BIN + 1)..=centre + BIN + 1).filter(|&l| l > 0 && 2 * l <= fine.len()).collect();
-    let fm: Vec<f64> = lags.iter().map(|&l| mismatch(&fine, l, l)).collect();
+    let lags: Vec<usize> = (centre.saturating_sub(BIN + 1)..=centre + BIN + 1).filter(|&l| l > 0 && l + BIN * span(l / BIN) <= fine.len()).collect();
+    let fm: Vec<f64> = lags.iter().map(|&l| mismatch(&fine, l, BIN * span(l / BIN))).collect();
     let k = (0..fm.len()).min_by(|&a, &b| fm[a].total_cmp(&fm[b]))?;
     let mut period = lags[k] as f64;
     if k > 0 && k + 1 < fm.len() {

@@ -131,8 +131,8 @@ pub struct VoxelGrid {
     pub probability: Vec<f32>,
     pub model: String,
     /// The part of the sensor the scan's frames showed (pixels; all 0 when unknown).
-    pub crop_x: u32,
-    pub crop_y: u32,
+    pub crop_x: i32,
+    pub crop_y: i32,
     pub crop_width: u32,
     pub crop_height: u32,
 }

@@ -65,7 +65,7 @@ impl Sink for ShmSink {
             (&raw mut (*p).scan_end_ns).write(r.end_ns);
             (&raw mut (*p).size).write([32; 3]);
             (&raw mut (*p).threshold).write(r.threshold);
-            (&raw mut (*p).crop).write([r.crop.x, r.crop.y, r.crop.width, r.crop.height]);
+            (&raw mut (*p).crop).write([r.crop.x, r.crop.y, r.crop.width as i32, r.crop.height as i32]);
             std::ptr::copy_nonoverlapping(r.occupancy.as_ptr(), (&raw mut (*p).occupancy).cast::<u8>(), VOXELS);
             std::ptr::copy_nonoverlapping(r.probability.as_ptr(), (&raw mut (*p).probability).cast::<f32>(), VOXELS);
             sample.assume_init()

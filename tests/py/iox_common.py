@@ -19,7 +19,7 @@ class VoxelFrame32(ctypes.Structure):
         ("scan_end_ns", ctypes.c_uint64),
         ("size", ctypes.c_uint32 * 3),
         ("threshold", ctypes.c_float),
-        ("crop", ctypes.c_uint32 * 4),
+        ("crop", ctypes.c_int32 * 4),
         ("occupancy", ctypes.c_uint8 * VOXELS),
         ("probability", ctypes.c_float * VOXELS),
     ]

@@ -63,8 +63,8 @@ class VoxelGrid(IdlStruct, typename="evox_msgs::msg::dds_::VoxelGrid_"):
     occupancy: types.sequence[types.uint8] = b""            # uint8[]
     probability: types.sequence[types.float32] = field(default_factory=list)  # float32[]
     model: str = ""
-    crop_x: types.uint32 = 0
-    crop_y: types.uint32 = 0
+    crop_x: types.int32 = 0
+    crop_y: types.int32 = 0
     crop_width: types.uint32 = 0
     crop_height: types.uint32 = 0
 

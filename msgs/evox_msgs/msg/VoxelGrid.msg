@@ -13,8 +13,9 @@ uint8[] occupancy                 # 0/1 per voxel, C order of [x][y][z]: index =
 float32[] probability             # sigmoid of the logits, same order; may be empty
 string model                      # model name/version that produced it
 # The part of the sensor the scan's frames showed, pixels: columns crop_x .. crop_x + crop_width,
-# rows crop_y .. crop_y + crop_height (object-centred input moves it from scan to scan; 0 = unknown).
-uint32 crop_x
-uint32 crop_y
+# rows crop_y .. crop_y + crop_height (object-centred input moves it from scan to scan, and it may
+# reach past the sensor's edges; all 0 = unknown).
+int32 crop_x
+int32 crop_y
 uint32 crop_width
 uint32 crop_height
