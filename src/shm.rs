@@ -53,7 +53,6 @@ pub type Result<T, E = ShmError> = std::result::Result<T, E>;
 pub type Svc = ipc_threadsafe::Service;
 
 pub const VOXELS_SERVICE: &str = "evox/voxels";
-pub const FUSED_SERVICE: &str = "evox/voxels/fused";
 pub const EVENTS_SERVICE: &str = "evox/events";
 pub use crate::msgs::VOXELS;
 
@@ -212,12 +211,20 @@ pub fn event_service(node: &Node<Svc>, name: &str) -> Result<EventService> {
 pub struct ShmConfig {
     pub events_service: String,
     pub voxels_service: String,
-    /// The grid fused over the last revolutions (`[fusion]`), as [`VoxelFrame32`] too.
+    /// The grid fused over the last revolutions (`[fusion]`), as [`VoxelFrame32`] too; "" =
+    /// `voxels_service` + "/fused", so that each node's pair of services goes together.
     pub fused_service: String,
 }
 
 impl Default for ShmConfig {
     fn default() -> Self {
-        Self { events_service: EVENTS_SERVICE.into(), voxels_service: VOXELS_SERVICE.into(), fused_service: FUSED_SERVICE.into() }
+        Self { events_service: EVENTS_SERVICE.into(), voxels_service: VOXELS_SERVICE.into(), fused_service: String::new() }
+    }
+}
+
+impl ShmConfig {
+    /// The fused grids' service name.
+    pub fn fused_service(&self) -> String {
+        if self.fused_service.is_empty() { format!("{}/fused", self.voxels_service) } else { self.fused_service.clone() }
     }
 }

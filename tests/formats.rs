@@ -192,9 +192,10 @@ fn damaged_aedat4_packets_are_named_and_the_rest_converted() {
 }
 
 /// The VoxelGrids of a run's output MCAP: (scan_seq, occupancy).
+/// The scans' grids of an output (not the fused ones).
 fn grids(mcap: &Path) -> Vec<(u64, Vec<u8>)> {
     let file = McapFile::open(mcap).unwrap();
-    file.messages().unwrap().map(Result::unwrap).filter(|m| m.schema() == "evox_msgs/msg/VoxelGrid").map(|m| from_cdr::<VoxelGrid>(&m.data).unwrap()).map(|g| (g.scan_seq, g.occupancy)).collect()
+    file.messages().unwrap().map(Result::unwrap).filter(|m| m.topic() == "/evox/voxels").map(|m| from_cdr::<VoxelGrid>(&m.data).unwrap()).map(|g| (g.scan_seq, g.occupancy)).collect()
 }
 
 #[test]

@@ -182,3 +182,39 @@ fn the_input_cache_is_read_back_and_keyed_by_spec_and_data() {
     assert!(errors.is_empty(), "{errors:?}");
     assert_eq!(rebuilt.iter().map(|s| &s.input).collect::<Vec<_>>(), built.iter().map(|s| &s.input).collect::<Vec<_>>());
 }
+
+/// The VoxelGrids of `topic` in an output MCAP, in order.
+fn grids(path: &Path, topic: &str) -> Vec<evox::msgs::VoxelGrid> {
+    let file = evox::recording::McapFile::open(path).unwrap();
+    file.messages().unwrap().map(|m| m.unwrap()).filter(|m| m.topic() == topic).map(|m| evox::msgs::from_cdr(&m.data).unwrap()).collect()
+}
+
+/// A noisy recording of four revolutions through the shipped model: beside every scan's grid the
+/// node writes the fused grid, the log-odds mean of the last `fusion.scans` scans' probabilities,
+/// with the scan's crop box; the run report gives both mean IoUs against the ground truth.
+#[test]
+fn the_node_fuses_the_last_revolutions_into_one_grid() {
+    let dir = tmp();
+    let (rec, out) = (dir.path().join("four.mcap"), dir.path().join("out.mcap"));
+    let o = evox(&[&"simulate", &"--category", &"car", &"--seed", &"12", &"--size", &"128", &"--revolutions", &"4", &"--out", &rec]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = evox(&[&"run", &"--input", &rec, &"--output", &out]);
+    let log = stderr(&o);
+    assert!(o.status.success(), "{log}");
+    let (scans, fused) = (grids(&out, "/evox/voxels"), grids(&out, "/evox/voxels/fused"));
+    assert_eq!((scans.len(), fused.len()), (4, 4), "{log}");
+    let logit = |p: f32| {
+        let p = p.clamp(1e-4, 1.0 - 1e-4);
+        (p / (1.0 - p)).ln()
+    };
+    for (k, f) in fused.iter().enumerate() {
+        assert_eq!((f.scan_seq, f.scan_end, f.scan_start), (scans[k].scan_seq, scans[k].scan_end, scans[0].scan_start), "the fused grid spans the scans it holds");
+        for v in [0, 4000, 16_000, 32_767] {
+            let mean = scans[..=k].iter().map(|s| logit(s.probability[v])).sum::<f32>() / (k + 1) as f32;
+            let want = 1.0 / (1.0 + (-mean).exp());
+            assert!((f.probability[v] - want).abs() < 1e-4, "scan {k} voxel {v}: {} vs {want}", f.probability[v]);
+        }
+        assert!(f.crop_width > 0 && f.crop_height > 0, "the crop box travels with the grid");
+    }
+    assert!(log.contains("mean IoU") && log.contains(", fused "), "{log}");
+}

@@ -387,3 +387,26 @@ fn paced_replay_paces_each_recording_that_starts_over() {
     assert!(rep.packets > 0 && rep.input_errors.is_empty(), "{rep:?}");
     assert!(took >= 0.95 * want, "replayed in {took:.3} s, the recordings span {want:.3} s at {rate}x");
 }
+
+/// `evox run --revolution-s`: a recording of a turntable at 1 s per revolution makes one scan per
+/// revolution when the period is given, and `auto` finds it in the events and says so.
+#[test]
+fn run_frames_one_scan_per_revolution_given_or_found() {
+    let dir = tmp();
+    let rec = dir.path().join("slow.mcap");
+    let o = evox(&[&"simulate", &"--category", &"chair", &"--size", &"96", &"--revolution-s", &"1", &"--revolutions", &"4", &"--out", &rec]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let line = |log: &str, key: &str| log.lines().find(|l| l.trim_start().starts_with(key)).unwrap_or_else(|| panic!("no {key} in {log}")).to_string();
+    let given = evox(&[&"run", &"--no-model", &"--input", &rec, &"--revolution-s", &"1"]);
+    let log = stderr(&given);
+    assert!(given.status.success(), "{log}");
+    assert!(line(&log, "scans").trim_end().ends_with(" 4") || line(&log, "scans").contains(" 4,"), "{log}");
+    assert!(log.contains("10000 us windows"), "{log}");
+    let found = evox(&[&"run", &"--no-model", &"--input", &rec, &"--revolution-s", &"auto"]);
+    let log = stderr(&found);
+    assert!(found.status.success(), "{log}");
+    let period: f64 = line(&log, "turntable period").split_whitespace().nth(2).unwrap().parse().unwrap();
+    assert!((period - 1.0).abs() < 0.02, "{log}");
+    let bad = evox(&[&"run", &"--no-model", &"--input", &rec, &"--revolution-s", &"fast"]);
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+}

@@ -86,8 +86,9 @@ fn same_seed_gives_byte_identical_files_and_the_loader_reads_them_back() {
         x.sort();
         y.sort();
         assert_eq!(x, y, "{}", e.model_id);
-        // Through the node's own framing code: one 0.5 s scan.
-        let (scans, report) = evox::framing::scans_offline(&cfg.framing(), events_to_packets(&rec.events, 32, 32), usize::MAX);
+        // Through the node's own framing code, given the sample's period: one revolution, one scan.
+        let framing = cfg.framing().with_revolution(rec.revolution_ns);
+        let (scans, report) = evox::framing::scans_offline(&framing, events_to_packets(&rec.events, 32, 32), usize::MAX);
         assert_eq!(scans.len(), 1, "{}", e.model_id);
         assert_eq!(report.decode.events, rec.events.len() as u64);
     }

@@ -27,13 +27,18 @@ impl Sample {
     }
 }
 
+/// A sample's scan may miss at most 1 / this of its frames at its end.
+const MISSING_SHARE: usize = 20;
+
 /// Reads one sample: its first scan as network input, and its ground truth.
 pub fn load_sample(ds: &Dataset, e: &Entry, spec: &InputSpec) -> Result<Sample, ModelError> {
     let rec = ds.recording(e)?;
     let (w, h) = rec.sensor;
-    let framing = spec.framing().with_revolution(rec.revolution_ns);
+    // The window grid starts at the first event, which may come a window or two after the
+    // revolution began: the last windows of such a scan, which never opened, are empty frames.
+    let framing = crate::framing::FramingConfig { partial: crate::scan::PartialScan::Pad, ..spec.framing().with_revolution(rec.revolution_ns) };
     let (scans, _) = crate::framing::scans_offline(&framing, events_to_packets(&rec.events, w, h), 1);
-    let scan = scans.first().ok_or_else(|| ModelError::NoScan { path: ds.sample_dir(e), frames: spec.frames })?;
+    let scan = scans.first().filter(|s| s.padded <= spec.frames / MISSING_SHARE).ok_or_else(|| ModelError::NoScan { path: ds.sample_dir(e), frames: spec.frames })?;
     let input = scan_input(scan, spec)?;
     Ok(Sample { entry: e.clone(), input, target: rec.ground_truth.expect("recording() checks it") })
 }

@@ -130,8 +130,8 @@ pub enum ModelError {
     Input { seq: u64, reason: String },
     #[error(transparent)]
     Dataset(#[from] crate::dataset::DatasetError),
-    /// A sample whose recording has no complete scan.
-    #[error("{path}: no complete {frames}-frame scan")]
+    /// A sample whose recording has no complete scan (a few empty frames at its end aside).
+    #[error("{path}: no complete {frames}-frame scan (at most 5% of its frames may be missing at its end)")]
     NoScan { path: PathBuf, frames: usize },
     /// Samples of a split that could not be read, each named with its reason.
     #[error("{} {split} samples could not be read:\n  {}", .errors.len(), .errors.join("\n  "))]

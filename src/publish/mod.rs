@@ -291,8 +291,8 @@ pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::sh
                 places.push(format!("ROS 2 {topics} (domain {})", c.domain()?));
             }
             Transport::Shm => {
-                let fused_service = fused.then_some(shm.fused_service.as_str());
-                immediate.push(Box::new(ShmSink::new(&shm.voxels_service, fused_service)?));
+                let fused_service = fused.then(|| shm.fused_service());
+                immediate.push(Box::new(ShmSink::new(&shm.voxels_service, fused_service.as_deref())?));
                 places.push(format!("iceoryx2 service {}{}", shm.voxels_service, fused_service.map_or(String::new(), |f| format!(" and {f}"))));
             }
         }

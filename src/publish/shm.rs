@@ -12,28 +12,40 @@ use iceoryx2::prelude::*;
 type VoxelLoan = SampleMutUninit<Svc, std::mem::MaybeUninit<VoxelFrame32>, ()>;
 
 pub struct ShmSink {
+    voxels: GridPublisher,
+    /// The fused grids' service, when there is one.
+    fused: Option<GridPublisher>,
+    /// One node for both services (declared last: dropped after their ports).
+    _node: Node<Svc>,
+}
+
+/// One service's publisher of [`VoxelFrame32`]s.
+struct GridPublisher {
     /// The sample the next grid goes into, loaned and its pages touched after the previous send
     /// (declared first: it goes back before the publisher is dropped).
     next: Option<VoxelLoan>,
     publisher: Publisher<Svc, VoxelFrame32, ()>,
     _service: VoxelService,
-    _node: Node<Svc>,
     service: String,
-    pub sent: u64,
-    /// The fused grids' service, when there is one.
-    fused: Option<Box<ShmSink>>,
 }
 
 impl ShmSink {
-    /// A publisher on `service`, and one on `fused` for the fused grids.
+    /// A publisher on `service`, and one on `fused` for the fused grids, of one iceoryx2 node.
     pub fn new(service: &str, fused: Option<&str>) -> crate::shm::Result<Self> {
         let node = node("evox")?;
-        let svc = voxel_service(&node, service)?;
+        let voxels = GridPublisher::new(&node, service)?;
+        let fused = fused.map(|f| GridPublisher::new(&node, f)).transpose()?;
+        Ok(Self { voxels, fused, _node: node })
+    }
+}
+
+impl GridPublisher {
+    fn new(node: &Node<Svc>, service: &str) -> crate::shm::Result<Self> {
+        let svc = voxel_service(node, service)?;
         let publisher = svc.publisher_builder().max_loaned_samples(2).create().map_err(|source| ShmError::Publisher { service: service.into(), source })?;
-        let fused = fused.map(|f| Self::new(f, None).map(Box::new)).transpose()?;
-        let mut sink = Self { next: None, publisher, _service: svc, _node: node, service: service.into(), sent: 0, fused };
-        sink.next = Some(sink.loan()?);
-        Ok(sink)
+        let mut p = Self { next: None, publisher, _service: svc, service: service.into() };
+        p.next = Some(p.loan()?);
+        Ok(p)
     }
 
     /// A sample with every page touched. Why: a loan took about 17 µs of a 50 µs hop here, and the
@@ -45,10 +57,8 @@ impl ShmSink {
         unsafe { std::ptr::write_bytes(sample.payload_mut().as_mut_ptr().cast::<u8>(), 0, size_of::<VoxelFrame32>()) };
         Ok(sample)
     }
-}
 
-impl Sink for ShmSink {
-    fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
+    fn send(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         if r.occupancy.len() != VOXELS || r.probability.len() != VOXELS {
             return Err(ShmError::NotAGrid { service: self.service.clone(), scan: r.scan_seq }.into());
         }
@@ -71,14 +81,19 @@ impl Sink for ShmSink {
             sample.assume_init()
         };
         sample.send().map_err(|source| ShmError::Send { service: self.service.clone(), source })?;
-        self.sent += 1;
         // A failed loan here is not a lost grid: the next call loans again and reports its error.
         self.next = self.loan().ok();
         Ok(())
     }
+}
+
+impl Sink for ShmSink {
+    fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
+        self.voxels.send(r)
+    }
     fn fused(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         match &mut self.fused {
-            Some(f) => f.voxels(r),
+            Some(f) => f.send(r),
             None => Ok(()),
         }
     }
