@@ -329,16 +329,18 @@ fn the_turntable_period_is_found_in_the_events_and_locked_again_when_it_changes(
         events
     };
     let auto = evox::framing::FramingConfig { find_revolution: true, ..spec.framing() };
-    for period in [0.25, 1.0, 2.0] {
-        let cfg = noisy(period, 5);
-        let events = events_of(&cfg);
+    // The scans of `events` with the period found, and what the lock did.
+    let locked = |events: &[evox::codec::Event]| {
         let mut framing = evox::framing::Framing::new(&auto, false);
         let mut scans = Vec::new();
-        framing.offline_each(events_to_packets(&events, 128, 128), |s| {
+        framing.offline_each(events_to_packets(events, 128, 128), |s| {
             scans.push(s);
             std::ops::ControlFlow::Continue(())
         });
-        let lock = framing.renderer.first.as_ref().unwrap().report.clone();
+        (scans, framing.renderer.first.as_ref().unwrap().report.clone())
+    };
+    for period in [0.25, 1.0, 2.0] {
+        let (scans, lock) = locked(&events_of(&noisy(period, 5)));
         let found = lock.period_ns.unwrap() as f64 * 1e-9;
         eprintln!("{period} s: found {found:.4} s (confidence {:.2}), first lock at {:.3} s, {} scans", lock.confidence, lock.first_lock_ns.unwrap() as f64 * 1e-9, scans.len());
         assert!((found / period - 1.0).abs() < 0.02, "{period} s: found {found} s");
@@ -352,13 +354,7 @@ fn the_turntable_period_is_found_in_the_events_and_locked_again_when_it_changes(
     let (slow, fast) = (events_of(&noisy(1.0, 4)), events_of(&noisy(0.6, 6)));
     let offset = slow.last().unwrap().t + 1000;
     let events: Vec<_> = slow.iter().copied().chain(fast.iter().map(|e| evox::codec::Event { t: e.t + offset, ..*e })).collect();
-    let mut framing = evox::framing::Framing::new(&auto, false);
-    let mut scans = Vec::new();
-    framing.offline_each(events_to_packets(&events, 128, 128), |s| {
-        scans.push(s);
-        std::ops::ControlFlow::Continue(())
-    });
-    let lock = framing.renderer.first.as_ref().unwrap().report.clone();
+    let (scans, lock) = locked(&events);
     let found = lock.period_ns.unwrap() as f64 * 1e-9;
     eprintln!("1 s then 0.6 s: {} locks, last {found:.4} s, {} scans", lock.locks, scans.len());
     assert!(lock.locks >= 2 && (found / 0.6 - 1.0).abs() < 0.02, "{lock:?}");

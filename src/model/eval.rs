@@ -17,6 +17,16 @@ pub struct CategoryScore {
     pub samples: usize,
 }
 
+/// One sample's scores, so they can be set against how it was made (its recording's metadata).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleScore {
+    /// `synset/model_id`.
+    pub sample: String,
+    pub category: String,
+    pub iou: f64,
+    pub fscore: f64,
+}
+
 /// `R.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalReport {
@@ -35,6 +45,9 @@ pub struct EvalReport {
     /// Where p* came from: "val" or "model".
     pub threshold_source: String,
     pub per_category: BTreeMap<String, CategoryScore>,
+    /// Every sample's IoU at `threshold` and F-Score at `threshold_fscore`, in split order.
+    #[serde(default)]
+    pub per_sample: Vec<SampleScore>,
     /// The sweep that chose p* (empty when p* came from the model).
     pub thresholds: Vec<SweepPoint>,
     /// The same sweep on the reported split, for the plot only (never used to choose).
@@ -77,12 +90,14 @@ pub fn evaluate(model: &Model, req: &EvalRequest) -> super::Result<EvalReport> {
     let probs = predict(&model.net, cfg, &samples, req.batch, &model.device);
     let mut per: BTreeMap<String, (f64, f64, usize)> = BTreeMap::new();
     let (mut iou, mut f) = (0.0, 0.0);
+    let mut per_sample = Vec::with_capacity(samples.len());
     for (s, p) in samples.iter().zip(&probs) {
         let (a, b) = (Confusion::of(p, &s.target, t_iou).iou(), Confusion::of(p, &s.target, t_f).fscore());
         iou += a;
         f += b;
         let e = per.entry(s.category()).or_default();
         *e = (e.0 + a, e.1 + b, e.2 + 1);
+        per_sample.push(SampleScore { sample: format!("{}/{}", s.entry.synset, s.entry.model_id), category: s.category(), iou: a, fscore: b });
     }
     let n = samples.len() as f64;
     Ok(EvalReport {
@@ -96,6 +111,7 @@ pub fn evaluate(model: &Model, req: &EvalRequest) -> super::Result<EvalReport> {
         threshold_fscore: t_f,
         threshold_source: source.into(),
         per_category: per.into_iter().map(|(k, (a, b, c))| (k, CategoryScore { miou: a / c as f64, fscore: b / c as f64, samples: c })).collect(),
+        per_sample,
         thresholds,
         split_thresholds: sweep_samples(&samples, &probs),
     })
