@@ -103,8 +103,7 @@ impl Fusion {
         self.logits.push_back(l);
         self.first_start_ns.push_back(r.start_ns);
         self.last = Some((r.scan_seq, r.end_ns));
-        let n = self.logits.len() as f32;
-        let probability: Vec<f32> = self.sum.iter().map(|&s| 1.0 / (1.0 + (-s / n).exp())).collect();
+        let probability = self.probability();
         let occupancy = probability.iter().map(|&p| u8::from(p >= r.threshold)).collect();
         let fused = Reconstruction {
             start_ns: self.first_start_ns[0],
@@ -126,9 +125,14 @@ impl Fusion {
         self.logits.is_empty()
     }
 
-    fn occupancy(&self, threshold: f32) -> Vec<u8> {
+    /// The fused probabilities: the sigmoid of the mean log-odds.
+    fn probability(&self) -> Vec<f32> {
         let n = self.logits.len() as f32;
-        self.sum.iter().map(|&s| u8::from(1.0 / (1.0 + (-s / n).exp()) >= threshold)).collect()
+        self.sum.iter().map(|&s| 1.0 / (1.0 + (-s / n).exp())).collect()
+    }
+
+    fn occupancy(&self, threshold: f32) -> Vec<u8> {
+        self.probability().into_iter().map(|p| u8::from(p >= threshold)).collect()
     }
 }
 

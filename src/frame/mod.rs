@@ -153,14 +153,14 @@ impl FrameRenderer {
         let (sw, sh) = (first.width as usize, first.height as usize);
         let (ow, oh) = self.output_size(sw, sh);
         let crop = self.held.bounds.crop(ow, oh).unwrap_or_else(|| resize::centre_crop(sw, sh, ow, oh, Fit::Object));
-        let windows = std::mem::take(&mut self.held.windows);
-        for w in &windows {
+        let mut windows = std::mem::take(&mut self.held.windows);
+        for w in windows.drain(..) {
             // A sensor change inside a scan comes with a restart, which released the scan before.
             let crop = if (w.width as usize, w.height as usize) == (sw, sh) { crop } else { resize::centre_crop(w.width as usize, w.height as usize, ow, oh, Fit::Object) };
-            out.push(self.render_crop(w, crop));
+            out.push(self.render_crop(&w, crop));
         }
+        // Back, empty, with its capacity.
         self.held.windows = windows;
-        self.held.windows.clear();
         self.held.bounds.reset();
     }
 
