@@ -67,6 +67,10 @@ impl ScanAssembler {
                 crop: f.crop,
             }
         });
+        // Frames of a found period are not `window_ns` long: the last frame's end is the scan's.
+        if pos + 1 == per as usize {
+            scan.end_ns = f.end_ns;
+        }
         // The scan's end in ROS time, by the latest frame's sensor-to-ROS offset.
         scan.stamp_ns = scan.end_ns.wrapping_add(f.stamp_ns.wrapping_sub(f.end_ns));
         scan.crop = f.crop;

@@ -346,9 +346,11 @@ fn the_turntable_period_is_found_in_the_events_and_locked_again_when_it_changes(
         assert!((found / period - 1.0).abs() < 0.02, "{period} s: found {found} s");
         assert!(lock.first_lock_ns.unwrap() as f64 * 1e-9 <= 3.0 * period, "{period} s: locked after {:?}", lock.first_lock_ns);
         assert!(scans.len() >= 2, "{period} s: {} scans", scans.len());
-        // Successive scans start one period apart: the same phase of the turn.
+        // Successive scans start one period apart (the same phase of the turn) and each spans it.
         let step = (scans[1].start_ns - scans[0].start_ns) as f64 * 1e-9;
         assert!((step / period - 1.0).abs() < 0.02, "{period} s: scans {step} s apart");
+        let span = (scans[0].end_ns - scans[0].start_ns) as f64 * 1e-9;
+        assert!((span / period - 1.0).abs() < 0.02 && scans[1].start_ns == scans[0].end_ns, "{period} s: a scan spans {span} s");
     }
     // One turntable that speeds up half way: 1 s, then 0.6 s per revolution.
     let (slow, fast) = (events_of(&noisy(1.0, 4)), events_of(&noisy(0.6, 6)));
