@@ -10,7 +10,8 @@ use evox::codec::{Encoding, EventSink, EventVec, Evt2Decoder, Evt2Version, Strea
 use evox::frame::WindowAccumulator;
 use evox::msgs::{DvsEventArray, EventPacket, VoxelGrid, from_cdr, to_cdr};
 use evox::recording::{EventSchema, message_to_packets};
-use evox::source::{EventSource, McapSource};
+use evox::recording::McapSource;
+use evox::source::EventSource;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -44,7 +45,7 @@ pub fn mcap(bytes: &[u8]) {
         let cfg = evox::framing::FramingConfig { out_size, scan_frames: 4, ..base.clone() };
         cfg.validate().expect("the fuzz framing is valid");
         // Scans are checked as they come and not kept: a stream may hold any number of them.
-        evox::framing::Framing::new(&cfg, false).offline_each(packets.iter().cloned(), |s| {
+        evox::framing::FramingChain::new(&cfg, false).offline_each(packets.iter().cloned(), |s| {
             assert_eq!(s.frames, cfg.scan_frames, "a scan holds exactly its frames");
             assert_eq!(s.data.len(), s.frames * s.channels * s.height * s.width, "a scan's data is its frames");
             // (Values of scans with events only: a time jump makes thousands of empty ones.)
@@ -122,7 +123,7 @@ impl Codec {
         let windows = (u64::from(width) * u64::from(height) <= 1 << 20).then(|| {
             let mut acc = WindowAccumulator::new(width, height, 5_000_000);
             let mut out = Vec::new();
-            // Closed windows leave after every packet, as the node's framer takes them.
+            // Closed windows leave after every packet, as the node's windower takes them.
             self.run(pieces, width, height, time_base, &mut acc, |acc| out.append(&mut acc.out));
             acc.finish();
             out.append(&mut acc.out);

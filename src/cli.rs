@@ -361,8 +361,8 @@ pub struct FramesArgs {
     #[arg(long, default_value_t = 0)]
     pub scan: u64,
     /// Frame size: `native` (sensor) or WxH, e.g. 256x256.
-    #[arg(long, default_value = "native")]
-    pub size: String,
+    #[arg(long, default_value = "native", value_parser = parse_frame_size)]
+    pub size: [u32; 2],
     /// Window length, microseconds.
     #[arg(long, default_value_t = 5000)]
     pub window_us: u64,
@@ -413,7 +413,15 @@ pub struct ConvertArgs {
     pub size: Option<(u32, u32)>,
 }
 
-/// `WxH`, both in 1..=32767.
+/// `native` (the sensor's size, `[0, 0]` in `frame.size`) or `WxH`.
+fn parse_frame_size(s: &str) -> Result<[u32; 2], String> {
+    if s == "native" {
+        return Ok([0, 0]);
+    }
+    parse_size(s).map(|(w, h)| [w, h]).map_err(|e| format!("{e} (or `native`)"))
+}
+
+/// `WxH`, both in 1..=32767: every WxH on the command line.
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s.split_once('x').ok_or_else(|| format!("{s:?} is not WxH"))?;
     let dim = |v: &str| v.parse::<u32>().ok().filter(|v| (1..=32767).contains(v)).ok_or_else(|| format!("{v:?} in {s:?} is not a size in 1..=32767"));

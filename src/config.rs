@@ -15,8 +15,9 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ConfigError {
-    #[error("{path}: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    /// Unreadable, or over the size or nesting limit of a text file.
+    #[error(transparent)]
+    Read(#[from] crate::text::TextError),
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
     /// A value out of its allowed range; `key` is the dotted TOML key.
@@ -181,7 +182,7 @@ pub struct Config {
 impl Config {
     /// Reads and validates a TOML file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        let text = crate::text::read(path, crate::text::Syntax::Brackets)?;
         let cfg = Self::from_toml(&text).map_err(|e| match e {
             ConfigError::Parse { message, .. } => ConfigError::Parse { path: path.into(), message },
             other => ConfigError::Parse { path: path.into(), message: other.to_string() },

@@ -1,11 +1,12 @@
-//! The framing chain, framer (decode + windows) -> [the turntable's period, when it is to be found]
+//! The framing chain, windower (decode + windows) -> [the turntable's period, when it is to be found]
 //! -> renderer (mode, Sobel, the object's crop, resize) -> scan assembly, built from one validated
 //! [`FramingConfig`]. The node's threads, datasets, training,
 //! evaluation and the benchmarks all build it here, so every path frames events the same way.
 
 use crate::frame::revolution::{FINE_NS, RevolutionLock};
-use crate::frame::{Fit, FrameMode, FrameRenderer, Framer, FramerReport, Representation};
-use crate::scan::{PartialScan, Scan, ScanAssembler, ScanOutput, ScanStage};
+use crate::frame::{Fit, FrameMode, FrameRenderer, Windower, WindowerReport, Representation};
+use crate::payload::{Scan, ScanOutput};
+use crate::scan::{PartialScan, ScanAssembler, ScanStage};
 use crate::payload::SourcePacket;
 use crate::stage::{Chain, Stage};
 use std::ops::ControlFlow;
@@ -70,24 +71,24 @@ impl FramingConfig {
 pub type Renderer = Chain<Option<RevolutionLock>, FrameRenderer>;
 
 /// The framing stages of one event stream.
-pub struct Framing {
-    pub framer: Framer,
+pub struct FramingChain {
+    pub windower: Windower,
     pub renderer: Renderer,
     pub scans: ScanStage,
 }
 
-impl Framing {
+impl FramingChain {
     /// From a config that passed [`FramingConfig::validate`] (`Config::validate` and
     /// `ModelConfig::validate` both check it). `forward_frames`: also pass every frame downstream
     /// (for sinks that record frames).
     pub fn new(cfg: &FramingConfig, forward_frames: bool) -> Self {
         // Frames at the sensor's size grow with it: one scan of them must fit the budget.
         let per_pixel = cfg.scan_frames as u64 * cfg.mode.channels() as u64 * 4;
-        let max_pixels = if cfg.out_size.is_none() { crate::frame::framer::SCAN_BUDGET_BYTES / per_pixel.max(1) } else { u64::MAX };
+        let max_pixels = if cfg.out_size.is_none() { crate::frame::windower::SCAN_BUDGET_BYTES / per_pixel.max(1) } else { u64::MAX };
         let (window_ns, framer_scan) = if cfg.find_revolution { (FINE_NS, 1) } else { (cfg.window_ns, cfg.scan_frames as u64) };
         let lock = cfg.find_revolution.then(|| RevolutionLock::new(cfg.scan_frames));
         Self {
-            framer: Framer::new(window_ns, framer_scan).with_max_pixels(max_pixels),
+            windower: Windower::new(window_ns, framer_scan).with_max_pixels(max_pixels),
             renderer: Chain::new(lock, FrameRenderer::new(cfg.mode, cfg.representation, cfg.out_size).with_fit(cfg.fit, cfg.scan_frames)),
             scans: ScanStage::new(ScanAssembler::new(cfg.scan_frames, cfg.window_ns, cfg.partial), forward_frames),
         }
@@ -96,16 +97,16 @@ impl Framing {
     /// Runs the chain in the calling thread over `packets`: the same stages the threaded pipeline
     /// runs, for datasets, training and benchmarks. Hands each complete scan to `each` as soon as
     /// it is made, and stops when `each` says so.
-    pub fn offline_each(&mut self, packets: impl IntoIterator<Item = SourcePacket>, mut each: impl FnMut(Scan) -> ControlFlow<()>) -> FramerReport {
+    pub fn offline_each(&mut self, packets: impl IntoIterator<Item = SourcePacket>, mut each: impl FnMut(Scan) -> ControlFlow<()>) -> WindowerReport {
         let mut windows = Vec::new();
         let mut out = Handoff { frames: Vec::new(), outputs: Vec::new(), each: &mut each };
         for p in packets {
-            self.framer.process(p, &mut windows);
+            self.windower.process(p, &mut windows);
             if out.windows(&mut self.renderer, &mut self.scans, &mut windows).is_break() {
-                return self.framer.report();
+                return self.windower.report();
             }
         }
-        self.framer.finish(&mut windows);
+        self.windower.finish(&mut windows);
         if out.windows(&mut self.renderer, &mut self.scans, &mut windows).is_continue() {
             // What the renderer still holds (a scan's windows, for the object's crop).
             self.renderer.finish(&mut out.frames);
@@ -115,11 +116,11 @@ impl Framing {
             self.scans.finish(&mut out.outputs);
             let _ = out.scans();
         }
-        self.framer.report()
+        self.windower.report()
     }
 
     /// The first `limit` complete scans of [`Self::offline_each`].
-    pub fn offline(mut self, packets: impl IntoIterator<Item = SourcePacket>, limit: usize) -> (Vec<Scan>, FramerReport) {
+    pub fn offline(mut self, packets: impl IntoIterator<Item = SourcePacket>, limit: usize) -> (Vec<Scan>, WindowerReport) {
         let mut scans = Vec::new();
         let report = self.offline_each(packets, |s| {
             if scans.len() < limit {
@@ -162,9 +163,9 @@ impl<F: FnMut(Scan) -> ControlFlow<()>> Handoff<'_, F> {
     }
 }
 
-/// The first `limit` scans of [`Framing::offline`] for a config.
-pub fn scans_offline(cfg: &FramingConfig, packets: impl IntoIterator<Item = SourcePacket>, limit: usize) -> (Vec<Scan>, FramerReport) {
-    Framing::new(cfg, false).offline(packets, limit)
+/// The first `limit` scans of [`FramingChain::offline`] for a config.
+pub fn scans_offline(cfg: &FramingConfig, packets: impl IntoIterator<Item = SourcePacket>, limit: usize) -> (Vec<Scan>, WindowerReport) {
+    FramingChain::new(cfg, false).offline(packets, limit)
 }
 
 #[cfg(test)]

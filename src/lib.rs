@@ -6,7 +6,7 @@
 //! [`fusion`] (over revolutions) -> [`publish`] (MCAP, ...), wired by [`pipeline`].
 //!
 //! ```no_run
-//! use evox::{config::Config, pipeline, publish::NullSink, source::McapSource};
+//! use evox::{config::Config, pipeline, publish::NullSink, recording::McapSource};
 //! use std::sync::atomic::AtomicBool;
 //!
 //! let cfg = Config::default();
@@ -15,26 +15,32 @@
 //! println!("{report}");
 //! ```
 
+pub mod bench;
 pub mod cli;
 pub mod codec;
 pub mod config;
+pub mod connect;
 pub mod dataset;
 pub mod frame;
 pub mod framing;
 pub mod fusion;
 pub mod memory;
+pub mod listen;
 pub mod model;
 pub mod msgs;
 pub mod payload;
 pub mod pipeline;
 pub mod publish;
 pub mod recording;
+pub mod reconstruct;
 pub mod ros2;
 pub mod scan;
 pub mod shm;
 pub mod sim;
 pub mod source;
 pub mod stage;
+pub mod text;
+pub mod training;
 pub mod transport;
 pub mod viz;
 pub mod commands;

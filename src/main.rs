@@ -3,6 +3,11 @@
 
 use clap::Parser;
 
+/// The process's one allocator: jemalloc, which hands idle pages back (see `evox::memory`).
+#[cfg(feature = "jemalloc")]
+#[global_allocator]
+static ALLOCATOR: evox::memory::Jemalloc = evox::memory::Jemalloc;
+
 fn main() -> std::process::ExitCode {
     let cli = evox::cli::Cli::parse();
     evox::commands::init_logging(&cli.log);

@@ -1,14 +1,17 @@
 //! The heap as the allocator sees it. A node that runs for days must hold what it uses, not the
 //! resident set of its busiest minute, and a leak must not hide among what is merely kept.
 //!
-//! evox brings its allocator (cargo feature `jemalloc`, on by default): jemalloc, in place of
-//! `malloc` for the Rust code and the C libraries alike. glibc's arenas each keep their
+//! The `evox` binary chooses its allocator (cargo feature `jemalloc`, on by default): jemalloc,
+//! in place of `malloc` for the Rust code and the C libraries alike, installed in `main.rs` as
+//! [`Jemalloc`]. A program that uses the library keeps its own allocator (with the feature off,
+//! `default-features = false`, the C libraries keep glibc's `malloc` too). glibc's arenas each keep their
 //! high-water mark: in an hour's soak the anonymous RSS rose in steps of up to 6 MiB, at the
 //! moments an output file was split, and `malloc_trim` did not take them back. jemalloc hands
 //! pages back as they fall idle (see README, "Soak"). Without the feature, glibc's figures and
 //! trim are used.
 
-#[cfg(feature = "jemalloc")]
+/// The library's own unit tests run on the allocator the binary installs.
+#[cfg(all(test, feature = "jemalloc"))]
 #[global_allocator]
 static ALLOCATOR: Jemalloc = Jemalloc;
 
@@ -17,7 +20,7 @@ static ALLOCATOR: Jemalloc = Jemalloc;
 /// per 5 ms window and zeroed tensors per scan, that was 16,000 page faults a second and a scan
 /// latency p50 of 78 ms where glibc took 65. Clearing pages that are still resident is cheaper.
 #[cfg(feature = "jemalloc")]
-struct Jemalloc;
+pub struct Jemalloc;
 
 #[cfg(feature = "jemalloc")]
 // SAFETY: every call goes to jemalloc with the caller's layout; `alloc_zeroed` clears the whole

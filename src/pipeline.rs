@@ -1,7 +1,7 @@
 //! Wiring only: each stage on its own thread, joined by bounded crossbeam channels.
 //!
 //! ```text
-//! source -> [packets] -> framer -> [windows] -> renderer -> [frames] -> scans -> [scans]
+//! source -> [packets] -> windower -> [windows] -> renderer -> [frames] -> scans -> [scans]
 //!        -> reconstruct (when a model is loaded) -> [voxels] -> queued sinks
 //!                       \-> immediate sinks (iceoryx2), on the reconstruction thread
 //! ```
@@ -11,9 +11,10 @@
 //! request) closes the channels one after the other; every stage flushes and the report is returned.
 
 use crate::config::{Config, OverloadPolicy};
-use crate::frame::FramerReport;
-use crate::framing::Framing;
-use crate::model::reconstruct::{NodeOutput, ReconstructReport, Reconstructor};
+use crate::frame::WindowerReport;
+use crate::framing::FramingChain;
+use crate::payload::NodeOutput;
+use crate::reconstruct::{ReconstructReport, Reconstructor};
 use crate::publish::{Sink, SinkError, Sinks};
 use crate::scan::Leftover;
 use crate::source::{EventSource, SourceReport};
@@ -121,7 +122,7 @@ pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, mut emit: impl FnM
 #[derive(Debug, Default, Clone)]
 pub struct RunReport {
     pub source: SourceReport,
-    pub framer: FramerReport,
+    pub windower: WindowerReport,
     /// What the period lock found (`scan.revolution_s = "auto"`).
     pub revolution: Option<crate::frame::revolution::RevolutionReport>,
     pub frames: u64,
@@ -129,7 +130,7 @@ pub struct RunReport {
     pub leftover: Leftover,
     /// Items dropped by `drop-oldest` edges: packets, windows, frames, scan outputs.
     pub edge_drops: [u64; 4],
-    /// Busy time of source, framer, renderer, scans, reconstruct, sink.
+    /// Busy time of source, windower, renderer, scans, reconstruct, sink.
     pub busy: [Duration; 6],
     pub reconstruct: Option<ReconstructReport>,
     pub sink_error: Option<String>,
@@ -150,7 +151,7 @@ impl RunReport {
 
 impl fmt::Display for RunReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let (s, r, d) = (&self.source, &self.framer, &self.framer.decode);
+        let (s, r, d) = (&self.source, &self.windower, &self.windower.decode);
         let secs = self.elapsed.as_secs_f64().max(1e-9);
         writeln!(f, "evox run: {:.3} s wall", secs)?;
         if let Some((w, h)) = self.sensor {
@@ -182,18 +183,7 @@ impl fmt::Display for RunReport {
         }
         writeln!(f, "  other words       {} triggers, {} other", d.triggers, d.other_words)?;
         if let Some(rv) = &self.revolution {
-            match (rv.period_ns, rv.first_lock_ns) {
-                (Some(p), Some(at)) => writeln!(
-                    f,
-                    "  turntable period  {:.4} s (confidence {:.2}), locked {} time(s), first at {:.3} s; {} ms of events before it are in no scan",
-                    p as f64 * 1e-9,
-                    rv.confidence,
-                    rv.locks,
-                    at as f64 * 1e-9,
-                    rv.before_lock
-                )?,
-                _ => writeln!(f, "  turntable period  not found in {} ms of events (none of them is in a scan)", rv.before_lock)?,
-            }
+            write_revolution(f, rv)?;
         }
         writeln!(f, "  frames            {}", self.frames)?;
         let left = match (self.leftover.frames, self.leftover.padded) {
@@ -208,20 +198,9 @@ impl fmt::Display for RunReport {
             writeln!(f, "  dropped on stop   {} queued items (stopped before they were processed)", self.dropped_on_stop)?;
         }
         if let Some(rc) = &self.reconstruct {
-            let p50 = rc.inference.quantile(0.5).map_or(0.0, |d| d.as_secs_f64() * 1e3);
-            write!(f, "  voxel grids       {} ({} scans refused), inference p50 {p50:.1} ms", rc.reconstructed, rc.rejected)?;
-            if let Some(iou) = rc.mean_iou() {
-                write!(f, ", mean IoU {iou:.3} against the ground truth")?;
-            }
-            if let Some(iou) = rc.mean_fused_iou() {
-                write!(f, ", fused {iou:.3}")?;
-            }
-            writeln!(f)?;
-            if let Some(why) = &rc.first_rejection {
-                writeln!(f, "  first refusal     {why}")?;
-            }
+            write_reconstruct(f, rc)?;
         }
-        let b: Vec<String> = ["source", "framer", "renderer", "scans", "reconstruct", "sink"]
+        let b: Vec<String> = ["source", "windower", "renderer", "scans", "reconstruct", "sink"]
             .iter()
             .zip(&self.busy)
             .map(|(n, t)| format!("{n} {:.3} ({:.1}%)", t.as_secs_f64(), 100.0 * t.as_secs_f64() / self.elapsed.as_secs_f64().max(1e-9)))
@@ -241,11 +220,45 @@ impl fmt::Display for RunReport {
     }
 }
 
+/// The period lock's line of the run report.
+fn write_revolution(f: &mut fmt::Formatter<'_>, rv: &crate::frame::revolution::RevolutionReport) -> fmt::Result {
+    match (rv.period_ns, rv.first_lock_ns) {
+        (Some(p), Some(at)) => writeln!(
+            f,
+            "  turntable period  {:.4} s (confidence {:.2}), locked {} time(s), first at {:.3} s; {} ms of events before it are in no scan",
+            p as f64 * 1e-9,
+            rv.confidence,
+            rv.locks,
+            at as f64 * 1e-9,
+            rv.before_lock
+        )?,
+        _ => writeln!(f, "  turntable period  not found in {} ms of events (none of them is in a scan)", rv.before_lock)?,
+    }
+    Ok(())
+}
+
+/// The reconstruction's lines of the run report.
+fn write_reconstruct(f: &mut fmt::Formatter<'_>, rc: &ReconstructReport) -> fmt::Result {
+    let p50 = rc.inference.quantile(0.5).map_or(0.0, |d| d.as_secs_f64() * 1e3);
+    write!(f, "  voxel grids       {} ({} scans refused), inference p50 {p50:.1} ms", rc.reconstructed, rc.rejected)?;
+    if let Some(iou) = rc.mean_iou() {
+        write!(f, ", mean IoU {iou:.3} against the ground truth")?;
+    }
+    if let Some(iou) = rc.mean_fused_iou() {
+        write!(f, ", fused {iou:.3}")?;
+    }
+    writeln!(f)?;
+    if let Some(why) = &rc.first_rejection {
+        writeln!(f, "  first refusal     {why}")?;
+    }
+    Ok(())
+}
+
 /// Called once per packet the source delivers (progress display).
 pub type Progress<'a> = &'a (dyn Fn() + Sync);
 
 /// The source's thread: every packet into the first edge, until the input ends, `stop` is set
-/// or the framer hangs up. Returns the source's report and its run time.
+/// or the windower hangs up. Returns the source's report and its run time.
 fn run_source(source: &mut dyn EventSource, stop: &AtomicBool, progress: Progress, tx: EdgeSender<crate::payload::SourcePacket>) -> (SourceReport, Duration) {
     let t = Instant::now();
     let rep = source.run(stop, &mut |p| {
@@ -256,6 +269,7 @@ fn run_source(source: &mut dyn EventSource, stop: &AtomicBool, progress: Progres
 }
 
 /// What the sink's thread did.
+#[derive(Debug)]
 struct SinkRun {
     error: Option<String>,
     busy: Duration,
@@ -346,64 +360,105 @@ impl ImmediateSinks {
     }
 }
 
-/// Runs source -> framer -> renderer -> scans [-> reconstruct] -> sinks until the source ends or
+/// The node's last hop, as [`run`] wires it: each output to the immediate sinks on the caller's
+/// thread (the reconstruction thread), then through a blocking edge to the queued sinks on a
+/// thread of their own. `evox bench` times grids through this same hop.
+pub struct Delivery<'scope> {
+    immediate: ImmediateSinks,
+    tx: EdgeSender<NodeOutput>,
+    queued: std::thread::ScopedJoinHandle<'scope, SinkRun>,
+}
+
+/// What the sinks did, once a [`Delivery`] is finished.
+#[derive(Debug, Default)]
+pub struct DeliveryReport {
+    /// The first error of the queued sinks and of the immediate ones.
+    pub error: Option<String>,
+    /// The immediate sinks' time (on the caller's thread) and the sink thread's.
+    pub immediate_busy: Duration,
+    pub queued_busy: Duration,
+    pub skipped_on_stop: u64,
+    /// Results the sinks dropped instead of delivering (see `Sink::dropped`).
+    pub dropped: u64,
+}
+
+impl<'scope> Delivery<'scope> {
+    /// Starts the queued sinks' thread in `scope`, behind an edge of `capacity` outputs.
+    pub fn start(scope: &'scope std::thread::Scope<'scope, '_>, sinks: Sinks, capacity: usize, stop: &'scope AtomicBool) -> Self {
+        let Sinks { queued: mut sink, immediate } = sinks;
+        let (tx, rx, _) = edge::<NodeOutput>(capacity, OverloadPolicy::Block);
+        let queued = scope.spawn(move || run_sink(sink.as_mut(), rx, stop));
+        Self { immediate: ImmediateSinks { sink: immediate, error: None, busy: Duration::ZERO }, tx, queued }
+    }
+
+    /// Hands `item` on; `Disconnected` once no sink is left to take it.
+    pub fn deliver(&mut self, item: NodeOutput) -> Result<(), Disconnected> {
+        self.immediate.then_queue(&self.tx, item)
+    }
+
+    /// Closes the edge, waits for the queued sinks to finish and finishes the immediate ones.
+    pub fn finish(self) -> DeliveryReport {
+        drop(self.tx);
+        let (immediate_error, immediate_busy, immediate_dropped) = self.immediate.finish();
+        let queued = self.queued.join().expect("sink thread panicked");
+        let error = match (queued.error, immediate_error) {
+            (Some(q), Some(i)) => Some(format!("{q}; {i}")),
+            (q, i) => q.or(i.map(|e| e.to_string())),
+        };
+        DeliveryReport { error, immediate_busy, queued_busy: queued.busy, skipped_on_stop: queued.skipped_on_stop, dropped: queued.dropped + immediate_dropped }
+    }
+}
+
+/// Runs source -> windower -> renderer -> scans [-> reconstruct] -> sinks until the source ends or
 /// `stop` is set.
 pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option<Reconstructor>, sinks: impl Into<Sinks>, stop: &AtomicBool, progress: Progress) -> RunReport {
-    let Sinks { queued: mut sink, immediate } = sinks.into();
-    let mut immediate = ImmediateSinks { sink: immediate, error: None, busy: Duration::ZERO };
+    let sinks = sinks.into();
     let (cap, policy) = (cfg.pipeline.capacity, cfg.pipeline.overload);
     let (p_tx, p_rx, p_drop) = edge(cap, policy);
     let (w_tx, w_rx, w_drop) = edge(cap, policy);
     let (f_tx, f_rx, f_drop) = edge(cap, policy);
     let (o_tx, o_rx, o_drop) = edge(cap, OverloadPolicy::Block);
-    let (v_tx, v_rx, _) = edge::<NodeOutput>(cap, OverloadPolicy::Block);
-    let Framing { framer, renderer, scans } = Framing::new(&cfg.framing(), sink.wants_frames());
+    let FramingChain { windower, renderer, scans } = FramingChain::new(&cfg.framing(), sinks.queued.wants_frames());
     let started = Instant::now();
     let mut report = std::thread::scope(|s| {
         let src = s.spawn(move || run_source(source.as_mut(), stop, progress, p_tx));
-        let fr = s.spawn(move || run_stage(framer, p_rx, |o| w_tx.send(o), stop));
+        let wd = s.spawn(move || run_stage(windower, p_rx, |o| w_tx.send(o), stop));
         let rd = s.spawn(move || run_stage(renderer, w_rx, |o| f_tx.send(o), stop));
         let sc = s.spawn(move || run_stage(scans, f_rx, |o| o_tx.send(o), stop));
         let rc = s.spawn(move || {
+            let mut delivery = Delivery::start(s, sinks, cap, stop);
             let (report, busy, skipped) = match reconstructor {
                 Some(r) => {
-                    let (r, busy, skipped) = run_stage(r, o_rx, |o| immediate.then_queue(&v_tx, o), stop);
+                    let (r, busy, skipped) = run_stage(r, o_rx, |o| delivery.deliver(o), stop);
                     (Some(r.report), busy, skipped)
                 }
                 None => {
-                    o_rx.iter().map(NodeOutput::from).try_for_each(|item| immediate.then_queue(&v_tx, item)).ok();
+                    o_rx.iter().map(NodeOutput::from).try_for_each(|item| delivery.deliver(item)).ok();
                     (None, Duration::ZERO, 0)
                 }
             };
-            drop(v_tx);
-            (report, busy, skipped, immediate.finish())
+            (report, busy, skipped, delivery.finish())
         });
-        let sk = s.spawn(move || run_sink(sink.as_mut(), v_rx, stop));
         let (source, src_busy) = src.join().expect("source thread panicked");
-        let (framer, fr_busy, fr_skip) = fr.join().expect("framer thread panicked");
+        let (windower, wd_busy, wd_skip) = wd.join().expect("windower thread panicked");
         let (renderer, rd_busy, rd_skip) = rd.join().expect("renderer thread panicked");
         let (scans, sc_busy, sc_skip) = sc.join().expect("scan thread panicked");
-        let (reconstruct, rc_busy, rc_skip, (immediate_error, immediate_busy, immediate_dropped)) = rc.join().expect("reconstruction thread panicked");
-        let sink_run = sk.join().expect("sink thread panicked");
-        let sink_error = match (sink_run.error, immediate_error) {
-            (Some(q), Some(i)) => Some(format!("{q}; {i}")),
-            (q, i) => q.or(i.map(|e| e.to_string())),
-        };
+        let (reconstruct, rc_busy, rc_skip, sinks) = rc.join().expect("reconstruction thread panicked");
         RunReport {
             source,
-            framer: framer.report(),
-            sensor: framer.sensor(),
+            windower: windower.report(),
+            sensor: windower.sensor(),
             revolution: renderer.first.map(|l| l.report),
             frames: scans.frames,
             scans: scans.scans,
             leftover: scans.leftover,
             edge_drops: [0; 4],
             // The immediate sinks' time is the reconstruction thread's.
-            busy: [src_busy, fr_busy, rd_busy, sc_busy, rc_busy + immediate_busy, sink_run.busy],
+            busy: [src_busy, wd_busy, rd_busy, sc_busy, rc_busy + sinks.immediate_busy, sinks.queued_busy],
             reconstruct,
-            sink_error,
-            sink_drops: sink_run.dropped + immediate_dropped,
-            dropped_on_stop: fr_skip + rd_skip + sc_skip + rc_skip + sink_run.skipped_on_stop,
+            sink_error: sinks.error,
+            sink_drops: sinks.dropped,
+            dropped_on_stop: wd_skip + rd_skip + sc_skip + rc_skip + sinks.skipped_on_stop,
             elapsed: Duration::ZERO,
         }
     });

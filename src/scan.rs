@@ -3,7 +3,7 @@
 //! Scan s holds windows [s*N, (s+1)*N). A complete scan goes downstream at once; what is left at the
 //! end of the stream is reported and, by config, dropped or zero-padded.
 
-pub use crate::payload::{Scan, ScanOutput};
+use crate::payload::{Scan, ScanOutput};
 use crate::payload::EventFrame;
 use serde::{Deserialize, Serialize};
 

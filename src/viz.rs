@@ -6,7 +6,7 @@ use crate::dataset::generate::{Job, Simulated, prepare, run_job};
 use crate::payload::GRID;
 use crate::sim::{Appearance, SimConfig};
 use crate::model::metrics::SweepPoint;
-use crate::scan::Scan;
+use crate::payload::Scan;
 use plotters::prelude::*;
 use std::sync::Once;
 

@@ -5,7 +5,7 @@ use crate::pipeline::{Collect, run_file, sweeping_bar, write_evt3};
 use evox::codec::{Event, Evt3Encoder};
 use evox::config::Config;
 use evox::msgs::{EventPacket, Header, Image};
-use evox::publish::McapWriter;
+use evox::recording::McapWriter;
 
 fn no_panic(o: &std::process::Output) {
     let e = stderr(o);
@@ -53,8 +53,8 @@ fn corrupt_and_truncated_mcap_are_reported_by_name() {
     let rep = run_file(&Config::default(), &cut, Collect::default());
     assert_eq!(rep.source.input_errors.len(), 1);
     assert!(rep.source.input_errors[0].contains("cut.mcap"), "{:?}", rep.source.input_errors);
-    assert!(rep.framer.decode.events > events.len() as u64 / 4, "{rep}");
-    assert!(rep.framer.decode.events < events.len() as u64);
+    assert!(rep.windower.decode.events > events.len() as u64 / 4, "{rep}");
+    assert!(rep.windower.decode.events < events.len() as u64);
     let o = evox(&[&"run", &"--input", &cut]);
     no_panic(&o);
     assert_eq!(o.status.code(), Some(1));
@@ -123,7 +123,7 @@ fn bad_packets_are_counted_by_reason_and_the_rest_is_kept() {
     cfg.frame.size = [16, 12];
     cfg.scan.frames = 2;
     let rep = run_file(&cfg, &f, Collect::default());
-    let (r, d) = (&rep.framer, &rep.framer.decode);
+    let (r, d) = (&rep.windower, &rep.windower.decode);
     assert_eq!(r.packets, 9);
     assert_eq!(r.unknown_encoding, 1);
     assert_eq!(r.truncated_packets, 1);
@@ -143,7 +143,7 @@ fn bad_packets_are_counted_by_reason_and_the_rest_is_kept() {
 
     let rep = run_file(&cfg, &dir.path().join("cdr.mcap"), Collect::default());
     assert_eq!(rep.source.bad_messages, 1);
-    assert_eq!(rep.framer.packets, 0);
+    assert_eq!(rep.windower.packets, 0);
 }
 
 #[test]

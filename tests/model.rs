@@ -141,7 +141,7 @@ fn bad_model_and_train_config_are_named_errors() {
 #[test]
 fn the_input_cache_is_read_back_and_keyed_by_spec_and_data() {
     use evox::dataset::{Dataset, Split};
-    use evox::model::data::SplitLoad;
+    use evox::training::data::SplitLoad;
     let dir = tmp();
     let data = dir.path().join("data");
     small_dataset(&data);

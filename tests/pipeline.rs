@@ -5,10 +5,12 @@ use evox::codec::Event;
 use evox::config::{Config, OverloadPolicy};
 use evox::msgs::{DvsEvent, DvsEventArray, EventPacket, Header, ns_to_time};
 use evox::pipeline::{self, RunReport};
-use evox::publish::mcap::EventPacketRecorder;
-use evox::publish::{McapWriter, Sink, SinkError};
-use evox::scan::{PartialScan, Scan};
-use evox::source::McapSource;
+use evox::recording::sink::EventPacketRecorder;
+use evox::publish::{Sink, SinkError};
+use evox::recording::McapWriter;
+use evox::payload::Scan;
+use evox::scan::PartialScan;
+use evox::recording::McapSource;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
@@ -78,7 +80,7 @@ fn complete_scans_flow_and_the_partial_one_is_dropped_or_padded() {
         let sink = Collect::default();
         let rep = run_file(&cfg, &f, sink.clone());
         let scans = sink.scans.lock().unwrap();
-        assert_eq!(rep.framer.decode.events, events.len() as u64);
+        assert_eq!(rep.windower.decode.events, events.len() as u64);
         // Last event at 1239.96 ms -> windows 0..=247: 2 full scans + 48 frames.
         assert_eq!(rep.frames, 248);
         assert_eq!(rep.leftover.frames, 48);
@@ -114,7 +116,7 @@ fn a_restarted_publisher_begins_a_new_scan_and_reproduces_the_first_stream() {
         let src = McapSource::new(vec![f.clone(), f.clone()], None, 0.0);
         let rep = pipeline::run(&cfg, Box::new(src), None, sink.clone(), &AtomicBool::new(false), &|| {});
         assert!(rep.clean(), "{rep}");
-        assert_eq!((rep.framer.stream_restarts, rep.framer.late_events, rep.framer.lost_packets), (1, 0, 0), "{rep}");
+        assert_eq!((rep.windower.stream_restarts, rep.windower.late_events, rep.windower.lost_packets), (1, 0, 0), "{rep}");
         assert_eq!(rep.leftover.frames, 96, "each stream leaves 48 frames");
         let scans = sink.scans.lock().unwrap();
         assert_eq!(scans.len(), n);
@@ -162,7 +164,7 @@ fn mono_and_dvs_streams_give_the_same_scans_as_evt3() {
     let get = |f: &Path| {
         let sink = Collect::default();
         let rep = run_file(&cfg, f, sink.clone());
-        assert_eq!(rep.framer.decode.events, events.len() as u64, "{}", f.display());
+        assert_eq!(rep.windower.decode.events, events.len() as u64, "{}", f.display());
         // The three files stamp their packets differently (none, the array's stamp, the packet
         // start), so only the scans' ROS-time stamps may differ.
         sink.scans.lock().unwrap().iter().map(|s| Scan { stamp_ns: 0, ..s.clone() }).collect::<Vec<_>>()
@@ -188,8 +190,8 @@ fn drop_oldest_counts_what_a_slow_sink_loses_and_block_loses_nothing() {
     assert!(d.iter().sum::<u64>() > 0, "{rep}");
     // Nothing vanishes silently: every item was either passed on or counted as dropped.
     assert_eq!(rep.source.packets, 3100);
-    assert_eq!(rep.source.packets, rep.framer.packets + d[0], "{rep}");
-    assert_eq!(rep.frames, rep.framer.windows - d[1] - d[2], "{rep}");
+    assert_eq!(rep.source.packets, rep.windower.packets + d[0], "{rep}");
+    assert_eq!(rep.frames, rep.windower.windows - d[1] - d[2], "{rep}");
     cfg.pipeline.overload = OverloadPolicy::Block;
     let rep = run_file(&cfg, &f, Collect { delay: Some(std::time::Duration::from_millis(1)), ..Default::default() });
     assert_eq!(rep.edge_drops, [0; 4]);

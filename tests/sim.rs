@@ -331,7 +331,7 @@ fn the_turntable_period_is_found_in_the_events_and_locked_again_when_it_changes(
     let auto = evox::framing::FramingConfig { find_revolution: true, ..spec.framing() };
     // The scans of `events` with the period found, and what the lock did.
     let locked = |events: &[evox::codec::Event]| {
-        let mut framing = evox::framing::Framing::new(&auto, false);
+        let mut framing = evox::framing::FramingChain::new(&auto, false);
         let mut scans = Vec::new();
         framing.offline_each(events_to_packets(events, 128, 128), |s| {
             scans.push(s);

@@ -362,7 +362,7 @@ fn ctrl_c_ends_a_paced_replay_waiting_across_a_jump_in_log_time_within_a_second(
     let dir = tmp();
     let f = dir.path().join("jump.mcap");
     {
-        let mut w = evox::publish::McapWriter::create(&f).unwrap();
+        let mut w = evox::recording::McapWriter::create(&f).unwrap();
         let ch = w.channel::<EventPacket>("/event_camera/events").unwrap();
         let mut enc = Evt3Encoder::new();
         for (seq, log_ns) in [(1u64, 1_000_000u64), (2, 2_000_000), (3, 1_000_000 * 1_000_000_000)] {
@@ -473,4 +473,18 @@ fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
         let h = std::f64::consts::FRAC_1_SQRT_2;
         assert_eq!(tf[0]["rotation"], serde_json::json!([h, 0.0, 0.0, h]), "y up to z up");
     }
+}
+
+#[test]
+fn a_clean_run_with_every_sink_prints_no_error_line() {
+    // RustDDS reports the expected parts of closing a participant as errors; the node filters
+    // them once its DDS entities close, so that an ERROR line always means something went wrong.
+    let dir = tmp();
+    let cfg = config(dir.path(), 74, "quiet");
+    let out = dir.path().join("out.mcap");
+    let o = evox(&[&"run", &"--config", &cfg, &"--sink", &"mcap,ros2,shm", &"--output", &out, &"--log", &"info"]);
+    let log = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+    assert!(o.status.success(), "{log}");
+    assert!(out.exists() && log.contains("voxel grids") && log.contains("ROS 2"), "{log}");
+    assert!(!log.contains("ERROR"), "{log}");
 }

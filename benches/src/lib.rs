@@ -1,5 +1,9 @@
 //! What the criterion benches share: the two event streams they measure on.
 
+/// The benches run on the allocator the `evox` binary installs, so their figures are the node's.
+#[global_allocator]
+static ALLOCATOR: evox::memory::Jemalloc = evox::memory::Jemalloc;
+
 use evox::codec::raw::RawFile;
 use evox::codec::{Event, Evt3Encoder};
 use std::path::PathBuf;

@@ -204,6 +204,7 @@ fn parse_description(xml: &str) -> Result<Vec<Stream>, String> {
     fn child<'a, 'i>(node: roxmltree::Node<'a, 'i>, name: &str) -> Option<roxmltree::Node<'a, 'i>> {
         node.children().find(|c| c.has_tag_name("node") && c.attribute("name") == Some(name))
     }
+    crate::text::check(xml, crate::text::Syntax::Xml).map_err(|line| format!("description XML: line {line} nests deeper than the limit of {} levels", crate::text::MAX_NESTING))?;
     let doc = roxmltree::Document::parse(xml).map_err(|e| format!("description XML: {e}"))?;
     let Some(out_info) = child(doc.root_element(), "outInfo") else { return Err("description has no outInfo node".into()) };
     let mut streams = Vec::new();

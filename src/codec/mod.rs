@@ -193,7 +193,7 @@ pub enum CodecError {
     /// The packet declares a sensor size of zero.
     #[error("packet declares an empty sensor ({width}x{height})")]
     EmptySensor { width: u32, height: u32 },
-    /// The packet declares a sensor larger than evox takes (see `frame::framer::MAX_SENSOR_PIXELS`
+    /// The packet declares a sensor larger than evox takes (see `frame::windower::MAX_SENSOR_PIXELS`
     /// and the scan budget); refused before anything is allocated.
     #[error("packet declares a {width}x{height} sensor, over the limit of {max_pixels} pixels (16 Mpx; with frames at the sensor's size, one scan must fit in 1 GiB: set frame.size)")]
     SensorTooLarge { width: u32, height: u32, max_pixels: u64 },

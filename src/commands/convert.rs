@@ -4,7 +4,7 @@ use crate::codec::aedat4::{Aedat4Decoder, Aedat4File};
 use crate::codec::raw::{RawFile, RawFormat, split_by_time};
 use crate::codec::{DecodeStats, Event, EventVec, Evt2Decoder, Evt2Version, mono};
 use crate::msgs::EventPacket;
-use crate::publish::McapWriter;
+use crate::recording::McapWriter;
 use anyhow::Context;
 use std::borrow::Cow;
 use std::collections::BTreeMap;

@@ -1,7 +1,7 @@
 use super::{CommandError, progress_bar};
 use crate::cli::EvalArgs;
 use crate::dataset::Dataset;
-use crate::model::eval::{EvalReport, EvalRequest, evaluate};
+use crate::training::eval::{EvalReport, EvalRequest, evaluate};
 use crate::model::{Manifest, Model};
 use anyhow::Context;
 use std::path::Path;

@@ -3,8 +3,9 @@ use crate::cli::FramesArgs;
 use crate::config::Config;
 use crate::frame::Representation;
 use crate::publish::{Sink, SinkError};
-use crate::scan::{PartialScan, Scan};
-use crate::source::McapSource;
+use crate::payload::Scan;
+use crate::scan::PartialScan;
+use crate::recording::McapSource;
 use anyhow::Context;
 use std::sync::{Arc, Mutex};
 use std::sync::atomic::AtomicBool;
@@ -27,21 +28,12 @@ impl Sink for CaptureScan {
     }
 }
 
-fn parse_size(s: &str) -> Result<[u32; 2], CommandError> {
-    if s == "native" {
-        return Ok([0, 0]);
-    }
-    let bad = || CommandError::Usage(format!("--size {s:?}: expected `native` or WxH, e.g. 256x256"));
-    let (w, h) = s.split_once('x').ok_or_else(bad)?;
-    Ok([w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?])
-}
-
 pub fn frames(a: FramesArgs) -> Result<(), CommandError> {
     let mut cfg = Config::default();
     cfg.source.inputs = vec![a.input.clone()];
     cfg.frame.mode = a.mode;
     cfg.frame.representation = if a.plain { Representation::Plain } else { Representation::Sobel };
-    cfg.frame.size = parse_size(&a.size)?;
+    cfg.frame.size = a.size;
     cfg.frame.window_us = a.window_us;
     cfg.scan.frames = a.frames;
     cfg.scan.partial = PartialScan::Drop;

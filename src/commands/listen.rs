@@ -8,13 +8,13 @@ use std::time::{Duration, Instant};
 
 /// Prints `{"listening": name}` once subscribed, then one [`ReceivedGrid`] per line.
 ///
-/// [`ReceivedGrid`]: crate::publish::listen::ReceivedGrid
+/// [`ReceivedGrid`]: crate::listen::ReceivedGrid
 pub fn listen(a: ListenArgs) -> Result<(), CommandError> {
     let cfg = config_or_default(a.config.as_deref())?;
     if !(a.timeout >= 0.0 && a.timeout.is_finite()) {
         return Err(CommandError::Usage(format!("--timeout {}: must be >= 0 seconds", a.timeout)));
     }
-    let mut listener = crate::publish::listen::open(a.from, &cfg.ros2, &cfg.shm, a.busy_poll)?;
+    let mut listener = crate::listen::open(a.from, &cfg.ros2, &cfg.shm, a.busy_poll)?;
     let stop = stop_on_signals()?;
     let line = |v: serde_json::Value| super::print_stdout(&format_args!("{v}\n"));
     line(serde_json::json!({ "listening": listener.name() }))?;

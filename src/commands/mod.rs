@@ -41,13 +41,15 @@ pub enum CommandError {
     #[error(transparent)]
     Model(#[from] crate::model::ModelError),
     #[error(transparent)]
-    Source(#[from] crate::source::SourceError),
+    Source(#[from] crate::connect::SourceError),
     #[error(transparent)]
     Recording(#[from] crate::recording::RecordingError),
     #[error(transparent)]
     Sink(#[from] crate::publish::SinkError),
     #[error(transparent)]
-    Listen(#[from] crate::publish::listen::ListenError),
+    Listen(#[from] crate::listen::ListenError),
+    #[error(transparent)]
+    Bench(#[from] crate::bench::BenchError),
     /// The run ended, but its report lists errors.
     #[error("run finished with errors (see above)")]
     Unclean,
@@ -62,7 +64,7 @@ impl CommandError {
     /// 2 for bad usage or config, 1 for everything that failed at run time.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Self::Usage(_) | Self::Config(_) => 2,
+            Self::Usage(_) | Self::Config(_) | Self::Bench(crate::bench::BenchError::Usage(_)) => 2,
             _ => 1,
         }
     }
@@ -89,13 +91,15 @@ fn stop_on_signals() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicB
 }
 
 pub fn init_logging(filter: &str) {
+    use tracing_subscriber::prelude::*;
     // RustDDS logs every discovery step at info, and warns that loopback has no multicast.
     let filter = std::env::var("RUST_LOG").unwrap_or_else(|_| format!("{filter},rustdds=error,ros2_client=warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_new(&filter).unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .try_init();
+    let levels = tracing_subscriber::EnvFilter::try_new(&filter).unwrap_or_else(|_| "info".into());
+    // Once a DDS entity closes, RustDDS reports the expected parts of closing as errors (see
+    // `ros2::closing`); a clean shutdown prints no ERROR line.
+    let closing = tracing_subscriber::filter::filter_fn(|meta| !(meta.target().starts_with("rustdds") && crate::ros2::closing()));
+    let layer = tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_target(false).with_filter(levels).with_filter(closing);
+    let _ = tracing_subscriber::registry().with(layer).try_init();
 }
 
 pub fn dispatch(cmd: Command) -> ExitCode {

@@ -1,7 +1,7 @@
 use super::{CommandError, progress_bar};
 use crate::cli::RenderArgs;
 use crate::dataset::{Dataset, events_to_packets, read_recording};
-use crate::model::data::{Sample, SplitLoad};
+use crate::training::data::{Sample, SplitLoad};
 use crate::model::metrics::Confusion;
 use crate::model::{Model, scan_input};
 use crate::viz::comparison;

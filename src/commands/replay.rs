@@ -1,6 +1,7 @@
 use super::{CommandError, config_or_default, progress_bar, stop_on_signals};
 use crate::cli::ReplayArgs;
-use crate::source::{EventSource, McapSource};
+use crate::recording::McapSource;
+use crate::source::EventSource;
 use std::ops::ControlFlow;
 
 /// Publishes a recording's event packets live, in recorded time at `--rate`, like `ros2 bag play`.
@@ -12,7 +13,7 @@ pub fn replay(a: ReplayArgs) -> Result<(), CommandError> {
     if !(a.rate == 0.0 || (1e-3..=1e3).contains(&a.rate)) {
         return Err(CommandError::Usage(format!("--rate {}: must be 0 or in 0.001..=1000", a.rate)));
     }
-    let mut sink = crate::publish::open_packets(a.to, &cfg.output, &cfg.ros2, &cfg.shm)?;
+    let mut sink = crate::connect::packet_sink(a.to, &cfg.output, &cfg.ros2, &cfg.shm)?;
     let stop = stop_on_signals()?;
     // Give discovery time: a volatile topic delivers nothing to readers that are not matched yet.
     std::thread::sleep(std::time::Duration::from_secs_f64(a.start_delay));

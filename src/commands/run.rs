@@ -2,9 +2,9 @@ use super::{CommandError, config_or_default, progress_bar, stop_on_signals};
 use crate::cli::RunArgs;
 use crate::config::Config;
 use crate::frame::Representation;
-use crate::model::reconstruct::Reconstructor;
+use crate::reconstruct::Reconstructor;
 use crate::model::Model;
-use crate::source::SourceError;
+use crate::connect::SourceError;
 use crate::transport::Transport;
 
 /// Resolves the run's configuration: file (or defaults), then flags.
@@ -99,13 +99,13 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
     let mut cfg = resolve_config(&a)?;
     // One DDS participant for the run's source and sinks.
     let participant = crate::ros2::Participant::new(&cfg.ros2);
-    let (source, expected) = crate::source::open(&cfg.source, &participant, &cfg.shm).map_err(|e| match e {
+    let (source, expected) = crate::connect::source(&cfg.source, &participant, &cfg.shm).map_err(|e| match e {
         e @ (SourceError::MissingInput { .. } | SourceError::Bag(_)) => CommandError::Usage(e.to_string()),
         e => CommandError::Source(e),
     })?;
     let stop = stop_on_signals()?;
     let reconstructor = load_reconstructor(&mut cfg)?;
-    let (sink, outputs) = crate::publish::open(&cfg.output, &participant, &cfg.shm, cfg.fusion.scans > 0)?;
+    let (sink, outputs) = crate::connect::sinks(&cfg.output, &participant, &cfg.shm, cfg.fusion.scans > 0)?;
     if reconstructor.is_none() {
         tracing::info!(
             "no model: frames {:?} {:?}, {} us windows, {:?}; scans of {} frames",

@@ -1,6 +1,6 @@
 use super::{CommandError, progress_bar};
 use crate::cli::TrainArgs;
-use crate::model::train::{TrainConfig, TrainEvent, train as run_training};
+use crate::training::{TrainConfig, TrainEvent, train as run_training};
 use std::sync::Mutex;
 
 pub fn train(a: TrainArgs) -> Result<(), CommandError> {

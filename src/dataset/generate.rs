@@ -7,8 +7,9 @@ use crate::sim::{Appearance, Category, Orbit, Rng, SimConfig, simulate as run_si
 use crate::codec::Event;
 use super::{self as dataset, DatasetError, Entry, GRID, Split};
 use crate::msgs::VoxelGrid;
-use crate::publish::mcap::EventPacketRecorder;
-use crate::publish::{McapWriter, SinkError};
+use crate::recording::sink::EventPacketRecorder;
+use crate::publish::SinkError;
+use crate::recording::McapWriter;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -193,7 +194,7 @@ struct DatasetInfo<'a> {
 /// The requests recorded in an earlier `evox_dataset.toml` (none if there is none). A file from
 /// before requests were recorded counts as its one top-level request, objects unknown (0).
 fn earlier_requests(path: &Path) -> Vec<Request> {
-    let Some(info) = std::fs::read_to_string(path).ok().and_then(|t| toml::from_str::<toml::Table>(&t).ok()) else {
+    let Some(info) = crate::text::read(path, crate::text::Syntax::Brackets).ok().and_then(|t| toml::from_str::<toml::Table>(&t).ok()) else {
         return Vec::new();
     };
     if let Some(r) = info.get("requests").and_then(|r| r.clone().try_into().ok()) {

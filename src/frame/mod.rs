@@ -5,17 +5,17 @@
 //! object-centred input ([`Fit::Object`]) a scan's windows are held until the scan is complete,
 //! since its crop depends on all of them, and then emitted at once.
 
-pub mod framer;
+pub mod windower;
 pub mod object;
 pub mod resize;
 pub mod revolution;
 pub mod sobel;
 pub mod window;
 
-pub use framer::{Framer, FramerReport};
+pub use windower::{Windower, WindowerReport};
 pub use resize::{AreaResizer, Fit};
 pub use object::ObjectBounds;
-pub use crate::payload::{CropBox, EventFrame, EventWindow, WindowState};
+use crate::payload::{CropBox, EventFrame, EventWindow, WindowState};
 pub use window::WindowAccumulator;
 
 use serde::{Deserialize, Serialize};

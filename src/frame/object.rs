@@ -11,7 +11,7 @@
 //!   frame sees nothing there): an object near an edge, or one that fills the frame, keeps its
 //!   place and size in the input.
 
-pub use crate::payload::CropBox;
+use crate::payload::CropBox;
 use crate::payload::{EventWindow, WindowState};
 
 /// Share of the robust extent added on each side.

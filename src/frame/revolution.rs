@@ -1,6 +1,6 @@
 //! The turntable's period, found from the events alone (`scan.revolution_s = "auto"`).
 //!
-//! The framer cuts the stream into fine windows ([`FINE_NS`]). Each fine window's touched pixels,
+//! The windower cuts the stream into fine windows ([`FINE_NS`]). Each fine window's touched pixels,
 //! counted on a coarse grid, describe what the camera saw then; a turntable makes that description
 //! repeat once a revolution. [`RevolutionLock`] finds the lag at which the latest stretch of the
 //! turn best matches the same stretch earlier (half of it when that matches as well: an object

@@ -10,7 +10,7 @@
 //! as the dense buffer.
 
 use crate::codec::EventSink;
-pub use crate::payload::{EventWindow, WindowState};
+use crate::payload::{EventWindow, WindowState};
 
 pub(crate) const ANY_ON: u8 = 0b0001;
 pub(crate) const ANY_OFF: u8 = 0b0010;
@@ -120,7 +120,7 @@ pub struct WindowAccumulator {
 impl WindowAccumulator {
     pub fn new(width: u32, height: u32, window_ns: u64) -> Self {
         assert!(window_ns > 0, "window length must be > 0 (config validation guarantees this)");
-        assert!(u64::from(width) * u64::from(height) <= crate::frame::framer::MAX_SENSOR_PIXELS, "{width}x{height}: over the sensor size the framer admits");
+        assert!(u64::from(width) * u64::from(height) <= crate::frame::windower::MAX_SENSOR_PIXELS, "{width}x{height}: over the sensor size the windower admits");
         Self {
             width,
             height,

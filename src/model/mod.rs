@@ -2,30 +2,33 @@
 //! encoder + E2V voxel decoder, focal loss, the Optimal Binarization Threshold Selection Principle).
 //!
 //! `ModelConfig` describes a network; `paper` and `cpu` are the two named configs and share one
-//! code path. A trained model is a directory: `model.toml` ([`Manifest`]: config + p*) and
-//! `model.bpk` (burnpack weights).
+//! code path. A trained model is a directory ([`store`]): `model.toml` ([`Manifest`]: config + p*)
+//! and `model.bpk` (burnpack weights). [`infer`] is the one way from inputs to probabilities, for
+//! the node, evaluation, validation and the benchmarks alike. Training lives in
+//! [`crate::training`], which this module does not know.
 
 pub mod conv;
-pub mod data;
 pub mod decoder;
 pub mod eca;
-pub mod eval;
-pub mod loss;
+pub mod infer;
 pub mod metrics;
-pub mod reconstruct;
 pub mod resnet;
-pub mod train;
+pub mod store;
+
+pub use infer::{Model, predict, probabilities, scan_input};
+pub use store::{MANIFEST, Manifest, Thresholds, WEIGHTS, load_weights, save_weights};
 
 use crate::frame::{Fit, FrameMode, Representation};
 use crate::framing::FramingConfig;
-use crate::scan::{PartialScan, Scan};
+use crate::scan::PartialScan;
 use burn::module::Module;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 pub use decoder::RowMap;
 use decoder::{Decoder, STAGE_GRIDS};
 use resnet::{Encoder, EncoderSpec};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
 
 pub use crate::msgs::{GRID, VOXELS};
 
@@ -126,6 +129,9 @@ pub enum ModelError {
     Config(String),
     #[error("{path}: {reason}")]
     File { path: PathBuf, reason: String },
+    /// A manifest, training config or checkpoint state that is unreadable or over the text limits.
+    #[error(transparent)]
+    Text(#[from] crate::text::TextError),
     #[error("scan {seq}: {reason}")]
     Input { seq: u64, reason: String },
     #[error(transparent)]
@@ -141,6 +147,13 @@ pub enum ModelError {
     /// The model's worker threads could not be started.
     #[error("{threads} model threads (model.threads): {reason}")]
     Threads { threads: usize, reason: String },
+}
+
+impl ModelError {
+    /// A file that cannot be read or written, named with why.
+    pub fn file(path: &Path, reason: impl ToString) -> Self {
+        Self::File { path: path.into(), reason: reason.to_string() }
+    }
 }
 
 /// What model operations return.
@@ -300,133 +313,5 @@ impl BackendKind {
     }
 }
 
-/// p*, chosen by the threshold sweep, stored with the model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Thresholds {
-    /// p* by mIoU: what the node binarises with.
-    pub miou: f32,
-    /// p* by F-Score.
-    pub fscore: f32,
-    /// Where they were chosen ("val split of DIR").
-    pub chosen_on: String,
-}
-
-impl Default for Thresholds {
-    fn default() -> Self {
-        Self { miou: 0.3, fscore: 0.3, chosen_on: "not chosen (untrained default)".into() }
-    }
-}
-
-/// `model.toml`: everything about a trained model except its weights.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Manifest {
-    pub model: ModelConfig,
-    pub threshold: Thresholds,
-}
-
-pub const MANIFEST: &str = "model.toml";
-pub const WEIGHTS: &str = "model.bpk";
-
-fn file_err(path: &Path, reason: impl ToString) -> ModelError {
-    ModelError::File { path: path.into(), reason: reason.to_string() }
-}
-
-impl Manifest {
-    pub fn load(dir: &Path) -> Result<Self, ModelError> {
-        let path = dir.join(MANIFEST);
-        let text = std::fs::read_to_string(&path).map_err(|e| file_err(&path, e))?;
-        let m: Self = toml::from_str(&text).map_err(|e| file_err(&path, e.message()))?;
-        m.model.validate().map_err(|e| file_err(&path, e))?;
-        Ok(m)
-    }
-    pub fn save(&self, dir: &Path) -> Result<(), ModelError> {
-        let path = dir.join(MANIFEST);
-        std::fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
-        let text = toml::to_string_pretty(self).map_err(|e| file_err(&path, e))?;
-        std::fs::write(&path, text).map_err(|e| file_err(&path, e))
-    }
-}
-
-/// Writes a network's weights (burnpack).
-pub fn save_weights(net: &VoxelNet, path: &Path) -> Result<(), ModelError> {
-    net.clone().into_record().save(path).map_err(|e| file_err(path, e))
-}
-
-/// Loads weights into a network built from the same config.
-pub fn load_weights(net: VoxelNet, path: &Path) -> Result<VoxelNet, ModelError> {
-    let record = burn::store::ModuleRecord::load(path).map_err(|e| file_err(path, e))?;
-    net.try_load_record(record).map_err(|e| file_err(path, e))
-}
-
-/// A trained model directory, loaded for inference.
-pub struct Model {
-    pub manifest: Manifest,
-    pub net: VoxelNet,
-    pub device: Device,
-    pub dir: PathBuf,
-}
-
-impl Model {
-    pub fn load(dir: &Path, backend: BackendKind) -> Result<Self, ModelError> {
-        let manifest = Manifest::load(dir)?;
-        let device = backend.device();
-        let net = load_weights(manifest.model.init(&device)?, &dir.join(WEIGHTS))?.valid();
-        Ok(Self { manifest, net, device, dir: dir.into() })
-    }
-
-    /// Sigmoid probabilities for a batch of inputs (each [`InputSpec::len`] values), 32^3 each.
-    pub fn probabilities(&self, inputs: &[f32]) -> Vec<f32> {
-        probabilities(&self.net, &self.manifest.model.input, inputs, &self.device)
-    }
-
-    /// "name (config, p*)" for messages and VoxelGrid.model.
-    pub fn label(&self) -> String {
-        let name = self.dir.file_name().map_or_else(|| self.manifest.model.name.clone(), |n| n.to_string_lossy().into_owned());
-        format!("evox/{name} ({}, ResNet-{}{})", self.manifest.model.name, self.manifest.model.depth, if self.manifest.model.eca { "+ECA" } else { " E2V" })
-    }
-}
-
-/// Runs `net` on a batch of inputs; returns sigmoid probabilities, 32^3 per sample.
-pub fn probabilities(net: &VoxelNet, spec: &InputSpec, inputs: &[f32], device: &Device) -> Vec<f32> {
-    let batch = inputs.len() / spec.len();
-    let x = Tensor::<5>::from_data(TensorData::new(inputs.to_vec(), spec.dims(batch)), device);
-    burn::tensor::activation::sigmoid(net.forward(x)).into_data().try_to_vec::<f32>().expect("f32 output")
-}
-
-/// A scan as the network's input: [T, C, H, W] frames -> [C, T / pool, H, W], averaging `time_pool`
-/// consecutive frames.
-pub fn scan_input(scan: &Scan, spec: &InputSpec) -> Result<Vec<f32>, ModelError> {
-    let err = |reason: String| Err(ModelError::Input { seq: scan.seq, reason });
-    if scan.channels != spec.channels() || scan.height != spec.size || scan.width != spec.size || scan.frames != spec.frames {
-        return err(format!(
-            "scan is {} frames x {} channels x {}x{}, the model reads {} x {} x {}x{} (frame.mode/size and scan.frames must match the model)",
-            scan.frames,
-            scan.channels,
-            scan.width,
-            scan.height,
-            spec.frames,
-            spec.channels(),
-            spec.size,
-            spec.size
-        ));
-    }
-    let plane = spec.size * spec.size;
-    let (c, t_out, pool) = (spec.channels(), spec.depth(), spec.time_pool);
-    let mut out = vec![0f32; spec.len()];
-    let scale = 1.0 / pool as f32;
-    for t in 0..scan.frames {
-        let frame = scan.frame(t);
-        for ch in 0..c {
-            let dst = &mut out[(ch * t_out + t / pool) * plane..][..plane];
-            for (d, s) in dst.iter_mut().zip(&frame[ch * plane..(ch + 1) * plane]) {
-                *d += s * scale;
-            }
-        }
-    }
-    Ok(out)
-}
-
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -1,16 +1,9 @@
-//! Sinks: where the node's results go (MCAP now; ROS 2 and iceoryx2 implement the same trait).
+//! The publish stage: where the node's results go. The transports' sinks
+//! ([`crate::recording::McapSink`], [`crate::ros2::Ros2Sink`], [`crate::shm::ShmSink`]) implement
+//! [`Sink`], and [`crate::connect::sinks`] opens the configured ones.
 //! Voxels are published as evox_msgs/msg/VoxelGrid on [`VOXELS_TOPIC`] (the grid fused over the
 //! last revolutions on [`FUSED_TOPIC`]) and the occupied voxel centres as
 //! sensor_msgs/msg/PointCloud2 on [`POINTS_TOPIC`].
-
-pub mod listen;
-pub mod mcap;
-pub mod ros2;
-pub mod shm;
-
-pub use self::mcap::{McapSink, McapWriter};
-pub use self::ros2::{Ros2PacketSink, Ros2Sink};
-pub use self::shm::{ShmPacketSink, ShmSink};
 
 use crate::payload::EventFrame;
 use crate::transport::Transport;
@@ -57,10 +50,9 @@ pub enum SinkError {
     Mcap { path: std::path::PathBuf, source: ::mcap::McapError },
     #[error("{path}: {source}")]
     Io { path: std::path::PathBuf, source: std::io::Error },
+    /// A live transport's failure (ROS 2 or iceoryx2: `ros2::Ros2Error`, `shm::ShmError`), whole.
     #[error(transparent)]
-    Ros2(#[from] crate::ros2::Ros2Error),
-    #[error(transparent)]
-    Shm(#[from] crate::shm::ShmError),
+    Live(Box<dyn std::error::Error + Send + Sync>),
     /// A message type evox has no .msg definition for, so it cannot be described in an MCAP schema.
     #[error("no .msg definition for {name}")]
     NoSchema { name: &'static str },
@@ -259,7 +251,7 @@ impl<S: Sink + 'static> From<S> for Sinks {
 }
 
 /// Several sinks as one: a [`Fanout`] when there are several, [`NullSink`] when none.
-fn joined(mut sinks: Vec<Box<dyn Sink>>) -> Box<dyn Sink> {
+pub fn joined(mut sinks: Vec<Box<dyn Sink>>) -> Box<dyn Sink> {
     match sinks.len() {
         0 => Box::new(NullSink),
         1 => sinks.pop().expect("one sink"),
@@ -267,46 +259,3 @@ fn joined(mut sinks: Vec<Box<dyn Sink>>) -> Box<dyn Sink> {
     }
 }
 
-/// The configured sinks, and a line per sink saying where its output goes. An `mcap` sink without
-/// `output.path` is none. `fused`: the live sinks publish fused grids too.
-pub fn open(out: &OutputConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig, fused: bool) -> Result<(Sinks, Vec<String>)> {
-    let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
-    let mut immediate: Vec<Box<dyn Sink>> = Vec::new();
-    let mut places = Vec::new();
-    for kind in &out.sinks {
-        match kind {
-            Transport::Mcap if out.path.as_os_str().is_empty() => continue,
-            Transport::Mcap => {
-                sinks.push(Box::new(McapSink::create(&out.path, out)?));
-                places.push(format!("MCAP {}", out.path.display()));
-            }
-            Transport::Ros2 => {
-                sinks.push(Box::new(Ros2Sink::new(ros2, out, fused)?));
-                let c = ros2.config();
-                let mut topics = vec![&c.voxels_topic, &c.points_topic, &c.markers_topic];
-                if fused {
-                    topics.push(&c.fused_topic);
-                }
-                let topics = topics.into_iter().map(|t| c.resolve(t)).collect::<Vec<_>>().join(", ");
-                places.push(format!("ROS 2 {topics} (domain {})", c.domain()?));
-            }
-            Transport::Shm => {
-                let fused_service = fused.then(|| shm.fused_service());
-                immediate.push(Box::new(ShmSink::new(&shm.voxels_service, fused_service.as_deref())?));
-                places.push(format!("iceoryx2 service {}{}", shm.voxels_service, fused_service.map_or(String::new(), |f| format!(" and {f}"))));
-            }
-        }
-    }
-    let immediate = (!immediate.is_empty()).then(|| joined(immediate));
-    Ok((Sinks { queued: joined(sinks), immediate }, places))
-}
-
-/// A publisher of event packets on `to` (`ros2.events_topic` or `shm.events_service`): what
-/// `evox replay` plays a recording into.
-pub fn open_packets(to: Transport, out: &OutputConfig, ros2: &crate::ros2::Ros2Config, shm: &crate::shm::ShmConfig) -> Result<Box<dyn PacketSink>> {
-    Ok(match to {
-        Transport::Ros2 => Box::new(Ros2PacketSink::new(ros2, &out.frame_id)?),
-        Transport::Shm => Box::new(ShmPacketSink::new(&shm.events_service)?),
-        Transport::Mcap => return Err(SinkError::NotLive(to)),
-    })
-}

@@ -72,7 +72,7 @@ impl Bag {
     pub fn open(dir: &Path) -> Result<Self> {
         let bad = |reason: String| RecordingError::Bag { path: dir.into(), reason };
         let meta_path = dir.join("metadata.yaml");
-        let text = std::fs::read_to_string(&meta_path).map_err(|e| bad(format!("metadata.yaml: {e}")))?;
+        let text = crate::text::read(&meta_path, crate::text::Syntax::Yaml).map_err(|e| RecordingError::Text(Box::new(e)))?;
         let meta = serde_yaml_ng::from_str::<MetadataFile>(&text).map_err(|e| bad(format!("metadata.yaml: {e}")))?.rosbag2_bagfile_information;
         let storage = match meta.storage_identifier.as_str() {
             "mcap" => BagStorage::Mcap,

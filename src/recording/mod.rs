@@ -3,13 +3,18 @@
 //! memory-mapped and read through the mcap crate's sans-io reader, which bounds every record,
 //! chunk and message length it reads by [`MAX_RECORD_BYTES`] (and by what the file has left).
 //!
-//! The writer side is [`crate::publish::McapWriter`].
+//! The MCAP transport's home: the source that replays recordings ([`McapSource`]) and the sink
+//! and typed writer that make them ([`McapSink`], [`McapWriter`]) sit here beside the reader.
 
 pub mod bag;
+pub mod sink;
+pub mod source;
 pub mod inspect;
 pub mod recover;
 
 pub use bag::{Bag, BagStorage};
+pub use sink::{McapSink, McapWriter};
+pub use source::McapSource;
 
 pub use inspect::{McapInfo, TopicInfo, inspect};
 
@@ -34,6 +39,9 @@ pub enum RecordingError {
     /// A rosbag2 directory that cannot be replayed as it is (metadata, a missing file, SQLite).
     #[error("{path}: rosbag2: {reason}")]
     Bag { path: PathBuf, reason: String },
+    /// A bag's metadata.yaml that is unreadable or over the text limits.
+    #[error("rosbag2: {0}")]
+    Text(Box<crate::text::TextError>),
     #[error("{path}: cannot recover: {reason}")]
     Recover { path: PathBuf, reason: String },
 }

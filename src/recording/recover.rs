@@ -54,7 +54,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered> {
         tmp.write_all(&bytes).map_err(write_err)?;
     } else {
         tmp.write_all(&bytes[..cut]).map_err(write_err)?;
-        tmp.write_all(&crate::publish::mcap::footer_without_summary()).map_err(write_err)?;
+        tmp.write_all(&crate::recording::sink::footer_without_summary()).map_err(write_err)?;
     }
     tmp.as_file().sync_all().map_err(write_err)?;
     tmp.persist(output).map_err(|e| write_err(e.error))?;

@@ -176,7 +176,7 @@ impl Default for Appearance {
 impl Appearance {
     /// Reads a TOML file of ranges (keys missing from it keep the training ranges).
     pub fn load(path: &std::path::Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let text = crate::text::read(path, crate::text::Syntax::Brackets).map_err(|e| e.to_string())?;
         let a: Self = toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))?;
         a.validate().map_err(|e| format!("{}: {e}", path.display()))?;
         Ok(a)
@@ -441,7 +441,7 @@ mod tests {
 
     #[test]
     fn a_quarter_turn_later_in_the_scan_sees_the_object_turned_back_a_quarter() {
-        // What the quarter-turn augmentation (model::data::turn_sample) rests on: lights turn
+        // What the quarter-turn augmentation (training::data::turn_sample) rests on: lights turn
         // with the camera, so the view k quarter turns later equals the object turned by -k
         // quarters, seen now; and its label is the grid turned the same way.
         let mesh = Category::Chair.generate(&mut Rng::new(5));

@@ -185,18 +185,7 @@ impl Renderer {
         }
         let (w, h) = (self.width as usize, self.height as usize);
         let (cx, cy) = (w as f64 / 2.0 + self.offset.0, h as f64 / 2.0 + self.offset.1);
-        let bg = [map((sh.background * 1.4).min(1.0)), map(sh.background * 0.6)];
-        if sh.textured_background {
-            for y in 0..h {
-                for x in 0..w {
-                    let (dx, dy) = ((x as f64 + 0.5 - cx) / self.focal, (cy - y as f64 - 0.5) / self.focal);
-                    let d = norm([cam.fwd[0] + dx * cam.right[0] + dy * cam.up[0], cam.fwd[1] + dx * cam.right[1] + dy * cam.up[1], cam.fwd[2] + dx * cam.right[2] + dy * cam.up[2]]);
-                    img[y * w + x] = if checker(d, 6.0) > 0.0 { bg[0] } else { bg[1] };
-                }
-            }
-        } else {
-            img.fill(map(sh.background));
-        }
+        self.background(cam, img, &map, (cx, cy));
         self.depth.clear();
         self.depth.resize(w * h, f32::INFINITY);
         let l = sh.light;
@@ -232,54 +221,89 @@ impl Renderer {
                 if area.abs() < 1e-12 {
                     continue;
                 }
-                let x0 = s.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
-                let x1 = (s.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max).ceil().max(0.0) as usize).min(w);
-                let y0 = s.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
-                let y1 = (s.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max).ceil().max(0.0) as usize).min(h);
-                // Edge functions, normalised by the area: barycentric weight k = a*x + b*y + c, so
-                // each step along a row adds `a`.
-                let inv = 1.0 / area;
-                let edge = |p: [f64; 3], q: [f64; 3]| (-(q[1] - p[1]) * inv, (q[0] - p[0]) * inv, ((q[1] - p[1]) * p[0] - (q[0] - p[0]) * p[1]) * inv);
-                let (e0, e1, e2) = (edge(s[1], s[2]), edge(s[2], s[0]), edge(s[0], s[1]));
-                for y in y0..y1 {
-                    let py = y as f64 + 0.5;
-                    let px0 = x0 as f64 + 0.5;
-                    let (mut w0, mut w1, mut w2) = (e0.0 * px0 + e0.1 * py + e0.2, e1.0 * px0 + e1.1 * py + e1.2, e2.0 * px0 + e2.1 * py + e2.2);
-                    for x in x0..x1 {
-                        let inside = w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0;
-                        let (b0, b1, b2) = (w0, w1, w2);
-                        w0 += e0.0;
-                        w1 += e1.0;
-                        w2 += e2.0;
-                        if !inside {
-                            continue;
-                        }
-                        let (w0, w1, w2) = (b0, b1, b2);
-                        let inv_z = w0 * s[0][2] + w1 * s[1][2] + w2 * s[2][2];
-                        let z = 1.0 / inv_z;
-                        let i = y * w + x;
-                        if (z as f32) < self.depth[i] {
-                            self.depth[i] = z as f32;
-                            let phase = if tex > 0.0 {
-                                // Perspective-correct world position of the pixel.
-                                let p = [0, 1, 2].map(|a| (w0 * s[0][2] * tri[0][a] + w1 * s[1][2] * tri[1][a] + w2 * s[2][2] * tri[2][a]) * z);
-                                if checker(p, 10.0) > 0.0 { 1 } else { 2 }
-                            } else {
-                                0
-                            };
-                            img[i] = if gouraud {
-                                let g = (w0 * s[0][2] * corner[0] + w1 * s[1][2] * corner[1] + w2 * s[2][2] * corner[2]) * z;
-                                let t = [1.0, 1.0 + tex, 1.0 - tex][phase];
-                                map((g * t).clamp(0.0, 1.0))
-                            } else {
-                                vals[phase]
-                            };
-                        }
-                    }
+                self.fill_triangle(&s, tri, area, Shades { vals, corner, gouraud, tex }, img, &map);
+            }
+        }
+    }
+
+    /// The background: flat, or a checkerboard fixed in the world (so it moves against the camera).
+    fn background(&self, cam: &Camera, img: &mut [f32], map: &impl Fn(f64) -> f32, (cx, cy): (f64, f64)) {
+        let sh = self.shading;
+        let (w, h) = (self.width as usize, self.height as usize);
+        let bg = [map((sh.background * 1.4).min(1.0)), map(sh.background * 0.6)];
+        if sh.textured_background {
+            for y in 0..h {
+                for x in 0..w {
+                    let (dx, dy) = ((x as f64 + 0.5 - cx) / self.focal, (cy - y as f64 - 0.5) / self.focal);
+                    let d = norm([cam.fwd[0] + dx * cam.right[0] + dy * cam.up[0], cam.fwd[1] + dx * cam.right[1] + dy * cam.up[1], cam.fwd[2] + dx * cam.right[2] + dy * cam.up[2]]);
+                    img[y * w + x] = if checker(d, 6.0) > 0.0 { bg[0] } else { bg[1] };
+                }
+            }
+        } else {
+            img.fill(map(sh.background));
+        }
+    }
+
+    /// Rasterises one projected triangle (`s`: pixel x, y and 1/z per corner) into the depth
+    /// buffer and `img`.
+    fn fill_triangle(&mut self, s: &[[f64; 3]; 3], tri: &[V3; 3], area: f64, shades: Shades, img: &mut [f32], map: &impl Fn(f64) -> f32) {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let Shades { vals, corner, gouraud, tex } = shades;
+        let x0 = s.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
+        let x1 = (s.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max).ceil().max(0.0) as usize).min(w);
+        let y0 = s.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
+        let y1 = (s.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max).ceil().max(0.0) as usize).min(h);
+        // Edge functions, normalised by the area: barycentric weight k = a*x + b*y + c, so
+        // each step along a row adds `a`.
+        let inv = 1.0 / area;
+        let edge = |p: [f64; 3], q: [f64; 3]| (-(q[1] - p[1]) * inv, (q[0] - p[0]) * inv, ((q[1] - p[1]) * p[0] - (q[0] - p[0]) * p[1]) * inv);
+        let (e0, e1, e2) = (edge(s[1], s[2]), edge(s[2], s[0]), edge(s[0], s[1]));
+        for y in y0..y1 {
+            let py = y as f64 + 0.5;
+            let px0 = x0 as f64 + 0.5;
+            let (mut w0, mut w1, mut w2) = (e0.0 * px0 + e0.1 * py + e0.2, e1.0 * px0 + e1.1 * py + e1.2, e2.0 * px0 + e2.1 * py + e2.2);
+            for x in x0..x1 {
+                let inside = w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0;
+                let (b0, b1, b2) = (w0, w1, w2);
+                w0 += e0.0;
+                w1 += e1.0;
+                w2 += e2.0;
+                if !inside {
+                    continue;
+                }
+                let (w0, w1, w2) = (b0, b1, b2);
+                let inv_z = w0 * s[0][2] + w1 * s[1][2] + w2 * s[2][2];
+                let z = 1.0 / inv_z;
+                let i = y * w + x;
+                if (z as f32) < self.depth[i] {
+                    self.depth[i] = z as f32;
+                    let phase = if tex > 0.0 {
+                        // Perspective-correct world position of the pixel.
+                        let p = [0, 1, 2].map(|a| (w0 * s[0][2] * tri[0][a] + w1 * s[1][2] * tri[1][a] + w2 * s[2][2] * tri[2][a]) * z);
+                        if checker(p, 10.0) > 0.0 { 1 } else { 2 }
+                    } else {
+                        0
+                    };
+                    img[i] = if gouraud {
+                        let g = (w0 * s[0][2] * corner[0] + w1 * s[1][2] * corner[1] + w2 * s[2][2] * corner[2]) * z;
+                        let t = [1.0, 1.0 + tex, 1.0 - tex][phase];
+                        map((g * t).clamp(0.0, 1.0))
+                    } else {
+                        vals[phase]
+                    };
                 }
             }
         }
     }
+}
+
+/// How one triangle's pixels are shaded: flat values (plain and the two checker phases), or the
+/// corners' intensities interpolated (Gouraud).
+struct Shades {
+    vals: [f32; 3],
+    corner: [f64; 3],
+    gouraud: bool,
+    tex: f64,
 }
 
 #[cfg(test)]

@@ -1,15 +1,11 @@
-//! Sources: where event packets come from (MCAP recordings now; ROS 2 and iceoryx2 are the same
-//! trait). A source pushes [`SourcePacket`]s until its input ends or it is told to stop.
+//! The source stage: where event packets come from. A source pushes [`SourcePacket`]s until its
+//! input ends or it is told to stop; the transports' sources ([`crate::recording::McapSource`],
+//! [`crate::ros2::Ros2Source`], [`crate::shm::ShmSource`]) implement [`EventSource`], and
+//! [`crate::connect::source`] opens the configured one.
 
-pub mod mcap;
-pub mod ros2;
-pub mod shm;
+pub mod looping;
 
-pub use self::mcap::McapSource;
-pub use self::ros2::Ros2Source;
-pub use self::shm::ShmSource;
-
-pub use crate::payload::SourcePacket;
+use crate::payload::SourcePacket;
 
 use crate::transport::Transport;
 use serde::{Deserialize, Serialize};
@@ -139,45 +135,6 @@ impl Default for SourceConfig {
     fn default() -> Self {
         Self { transport: Transport::Mcap, idle_timeout_s: 0.0, inputs: vec![PathBuf::from(DEFAULT_RECORDING)], topic: String::new(), rate: 0.0 }
     }
-}
-
-/// Why the configured source could not be opened.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum SourceError {
-    #[error("input {} does not exist (source.inputs)", path.display())]
-    MissingInput { path: PathBuf },
-    /// A rosbag2 directory that cannot be replayed (its metadata, or a file it names).
-    #[error(transparent)]
-    Bag(#[from] crate::recording::RecordingError),
-    #[error(transparent)]
-    Ros2(#[from] crate::ros2::Ros2Error),
-    #[error(transparent)]
-    Shm(#[from] crate::shm::ShmError),
-}
-
-pub type Result<T, E = SourceError> = std::result::Result<T, E>;
-
-/// The configured source, and how many event messages it will deliver when that is known
-/// (recordings with statistics), for progress.
-pub fn open(cfg: &SourceConfig, ros2: &crate::ros2::Participant, shm: &crate::shm::ShmConfig) -> Result<(Box<dyn EventSource>, Option<u64>)> {
-    let idle = (cfg.idle_timeout_s > 0.0).then(|| std::time::Duration::from_secs_f64(cfg.idle_timeout_s));
-    Ok(match cfg.transport {
-        Transport::Mcap => {
-            if let Some(path) = cfg.inputs.iter().find(|p| !p.exists()) {
-                return Err(SourceError::MissingInput { path: path.clone() });
-            }
-            for dir in cfg.inputs.iter().filter(|p| p.is_dir()) {
-                crate::recording::Bag::open(dir)?;
-            }
-            let topic = (!cfg.topic.is_empty()).then(|| cfg.topic.clone());
-            let s = McapSource::new(cfg.inputs.clone(), topic, cfg.rate);
-            let n = s.expected_messages();
-            (Box::new(s), n)
-        }
-        Transport::Ros2 => (Box::new(Ros2Source::new(ros2, idle)?), None),
-        Transport::Shm => (Box::new(ShmSource::new(&shm.events_service, idle)?), None),
-    })
 }
 
 #[cfg(test)]

@@ -116,6 +116,12 @@ impl Ros2Listener {
     }
 }
 
+impl Drop for Ros2Listener {
+    fn drop(&mut self) {
+        crate::ros2::mark_closing();
+    }
+}
+
 impl VoxelListener for Ros2Listener {
     fn next(&mut self, timeout: Duration) -> Result<Option<ReceivedGrid>> {
         let t = Instant::now();

@@ -1,10 +1,9 @@
 //! The node's reconstruction stage: every complete scan through the model once, binarised at the
 //! model's p*. Frames and scans pass through for sinks that want them.
 
-use super::metrics::Confusion;
-use super::{Model, ModelError, VOXELS, scan_input};
-pub use crate::payload::{NodeOutput, Reconstruction};
-use crate::payload::{Scan, ScanOutput};
+use crate::model::metrics::Confusion;
+use crate::model::{Model, ModelError, VOXELS};
+use crate::payload::{NodeOutput, Reconstruction, Scan, ScanOutput};
 use std::time::{Duration, Instant};
 
 /// Counters of the reconstruction stage; their size does not grow with the run.
@@ -122,9 +121,8 @@ impl Reconstructor {
 
     pub fn reconstruct(&mut self, scan: &Scan) -> Result<Reconstruction, ModelError> {
         let scan_complete = Instant::now();
-        let input = scan_input(scan, &self.model.manifest.model.input)?;
         let model = &self.model;
-        let probability = self.pool.install(|| model.probabilities(&input));
+        let probability = self.pool.install(|| model.scan_probabilities(scan))?;
         let inference = scan_complete.elapsed();
         let threshold = self.model.manifest.threshold.miou;
         let occupancy: Vec<u8> = probability.iter().map(|&p| u8::from(p >= threshold)).collect();
@@ -196,6 +194,37 @@ impl crate::stage::Stage for Reconstructor {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::tests::{one_at_a_time, tiny};
+    use crate::model::{Manifest, Thresholds};
+    use burn::module::Module;
+    use burn::tensor::Device;
+
+    #[test]
+    fn the_reconstructor_runs_the_model_on_its_own_workers_with_the_same_result() {
+        let _turn = one_at_a_time();
+        let device = Device::flex();
+        let cfg = tiny(10);
+        let spec = cfg.input.clone();
+        let net = cfg.init(&device).unwrap().valid();
+        let manifest = Manifest { model: cfg, threshold: Thresholds { miou: 0.3, fscore: 0.3, chosen_on: "test".into() } };
+        let model = Model { manifest, net, device, dir: "tiny".into() };
+        let (frames, channels, size) = (spec.frames, spec.channels(), spec.size);
+        let mut rng = crate::sim::Rng::new(9);
+        let data: Vec<f32> = (0..frames * channels * size * size).map(|_| (rng.next_u64() % 1000) as f32 / 1000.0).collect();
+        let scan = Scan { seq: 4, start_ns: 0, end_ns: 1, frames, channels, height: size, width: size, events: 0, padded: 0, data, stamp_ns: 1, crop: Default::default() };
+        let on_every_cpu = model.probabilities(&crate::model::scan_input(&scan, &spec).unwrap());
+        for threads in [1, 3] {
+            let model = Model { manifest: model.manifest.clone(), net: model.net.clone(), device: model.device.clone(), dir: model.dir.clone() };
+            let mut r = Reconstructor::new(model, None, threads).unwrap();
+            assert_eq!(r.threads(), threads);
+            let grid = r.reconstruct(&scan).unwrap();
+            assert_eq!(grid.scan_seq, 4);
+            let worst = grid.probability.iter().zip(&on_every_cpu).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+            assert!(worst <= 1e-6, "{threads} workers: probabilities differ by up to {worst}");
+            let occupied: Vec<u8> = grid.probability.iter().map(|&p| u8::from(p >= 0.3)).collect();
+            assert_eq!(grid.occupancy, occupied);
+        }
+    }
 
     #[test]
     fn the_latency_histogram_keeps_quantiles_within_its_bucket_width_in_fixed_memory() {

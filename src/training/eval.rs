@@ -3,9 +3,9 @@
 //! F-Score on the test split, overall and per category.
 
 use super::data::{Sample, SplitLoad};
-use super::metrics::{Confusion, SweepPoint, best};
-use super::train::{predict, sweep_samples};
-use super::Model;
+use super::{predict_samples, sweep_samples};
+use crate::model::Model;
+use crate::model::metrics::{Confusion, SweepPoint, best};
 use crate::dataset::{Dataset, Split};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -64,11 +64,11 @@ pub struct EvalRequest<'a> {
     pub tick: &'a (dyn Fn() + Sync),
 }
 
-fn load(model: &Model, req: &EvalRequest, split: Split) -> super::Result<Vec<Sample>> {
+fn load(model: &Model, req: &EvalRequest, split: Split) -> crate::model::Result<Vec<Sample>> {
     SplitLoad { ds: req.data, split, spec: &model.manifest.model.input, limit: req.limit, workers: req.workers }.all(req.tick)
 }
 
-pub fn evaluate(model: &Model, req: &EvalRequest) -> super::Result<EvalReport> {
+pub fn evaluate(model: &Model, req: &EvalRequest) -> crate::model::Result<EvalReport> {
     let cfg = &model.manifest.model;
     let has_val = req.split != Split::Val && req.data.split(Split::Val).next().is_some();
     let val = if has_val {
@@ -80,14 +80,14 @@ pub fn evaluate(model: &Model, req: &EvalRequest) -> super::Result<EvalReport> {
     };
     let (thresholds, (t_iou, t_f), source) = match val {
         Some(val) if !val.is_empty() => {
-            let points = sweep_samples(&val, &predict(&model.net, cfg, &val, req.batch, &model.device));
+            let points = sweep_samples(&val, &predict_samples(&model.net, cfg, &val, req.batch, &model.device));
             let (a, b) = best(&points);
             (points, (a.threshold, b.threshold), "val")
         }
         _ => (Vec::new(), (model.manifest.threshold.miou, model.manifest.threshold.fscore), "model"),
     };
     let samples = load(model, req, req.split)?;
-    let probs = predict(&model.net, cfg, &samples, req.batch, &model.device);
+    let probs = predict_samples(&model.net, cfg, &samples, req.batch, &model.device);
     let mut per: BTreeMap<String, (f64, f64, usize)> = BTreeMap::new();
     let (mut iou, mut f) = (0.0, 0.0);
     let mut per_sample = Vec::with_capacity(samples.len());

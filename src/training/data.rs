@@ -3,7 +3,7 @@
 //! those inputs per dataset and input spec, so an epoch costs only the network; and the exact
 //! quarter-turn augmentation.
 
-use super::{InputSpec, ModelError, scan_input};
+use crate::model::{GRID, InputSpec, ModelError, VOXELS, scan_input};
 use crate::dataset::{Dataset, Entry, Split, events_to_packets};
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -218,7 +218,7 @@ fn read_cache(path: &Path, entries: &[&Entry], spec: &InputSpec) -> std::io::Res
         }
         r.read_exact(&mut bytes)?;
         let input = bytes.chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().expect("4 bytes"))).collect();
-        let mut target = vec![0u8; super::VOXELS];
+        let mut target = vec![0u8; VOXELS];
         r.read_exact(&mut target)?;
         samples.push(Sample { entry: (*e).clone(), input, target });
     }
@@ -240,7 +240,7 @@ pub fn turn_sample(input: &[f32], target: &[u8], spec: &InputSpec, k: usize) -> 
             out[(ch * t + f) * plane..][..plane].copy_from_slice(src);
         }
     }
-    (out, crate::sim::mesh::turn_grid_about_y(target, super::GRID, -((k % 4) as i32)))
+    (out, crate::sim::mesh::turn_grid_about_y(target, GRID, -((k % 4) as i32)))
 }
 
 /// Whether a quarter turn is a whole number of network frames (then it is a whole number of

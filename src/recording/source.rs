@@ -3,7 +3,8 @@
 //! `dvs_msgs/msg/EventArray`) or by topic. As fast as possible by default, or at `rate` times
 //! recorded time.
 
-use super::{EventSource, SourcePacket, SourceReport};
+use crate::payload::SourcePacket;
+use crate::source::{EventSource, SourceReport};
 use crate::msgs::{DvsEventArray, EventPacket, RosMessage};
 use crate::recording::bag::{Db3Message, for_each_db3_message};
 use crate::recording::{Bag, BagStorage, EventSchema, McapFile, message_to_packets};

@@ -2,7 +2,7 @@
 //! `evox/voxels` service ([`VoxelFrame32`]) and sent; subscribers read it without a copy. A full
 //! subscriber buffer drops its oldest sample (safe overflow), so the node never waits.
 
-use super::{Sink, SinkError};
+use crate::publish::{Sink, SinkError};
 use crate::payload::Reconstruction;
 use crate::shm::{EventPacketHeader, EventService, ShmError, Svc, VOXELS, VoxelFrame32, VoxelService, event_service, node, qos, voxel_service};
 use iceoryx2::port::publisher::Publisher;
@@ -124,7 +124,7 @@ impl ShmPacketSink {
     }
 }
 
-impl super::PacketSink for ShmPacketSink {
+impl crate::publish::PacketSink for ShmPacketSink {
     fn packet(&mut self, p: &crate::payload::SourcePacket) -> Result<(), SinkError> {
         let encoding = EventPacketHeader::encoding_code(&p.encoding).ok_or_else(|| ShmError::Encoding { service: self.service.clone(), encoding: p.encoding.clone() })?;
         let header = EventPacketHeader { encoding, width: p.width, height: p.height, flags: u32::from(p.big_endian), time_base: p.time_base_ns, seq: p.seq };

@@ -1,8 +1,9 @@
 //! The ROS 2 source: subscribes to event_camera_msgs/msg/EventPacket (evt3, mono) or
 //! dvs_msgs/msg/EventArray on `ros2.events_topic`, as metavision_driver and libcaer_driver
-//! publish. Sensor time comes from the packets; lost packets show as `seq` gaps in the framer.
+//! publish. Sensor time comes from the packets; lost packets show as `seq` gaps in the windower.
 
-use super::{EventSource, Follow, PublisherFollower, SourcePacket, SourceReport};
+use crate::payload::SourcePacket;
+use crate::source::{EventSource, Follow, PublisherFollower, SourceReport};
 use crate::msgs::{DvsEventArray, EventPacket, RosMessage};
 use crate::ros2::{DurabilityKind, OwnedEventPacket, Participant, Reliability, Ros2Error, offered_qos, qos_mismatch, subscription};
 use ros2_client::Context;
@@ -15,6 +16,12 @@ use std::time::{Duration, Instant};
 enum Sub {
     Packets(Subscription<OwnedEventPacket>),
     Dvs(Subscription<DvsEventArray>),
+}
+
+impl Drop for Ros2Source {
+    fn drop(&mut self) {
+        super::mark_closing();
+    }
 }
 
 pub struct Ros2Source {

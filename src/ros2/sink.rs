@@ -2,7 +2,7 @@
 //! visualization_msgs/msg/MarkerArray on the configured topics, and the grid frame on /tf_static. A reader that lags makes a reliable publish wait at most `ros2.max_blocking_ms`; the
 //! sample is then dropped and counted, so a slow subscriber never stalls the node.
 
-use super::{OutputConfig, Sink, SinkError, TF_STATIC_TOPIC, voxel_grid};
+use crate::publish::{OutputConfig, Sink, SinkError, TF_STATIC_TOPIC, voxel_grid};
 use crate::payload::Reconstruction;
 use crate::msgs::{MarkerArray, PointCloud2, RosMessage, TfMessage, VoxelGrid};
 use crate::ros2::{OwnedEventPacket, Participant, Ros2Config, Ros2Error, publisher};
@@ -36,7 +36,7 @@ impl Ros2Sink {
         let points = publisher(cfg, &mut node, &cfg.points_topic, PointCloud2::NAME, &qos)?;
         let markers = publisher(cfg, &mut node, &cfg.markers_topic, MarkerArray::NAME, &qos)?;
         let fused = if fused { Some(publisher(cfg, &mut node, &cfg.fused_topic, VoxelGrid::NAME, &qos)?) } else { None };
-        let tf_static = match super::grid_transform(out, crate::ros2::now_ns()) {
+        let tf_static = match crate::publish::grid_transform(out, crate::ros2::now_ns()) {
             Some(tf) => {
                 let (p, _) = publisher(cfg, &mut node, TF_STATIC_TOPIC, TfMessage::NAME, &cfg.tf_static_qos())?;
                 p.publish(tf).map_err(|e| Ros2Error::Publish { topic: TF_STATIC_TOPIC.into(), reason: e.to_string() })?;
@@ -93,6 +93,12 @@ impl Sink for Ros2Sink {
     }
 }
 
+impl Drop for Ros2Sink {
+    fn drop(&mut self) {
+        super::mark_closing();
+    }
+}
+
 /// Publishes event packets as event_camera_msgs/msg/EventPacket (`evox replay --to ros2`).
 pub struct Ros2PacketSink {
     /// With its resolved topic name.
@@ -111,7 +117,7 @@ impl Ros2PacketSink {
     }
 }
 
-impl super::PacketSink for Ros2PacketSink {
+impl crate::publish::PacketSink for Ros2PacketSink {
     fn packet(&mut self, p: &crate::payload::SourcePacket) -> Result<(), SinkError> {
         let msg = crate::msgs::EventPacket {
             // The recorded stamp, as `ros2 bag play` republishes it (the time base where there is none).
@@ -125,5 +131,11 @@ impl super::PacketSink for Ros2PacketSink {
             events: std::borrow::Cow::Owned(p.payload.clone()),
         };
         publish(&self.publisher, OwnedEventPacket(msg), &mut self.dropped)
+    }
+}
+
+impl Drop for Ros2PacketSink {
+    fn drop(&mut self) {
+        super::mark_closing();
     }
 }

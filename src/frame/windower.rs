@@ -2,14 +2,15 @@
 //! thread on purpose: events never cross a channel, which is what lets one core keep up with the
 //! fastest sensors (> 1 Gev/s on dense EVT3).
 
-use super::{EventWindow, WindowAccumulator};
+use super::WindowAccumulator;
+use crate::payload::EventWindow;
 use crate::codec::{CodecError, DecodeStats, Encoding, StreamDecoder};
 use crate::payload::SourcePacket;
 use crate::stage::Stage;
 
 /// Packets this stage could not use, by reason. Each is also logged with the packet's identity.
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
-pub struct FramerReport {
+pub struct WindowerReport {
     pub packets: u64,
     pub bytes: u64,
     pub decode: DecodeStats,
@@ -42,9 +43,9 @@ pub const MAX_SENSOR_PIXELS: u64 = 1 << 24;
 pub const SCAN_BUDGET_BYTES: u64 = 1 << 30;
 
 /// Decoder + window accumulator for one event stream.
-pub struct Framer {
+pub struct Windower {
     window_ns: u64,
-    /// Sensor pixels a stream may declare (see [`Framer::with_max_pixels`]).
+    /// Sensor pixels a stream may declare (see [`Windower::with_max_pixels`]).
     max_pixels: u64,
     /// Windows per scan: a restarted stream begins on a scan boundary.
     scan_windows: u64,
@@ -55,12 +56,12 @@ pub struct Framer {
     /// (windows are then stamped with sensor time) and again after a restart.
     ros_offset: Option<u64>,
     last_seq: Option<u64>,
-    report: FramerReport,
+    report: WindowerReport,
 }
 
-impl Framer {
+impl Windower {
     pub fn new(window_ns: u64, scan_windows: u64) -> Self {
-        Self { window_ns, scan_windows, max_pixels: MAX_SENSOR_PIXELS, decoder: None, retired: DecodeStats::default(), ros_offset: None, last_seq: None, report: FramerReport::default() }
+        Self { window_ns, scan_windows, max_pixels: MAX_SENSOR_PIXELS, decoder: None, retired: DecodeStats::default(), ros_offset: None, last_seq: None, report: WindowerReport::default() }
     }
 
     /// At most `pixels` per sensor (never more than [`MAX_SENSOR_PIXELS`]): what the scan budget
@@ -70,7 +71,7 @@ impl Framer {
         self
     }
 
-    pub fn report(&self) -> FramerReport {
+    pub fn report(&self) -> WindowerReport {
         let mut r = self.report.clone();
         r.decode = self.retired;
         if let Some((d, acc)) = &self.decoder {
@@ -113,7 +114,7 @@ impl Framer {
     }
 }
 
-impl Stage for Framer {
+impl Stage for Windower {
     type In = SourcePacket;
     type Out = EventWindow;
 

@@ -2,7 +2,8 @@
 //! mono bytes with an [`EventPacketHeader`]). Publishers may come and go, one is followed at a time
 //! ([`PublisherFollower`]); each sample is copied out and released at once.
 
-use super::{EventSource, Follow, PublisherFollower, SourcePacket, SourceReport};
+use crate::payload::SourcePacket;
+use crate::source::{EventSource, Follow, PublisherFollower, SourceReport};
 use crate::shm::{EventPacketHeader, EventService, ShmError, Svc, event_service, node, qos};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::subscriber::Subscriber;

@@ -1,5 +1,5 @@
 //! iceoryx2 shared memory: the payload types consumers in any language map, and the service
-//! settings both sides must agree on.
+//! settings both sides must agree on; the source ([`source`]) and sinks ([`sink`]) beside them.
 //!
 //! Services (publish-subscribe, `ipc` service type, iceoryx2 0.10.0 exactly — the service files
 //! record the version, and a mismatch refuses to open):
@@ -8,6 +8,12 @@
 //!
 //! Ports of `ipc::Service` are not `Send`; evox's sources and sinks move between threads, so they
 //! use `ipc_threadsafe::Service`, the same shared-memory layout behind a mutex.
+
+pub mod sink;
+pub mod source;
+
+pub use sink::{ShmPacketSink, ShmSink};
+pub use source::ShmSource;
 
 use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
@@ -49,6 +55,12 @@ pub enum ShmError {
 }
 
 pub type Result<T, E = ShmError> = std::result::Result<T, E>;
+
+impl From<ShmError> for crate::publish::SinkError {
+    fn from(e: ShmError) -> Self {
+        Self::Live(Box::new(e))
+    }
+}
 
 pub type Svc = ipc_threadsafe::Service;
 

@@ -1,7 +1,7 @@
 //! MCAP output: a typed writer for ROS 2 messages (schemas from `msgs/`, CDR payloads) and the
 //! node's MCAP sink.
 
-use super::{Sink, SinkError};
+use crate::publish::{OutputConfig, Sink, SinkError};
 use crate::payload::EventFrame;
 use crate::payload::Reconstruction;
 use crate::msgs::{Header, Image, MarkerArray, PointCloud2, RosMessage, TfMessage, VoxelGrid, ns_to_time, schema, to_cdr};
@@ -194,13 +194,13 @@ struct Channels {
 }
 
 impl Channels {
-    fn register(w: &mut McapWriter, out: &super::OutputConfig) -> Result<Self, SinkError> {
+    fn register(w: &mut McapWriter, out: &OutputConfig) -> Result<Self, SinkError> {
         Ok(Self {
             frames: if out.frames { Some(w.channel::<Image>(FRAMES_TOPIC)?) } else { None },
-            voxels: w.channel::<VoxelGrid>(super::VOXELS_TOPIC)?,
-            points: w.channel::<PointCloud2>(super::POINTS_TOPIC)?,
-            markers: w.channel::<MarkerArray>(super::MARKERS_TOPIC)?,
-            tf_static: if out.parent_frame.is_empty() { None } else { Some(w.channel::<TfMessage>(super::TF_STATIC_TOPIC)?) },
+            voxels: w.channel::<VoxelGrid>(crate::publish::VOXELS_TOPIC)?,
+            points: w.channel::<PointCloud2>(crate::publish::POINTS_TOPIC)?,
+            markers: w.channel::<MarkerArray>(crate::publish::MARKERS_TOPIC)?,
+            tf_static: if out.parent_frame.is_empty() { None } else { Some(w.channel::<TfMessage>(crate::publish::TF_STATIC_TOPIC)?) },
             fused: None,
         })
     }
@@ -215,7 +215,7 @@ pub struct McapSink {
     ch: Channels,
     /// /tf_static is still to be written into the current file (before its first grid).
     tf_pending: bool,
-    out: super::OutputConfig,
+    out: OutputConfig,
     /// The path asked for; with splitting, its parts are named after it.
     path: PathBuf,
     /// Scans whose messages are all in the current file (up to its last checkpoint).
@@ -229,7 +229,7 @@ pub struct McapSink {
 impl McapSink {
     /// The node's MCAP at `path`: frames if `out.frames`, the grid, its points and markers, and
     /// the grid frame on /tf_static where `out.parent_frame` is set.
-    pub fn create(path: &Path, out: &super::OutputConfig) -> Result<Self, SinkError> {
+    pub fn create(path: &Path, out: &OutputConfig) -> Result<Self, SinkError> {
         let part = (out.split_scans > 0).then_some(0);
         let mut writer = McapWriter::create(&part_path(path, part))?;
         let ch = Channels::register(&mut writer, out)?;
@@ -255,12 +255,12 @@ impl McapSink {
     fn write_voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         self.next_part_if_due()?;
         if let Some(ch) = self.ch.tf_static.filter(|_| self.tf_pending)
-            && let Some(tf) = super::grid_transform(&self.out, r.stamp_ns)
+            && let Some(tf) = crate::publish::grid_transform(&self.out, r.stamp_ns)
         {
             self.writer.write(ch, r.stamp_ns, &tf)?;
             self.tf_pending = false;
         }
-        let grid = super::voxel_grid(r, &self.out.frame_id);
+        let grid = crate::publish::voxel_grid(r, &self.out.frame_id);
         self.writer.write(self.ch.voxels, r.stamp_ns, &grid)?;
         self.writer.write(self.ch.points, r.stamp_ns, &grid.points())?;
         self.writer.write(self.ch.markers, r.stamp_ns, &grid.markers())?;
@@ -274,9 +274,9 @@ impl McapSink {
     fn write_fused(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
         let ch = match self.ch.fused {
             Some(ch) => ch,
-            None => *self.ch.fused.insert(self.writer.channel::<VoxelGrid>(super::FUSED_TOPIC)?),
+            None => *self.ch.fused.insert(self.writer.channel::<VoxelGrid>(crate::publish::FUSED_TOPIC)?),
         };
-        self.writer.write(ch, r.stamp_ns, &super::voxel_grid(r, &self.out.frame_id))?;
+        self.writer.write(ch, r.stamp_ns, &crate::publish::voxel_grid(r, &self.out.frame_id))?;
         self.writer.checkpoint()
     }
 

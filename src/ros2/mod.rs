@@ -1,11 +1,17 @@
 //! ROS 2 on the wire without a ROS installation (ros2-client on RustDDS): the participant, node,
-//! topic and QoS settings evox's ROS 2 source and sink share.
+//! topic and QoS settings evox's ROS 2 source ([`source`]) and sinks ([`sink`]) share, beside them.
 //!
 //! - Domain: `ros2.domain_id`, else `ROS_DOMAIN_ID`, else 0 (neither crate reads the variable).
 //! - Loopback only when `ros2.localhost_only`, `ROS_LOCALHOST_ONLY=1` or
 //!   `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`: the participant then advertises and multicasts on
 //!   127.0.0.1 only; discovery still works through unicast to the well-known loopback ports.
 //! - QoS: ROS 2's default profile (reliable, volatile, keep last 10) unless configured.
+
+pub mod sink;
+pub mod source;
+
+pub use sink::{Ros2PacketSink, Ros2Sink};
+pub use source::Ros2Source;
 
 use crate::msgs::{EventPacket, RosMessage};
 use ros2_client::error::{CreateError, ReadError};
@@ -53,6 +59,28 @@ pub enum Ros2Error {
 }
 
 pub type Result<T, E = Ros2Error> = std::result::Result<T, E>;
+
+/// Set once this process begins to close a DDS entity (a sink, source or listener is dropped).
+/// RustDDS logs, as errors, what is expected of entities that close: leaving a multicast group
+/// on an interface that never joined it (loopback), removing a writer whose event loop has ended.
+/// The command layer's log filter drops RustDDS's errors from then on; before, they are shown.
+static CLOSING: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Whether a DDS entity of this process has begun to close (see [`CLOSING`]).
+pub fn closing() -> bool {
+    CLOSING.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Called by every DDS entity's `Drop`, before its fields (the RustDDS objects) go.
+pub(crate) fn mark_closing() {
+    CLOSING.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
+impl From<Ros2Error> for crate::publish::SinkError {
+    fn from(e: Ros2Error) -> Self {
+        Self::Live(Box::new(e))
+    }
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

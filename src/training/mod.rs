@@ -1,15 +1,21 @@
-//! Training: focal loss, Adam with a cosine learning-rate schedule, a checkpoint every epoch
+//! Training, the room of everything that only training and evaluation need: focal loss
+//! ([`loss`]), the input cache of a dataset's scans ([`data`]), evaluation reports ([`eval`]), Adam with a cosine learning-rate schedule, a checkpoint every epoch
 //! (`--resume` continues from it, across sessions), the best-validation weights kept, a metrics
 //! CSV row per epoch, and p* chosen on the validation split at the end.
 //!
 //! Augmentation is exact only: a quarter-turn shift of the scan with the label turned to match
-//! ([`super::data::turn_sample`]). Nothing else is label-consistent without camera geometry (a
+//! ([`data::turn_sample`]). Nothing else is label-consistent without camera geometry (a
 //! horizontal flip plus time reversal mirrors the object but swaps event polarity).
 
-use super::data::{Sample, SplitLoad, quarter_turns_divide, turn_sample};
-use super::loss::FocalLoss;
-use super::metrics::{best, sweep, sweep_thresholds};
-use super::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, load_weights, probabilities, save_weights};
+pub mod data;
+pub mod eval;
+pub mod loss;
+
+use crate::model::infer::{input_tensor, probabilities_of};
+use crate::model::metrics::{SweepPoint, best, sweep, sweep_thresholds};
+use crate::model::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, WEIGHTS, load_weights, predict, save_weights};
+use data::{Sample, SplitLoad, quarter_turns_divide, turn_sample};
+use loss::FocalLoss;
 use crate::dataset::{Dataset, Split};
 use crate::frame::{FrameMode, Representation};
 use crate::sim::Rng;
@@ -103,9 +109,9 @@ pub enum Schedule {
 
 impl TrainConfig {
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let text = std::fs::read_to_string(path).map_err(|e| super::file_err(path, e))?;
-        let cfg: Self = toml::from_str(&text).map_err(|e| super::file_err(path, e.message()))?;
-        cfg.validate().map_err(|e| super::file_err(path, e))?;
+        let text = crate::text::read(path, crate::text::Syntax::Brackets)?;
+        let cfg: Self = toml::from_str(&text).map_err(|e| ModelError::file(path, e.message()))?;
+        cfg.validate().map_err(|e| ModelError::file(path, e))?;
         Ok(cfg)
     }
 
@@ -208,7 +214,7 @@ pub struct TrainSummary {
 }
 
 fn io_err(path: &Path) -> impl Fn(std::io::Error) -> ModelError + '_ {
-    move |e| super::file_err(path, e)
+    move |e| ModelError::file(path, e)
 }
 
 /// Logits and focal loss of a batch of (input, target) pairs; `net` decides whether gradients are
@@ -216,22 +222,23 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> ModelError + '_ {
 pub fn batch_forward(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, batch: &[(&[f32], &[u8])], device: &Device) -> (Tensor<5>, Tensor<1>) {
     let input: Vec<f32> = batch.iter().flat_map(|s| s.0.iter().copied()).collect();
     let target: Vec<f32> = batch.iter().flat_map(|s| s.1.iter().map(|&v| f32::from(v))).collect();
-    let x = Tensor::<5>::from_data(TensorData::new(input, cfg.input.dims(batch.len())), device);
+    let x = input_tensor(&cfg.input, &input, device);
     let y = Tensor::<5>::from_data(TensorData::new(target, [batch.len(), 1, 32, 32, 32]), device);
     let logits = net.forward(x);
     (logits.clone(), loss.forward(logits, y))
 }
 
-/// Validation: one forward pass per batch gives both the mean loss and the probabilities. The
-/// batches run side by side on rayon's pool (inference needs no copies of the network).
-pub fn validate(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, samples: &[Sample], batch: usize, device: &Device) -> (f64, Vec<Vec<f32>>) {
+/// The validation pass: one forward pass per batch gives both the mean loss and the
+/// probabilities. The batches run side by side on rayon's pool (inference needs no copies of the
+/// network).
+pub fn validation_pass(net: &VoxelNet, cfg: &ModelConfig, loss: &FocalLoss, samples: &[Sample], batch: usize, device: &Device) -> (f64, Vec<Vec<f32>>) {
     use rayon::prelude::*;
     let parts: Vec<(f64, Vec<f32>)> = samples
         .par_chunks(batch.max(1))
         .map(|chunk| {
             let pairs: Vec<(&[f32], &[u8])> = chunk.iter().map(|s| (s.input.as_slice(), s.target.as_slice())).collect();
             let (logits, l) = batch_forward(net, cfg, loss, &pairs, device);
-            let p = burn::tensor::activation::sigmoid(logits).into_data().try_to_vec::<f32>().expect("f32 output");
+            let p = probabilities_of(logits);
             (f64::from(l.into_scalar::<f32>()) * chunk.len() as f64, p)
         })
         .collect();
@@ -288,18 +295,13 @@ impl ModuleVisitor for SumGradients<'_> {
 }
 
 /// Probabilities for every sample, in batches.
-pub fn predict(net: &VoxelNet, cfg: &ModelConfig, samples: &[Sample], batch: usize, device: &Device) -> Vec<Vec<f32>> {
-    let mut out = Vec::with_capacity(samples.len());
-    for chunk in samples.chunks(batch.max(1)) {
-        let input: Vec<f32> = chunk.iter().flat_map(|s| s.input.iter().copied()).collect();
-        let probs = probabilities(net, &cfg.input, &input, device);
-        out.extend(probs.chunks(VOXELS).map(<[f32]>::to_vec));
-    }
-    out
+pub fn predict_samples(net: &VoxelNet, cfg: &ModelConfig, samples: &[Sample], batch: usize, device: &Device) -> Vec<Vec<f32>> {
+    let inputs: Vec<&[f32]> = samples.iter().map(|s| s.input.as_slice()).collect();
+    predict(net, &cfg.input, &inputs, batch, device)
 }
 
 /// The threshold sweep over `samples` given their probabilities.
-pub fn sweep_samples(samples: &[Sample], probs: &[Vec<f32>]) -> Vec<super::metrics::SweepPoint> {
+pub fn sweep_samples(samples: &[Sample], probs: &[Vec<f32>]) -> Vec<SweepPoint> {
     let pairs: Vec<(&[f32], &[u8])> = probs.iter().zip(samples).map(|(p, s)| (p.as_slice(), s.target.as_slice())).collect();
     sweep(&pairs, &sweep_thresholds())
 }
@@ -316,35 +318,35 @@ struct Checkpoint {
 }
 
 impl Checkpoint {
-    fn create(out: &Path) -> super::Result<Self> {
+    fn create(out: &Path) -> crate::model::Result<Self> {
         let dir = out.join("checkpoint");
         std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
         Ok(Self { weights: dir.join("model.bpk"), optim: dir.join("optim.bpk"), best: dir.join("best.bpk"), state: dir.join("state.toml"), metrics: out.join("metrics.csv") })
     }
 
     /// The saved run, if there is one: weights, optimiser, progress and metrics so far.
-    fn resume(&self, net: VoxelNet, optim: ModuleOptimizer) -> super::Result<Option<(VoxelNet, ModuleOptimizer, State, Vec<EpochMetrics>)>> {
+    fn resume(&self, net: VoxelNet, optim: ModuleOptimizer) -> crate::model::Result<Option<(VoxelNet, ModuleOptimizer, State, Vec<EpochMetrics>)>> {
         if !self.state.exists() {
             tracing::warn!("{}: no checkpoint; starting from scratch", self.state.display());
             return Ok(None);
         }
-        let text = std::fs::read_to_string(&self.state).map_err(io_err(&self.state))?;
-        let state: State = toml::from_str(&text).map_err(|e| super::file_err(&self.state, e.message()))?;
+        let text = crate::text::read(&self.state, crate::text::Syntax::Brackets)?;
+        let state: State = toml::from_str(&text).map_err(|e| ModelError::file(&self.state, e.message()))?;
         let net = load_weights(net, &self.weights)?;
-        let optim = optim.load(&self.optim).map_err(|e| super::file_err(&self.optim, e))?;
+        let optim = optim.load(&self.optim).map_err(|e| ModelError::file(&self.optim, e))?;
         let mut metrics = read_metrics(&self.metrics)?;
         metrics.truncate(state.epochs_done);
         Ok(Some((net, optim, state, metrics)))
     }
 
-    fn save(&self, net: &VoxelNet, optim: &ModuleOptimizer, state: &State, metrics: &[EpochMetrics], improved: bool) -> super::Result<()> {
+    fn save(&self, net: &VoxelNet, optim: &ModuleOptimizer, state: &State, metrics: &[EpochMetrics], improved: bool) -> crate::model::Result<()> {
         save_weights(net, &self.weights)?;
         if improved {
             save_weights(net, &self.best)?;
         }
-        optim.save(&self.optim).map_err(|e| super::file_err(&self.optim, e))?;
+        optim.save(&self.optim).map_err(|e| ModelError::file(&self.optim, e))?;
         write_metrics(&self.metrics, metrics)?;
-        let text = toml::to_string(state).map_err(|e| super::file_err(&self.state, e))?;
+        let text = toml::to_string(state).map_err(|e| ModelError::file(&self.state, e))?;
         std::fs::write(&self.state, text).map_err(io_err(&self.state))
     }
 }
@@ -404,7 +406,7 @@ impl Run<'_> {
     }
 }
 
-pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Sync)) -> super::Result<TrainSummary> {
+pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Sync)) -> crate::model::Result<TrainSummary> {
     cfg.validate()?;
     let model_cfg = cfg.model_config()?;
     let ds = Dataset::open(&cfg.data)?;
@@ -420,7 +422,7 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
     device.seed(cfg.seed);
     let mut net = model_cfg.init(&device)?;
     if let Some(dir) = &cfg.init {
-        net = load_weights(net, &dir.join(super::WEIGHTS))?;
+        net = load_weights(net, &dir.join(WEIGHTS))?;
     }
     let mut optim = AdamConfig::new().with_beta_1(cfg.beta_1).with_beta_2(cfg.beta_2).init();
     let mut state = State::default();
@@ -435,7 +437,7 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
         let started = Instant::now();
         let pass;
         (net, pass) = run.epoch(epoch, net, &mut optim);
-        let (val_loss, probs) = validate(&net.valid(), &model_cfg, &cfg.loss, &val_set, cfg.batch, &plain);
+        let (val_loss, probs) = validation_pass(&net.valid(), &model_cfg, &cfg.loss, &val_set, cfg.batch, &plain);
         let (by_iou, _) = best(&sweep_samples(&val_set, &probs));
         let m = EpochMetrics {
             epoch: epoch + 1,
@@ -463,7 +465,7 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
     // The best validation epoch's weights, and p* on the validation split (the Optimal
     // Binarization Threshold Selection Principle).
     let valid = if ckpt.best.exists() { load_weights(model_cfg.init(&plain)?, &ckpt.best)? } else { net.valid() };
-    let (_, probs) = validate(&valid, &model_cfg, &cfg.loss, &val_set, cfg.batch, &plain);
+    let (_, probs) = validation_pass(&valid, &model_cfg, &cfg.loss, &val_set, cfg.batch, &plain);
     let (by_iou, by_f) = best(&sweep_samples(&val_set, &probs));
     let manifest = Manifest {
         model: model_cfg,
@@ -473,7 +475,7 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
             chosen_on: format!("val split of {} (epoch {} of {}, the best by val mIoU)", cfg.data.display(), state.best_epoch.max(1), state.epochs_done),
         },
     };
-    save_weights(&valid, &cfg.out.join(super::WEIGHTS))?;
+    save_weights(&valid, &cfg.out.join(WEIGHTS))?;
     manifest.save(&cfg.out)?;
     Ok(TrainSummary { manifest, metrics, train_samples: train_set.len(), val_samples: val_set.len(), seconds: state.seconds })
 }
@@ -500,8 +502,11 @@ fn write_metrics(path: &Path, rows: &[EpochMetrics]) -> Result<(), ModelError> {
 }
 
 fn read_metrics(path: &Path) -> Result<Vec<EpochMetrics>, ModelError> {
-    let Ok(text) = std::fs::read_to_string(path) else { return Ok(Vec::new()) };
-    let bad = |n: usize| super::file_err(path, format!("line {}: expected {METRICS_HEADER}", n + 1));
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = crate::text::read(path, crate::text::Syntax::Flat)?;
+    let bad = |n: usize| ModelError::file(path, format!("line {}: expected {METRICS_HEADER}", n + 1));
     text.lines()
         .enumerate()
         .skip(1)
@@ -512,3 +517,6 @@ fn read_metrics(path: &Path) -> Result<Vec<EpochMetrics>, ModelError> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,101 @@
+//! Inference, the one path from a scan to voxel probabilities: the node's reconstruct stage,
+//! evaluation, the validation pass of training and the benchmarks all run [`probabilities`].
+
+use super::store::{Manifest, WEIGHTS, load_weights};
+use super::{BackendKind, InputSpec, ModelError, VOXELS, VoxelNet};
+use crate::payload::Scan;
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use std::path::{Path, PathBuf};
+
+/// A trained model directory, loaded for inference.
+pub struct Model {
+    pub manifest: Manifest,
+    pub net: VoxelNet,
+    pub device: Device,
+    pub dir: PathBuf,
+}
+
+impl Model {
+    pub fn load(dir: &Path, backend: BackendKind) -> Result<Self, ModelError> {
+        let manifest = Manifest::load(dir)?;
+        let device = backend.device();
+        let net = load_weights(manifest.model.init(&device)?, &dir.join(WEIGHTS))?.valid();
+        Ok(Self { manifest, net, device, dir: dir.into() })
+    }
+
+    /// Sigmoid probabilities for a batch of inputs (each [`InputSpec::len`] values), 32^3 each.
+    pub fn probabilities(&self, inputs: &[f32]) -> Vec<f32> {
+        probabilities(&self.net, &self.manifest.model.input, inputs, &self.device)
+    }
+
+    /// A scan's 32^3 probabilities.
+    pub fn scan_probabilities(&self, scan: &Scan) -> Result<Vec<f32>, ModelError> {
+        Ok(self.probabilities(&scan_input(scan, &self.manifest.model.input)?))
+    }
+
+    /// "name (config, p*)" for messages and VoxelGrid.model.
+    pub fn label(&self) -> String {
+        let name = self.dir.file_name().map_or_else(|| self.manifest.model.name.clone(), |n| n.to_string_lossy().into_owned());
+        format!("evox/{name} ({}, ResNet-{}{})", self.manifest.model.name, self.manifest.model.depth, if self.manifest.model.eca { "+ECA" } else { " E2V" })
+    }
+}
+
+/// Runs `net` on a batch of inputs; returns sigmoid probabilities, 32^3 per sample.
+pub fn probabilities(net: &VoxelNet, spec: &InputSpec, inputs: &[f32], device: &Device) -> Vec<f32> {
+    probabilities_of(net.forward(input_tensor(spec, inputs, device)))
+}
+
+/// The network's input tensor for a batch of inputs laid end to end.
+pub fn input_tensor(spec: &InputSpec, inputs: &[f32], device: &Device) -> Tensor<5> {
+    Tensor::<5>::from_data(TensorData::new(inputs.to_vec(), spec.dims(inputs.len() / spec.len())), device)
+}
+
+/// Logits -> probabilities, 32^3 per sample (training's validation pass takes its loss from the
+/// same logits).
+pub fn probabilities_of(logits: Tensor<5>) -> Vec<f32> {
+    burn::tensor::activation::sigmoid(logits).into_data().try_to_vec::<f32>().expect("f32 output")
+}
+
+/// Probabilities for each input, `batch` at a time.
+pub fn predict(net: &VoxelNet, spec: &InputSpec, inputs: &[&[f32]], batch: usize, device: &Device) -> Vec<Vec<f32>> {
+    let mut out = Vec::with_capacity(inputs.len());
+    for chunk in inputs.chunks(batch.max(1)) {
+        out.extend(probabilities(net, spec, &chunk.concat(), device).chunks(VOXELS).map(<[f32]>::to_vec));
+    }
+    out
+}
+
+/// A scan as the network's input: [T, C, H, W] frames -> [C, T / pool, H, W], averaging `time_pool`
+/// consecutive frames.
+pub fn scan_input(scan: &Scan, spec: &InputSpec) -> Result<Vec<f32>, ModelError> {
+    let err = |reason: String| Err(ModelError::Input { seq: scan.seq, reason });
+    if scan.channels != spec.channels() || scan.height != spec.size || scan.width != spec.size || scan.frames != spec.frames {
+        return err(format!(
+            "scan is {} frames x {} channels x {}x{}, the model reads {} x {} x {}x{} (frame.mode/size and scan.frames must match the model)",
+            scan.frames,
+            scan.channels,
+            scan.width,
+            scan.height,
+            spec.frames,
+            spec.channels(),
+            spec.size,
+            spec.size
+        ));
+    }
+    let plane = spec.size * spec.size;
+    let (c, t_out, pool) = (spec.channels(), spec.depth(), spec.time_pool);
+    let mut out = vec![0f32; spec.len()];
+    let scale = 1.0 / pool as f32;
+    for t in 0..scan.frames {
+        let frame = scan.frame(t);
+        for ch in 0..c {
+            let dst = &mut out[(ch * t_out + t / pool) * plane..][..plane];
+            for (d, s) in dst.iter_mut().zip(&frame[ch * plane..(ch + 1) * plane]) {
+                *d += s * scale;
+            }
+        }
+    }
+    Ok(out)
+}
+
