@@ -43,4 +43,5 @@ pub mod text;
 pub mod training;
 pub mod transport;
 pub mod viz;
+pub mod warnings;
 pub mod commands;

@@ -102,25 +102,39 @@ mod tests {
         kb / 1024.0
     }
 
-    #[test]
-    fn free_pages_kept_by_the_allocator_go_back_and_live_blocks_stay() {
-        // 64 MiB of small blocks, then all but one in 64 freed: the allocator keeps the freed
-        // pages (glibc: the survivors pin its heap's top; jemalloc: until they decay) until asked.
+    /// One try: 64 MiB of small blocks, then all but one in 64 freed. The allocator keeps the
+    /// freed pages (glibc: the survivors pin its heap's top; jemalloc: until they decay) until
+    /// asked; the survivors must stay intact.
+    fn free_and_release() -> Result<(), String> {
         let mut blocks: Vec<Box<[u8; 256]>> = (0..1 << 18).map(|i| Box::new([i as u8; 256])).collect();
-        let in_use_full = super::heap_in_use().unwrap();
+        let in_use_full = super::heap_in_use().unwrap() as f64;
         let mut i = 0;
         blocks.retain(|_| {
             i += 1;
             i % 64 == 0
         });
         blocks.shrink_to_fit();
-        let in_use = super::heap_in_use().unwrap();
-        assert!(in_use_full - in_use > 48 << 20, "heap in use {in_use_full} -> {in_use} bytes");
+        let in_use = super::heap_in_use().unwrap() as f64;
         let kept = anon_rss_mib();
         super::release_free_pages();
         let released = anon_rss_mib();
-        assert!(kept - released > 24.0, "anonymous RSS {kept:.1} -> {released:.1} MiB");
         assert!(blocks.iter().enumerate().all(|(k, b)| b[0] == ((k + 1) * 64 - 1) as u8 && b[255] == b[0]));
+        if in_use_full - in_use < (48 << 20) as f64 {
+            return Err(format!("heap in use {in_use_full} -> {in_use} bytes"));
+        }
+        if kept - released < 24.0 {
+            return Err(format!("anonymous RSS {kept:.1} -> {released:.1} MiB"));
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn free_pages_kept_by_the_allocator_go_back_and_live_blocks_stay() {
+        // The heap and the RSS are the whole process's, and other tests allocate beside this one:
+        // the effect must show in one of three tries (an allocator that kept the pages shows it
+        // in none).
+        let tries: Vec<Result<(), String>> = (0..3).map(|_| free_and_release()).take_while(|r| r.is_err()).collect();
+        assert!(tries.len() < 3, "{tries:?}");
     }
 
     #[cfg(feature = "jemalloc")]

@@ -143,9 +143,29 @@ pub struct RunReport {
 }
 
 impl RunReport {
-    /// True when every input was read to its end and the sinks delivered everything.
+    /// True when every input was read to its end, something in it was usable, and the sinks
+    /// delivered everything.
     pub fn clean(&self) -> bool {
-        self.source.input_errors.is_empty() && self.sink_error.is_none() && self.sink_drops == 0
+        self.source.input_errors.is_empty() && self.sink_error.is_none() && self.sink_drops == 0 && self.nothing_usable().is_none()
+    }
+
+    /// What keeps the run from being clean, in a line (for the last line a command prints).
+    pub fn first_problem(&self) -> String {
+        let first = self.source.input_errors.first().cloned().or_else(|| self.sink_error.clone()).or_else(|| self.nothing_usable());
+        first.unwrap_or_else(|| format!("{} results not delivered by the sinks", self.sink_drops))
+    }
+
+    /// Why the input gave the node nothing, when messages or packets came and every one was
+    /// refused.
+    pub fn nothing_usable(&self) -> Option<String> {
+        let (s, w) = (&self.source, &self.windower);
+        if s.messages > 0 && s.bad_messages == s.messages {
+            return Some(format!("no event message was usable: all {} were undecodable", s.messages));
+        }
+        let refused = w.unknown_encoding + w.bad_sensor_size + w.big_endian;
+        (w.packets > 0 && refused == w.packets).then(|| {
+            format!("no packet was usable: all {} were refused ({} unknown encoding, {} bad sensor size, {} big-endian)", w.packets, w.unknown_encoding, w.bad_sensor_size, w.big_endian)
+        })
     }
 }
 
@@ -215,6 +235,9 @@ impl fmt::Display for RunReport {
         }
         if self.sink_drops > 0 {
             writeln!(f, "  sink drops        {} results not delivered (a reliable ROS 2 reader stayed behind ros2.max_blocking_ms)", self.sink_drops)?;
+        }
+        if let Some(why) = self.nothing_usable() {
+            writeln!(f, "  nothing usable    {why}")?;
         }
         Ok(())
     }

@@ -89,6 +89,7 @@ pub struct Reconstructor {
     label: String,
     ground_truth: Option<Vec<u8>>,
     fusion: crate::fusion::Fusion,
+    warnings: crate::warnings::Warnings,
     pub report: ReconstructReport,
 }
 
@@ -105,7 +106,7 @@ impl Reconstructor {
         let _ = pool.install(|| model.probabilities(&zeros));
         let label = model.label();
         let fusion = crate::fusion::Fusion::new(crate::fusion::FusionConfig { scans: 0, ..Default::default() });
-        Ok(Self { model, pool, label, ground_truth: ground_truth.filter(|g| g.len() == VOXELS), fusion, report: ReconstructReport::default() })
+        Ok(Self { model, pool, label, ground_truth: ground_truth.filter(|g| g.len() == VOXELS), fusion, warnings: Default::default(), report: ReconstructReport::default() })
     }
 
     /// Also a fused grid after each scan's (none by default).
@@ -182,12 +183,16 @@ impl crate::stage::Stage for Reconstructor {
                 }
             }
             Err(e) => {
-                tracing::warn!("{e}");
+                self.warnings.warn("scans the model could not read", || e.to_string());
                 self.report.rejected += 1;
                 self.report.first_rejection.get_or_insert_with(|| e.to_string());
             }
         }
         out.push(NodeOutput::Scan(scan));
+    }
+
+    fn finish(&mut self, _out: &mut Vec<NodeOutput>) {
+        self.warnings.flush();
     }
 }
 

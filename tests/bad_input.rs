@@ -350,3 +350,77 @@ fn a_reader_that_closes_stdout_early_ends_the_command_with_exit_0() {
     no_panic(&o);
     assert!(!stderr(&o).contains("Broken pipe"), "{}", stderr(&o));
 }
+
+#[test]
+fn text_files_nested_or_sized_past_the_limits_are_refused_by_name_at_once() {
+    let dir = tmp();
+    // A legal 400 KB metadata.yaml of 200,000 nested flow sequences: a YAML parser took 140 s.
+    let bag = dir.path().join("deep-bag");
+    std::fs::create_dir(&bag).unwrap();
+    let n = 200_000;
+    std::fs::write(bag.join("metadata.yaml"), format!("rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n  relative_file_paths: {}{}\n", "[".repeat(n), "]".repeat(n))).unwrap();
+    let started = std::time::Instant::now();
+    let o = evox(&[&"run", &"--input", &bag, &"--output", &dir.path().join("out.mcap")]);
+    let (took, err) = (started.elapsed(), stderr(&o));
+    no_panic(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("metadata.yaml") && err.contains("limit of 64 levels"), "{err}");
+    // A hang guard, not a benchmark: the refusal comes before any parser runs.
+    assert!(took < std::time::Duration::from_secs(10), "refused after {took:?}");
+    // A config nested as deep, and one over the size limit: the same refusals, naming the file.
+    let cfg = dir.path().join("deep.toml");
+    std::fs::write(&cfg, format!("[frame]\nsize = {}{}\n", "[".repeat(n), "]".repeat(n))).unwrap();
+    let o = evox(&[&"run", &"--config", &cfg]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("deep.toml: line 2 nests deeper than the limit of 64 levels"), "{}", stderr(&o));
+    let big = dir.path().join("big.toml");
+    std::fs::File::create(&big).unwrap().set_len(evox::text::MAX_TEXT_BYTES + 1).unwrap();
+    let o = evox(&[&"run", &"--config", &big]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("big.toml") && stderr(&o).contains("over the limit of 16777216 bytes"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_stream_of_only_refused_packets_warns_a_few_times_and_is_not_clean() {
+    let dir = tmp();
+    let f = dir.path().join("all-huge.mcap");
+    {
+        let mut w = McapWriter::create(&f).unwrap();
+        let ch = w.channel::<EventPacket>("/event_camera/events").unwrap();
+        let mut enc = Evt3Encoder::new();
+        for seq in 1..=157u64 {
+            w.write(ch, seq, &packet(seq, "evt3", 100_000, 100_000, evt3(&[Event { t: seq * 1_000, x: 1, y: 1, p: true }], &mut enc))).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let o = evox(&[&"run", &"--input", &f, &"--no-model"]);
+    no_panic(&o);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    // The first few refusals by name, then one line with the count (the run is shorter than the
+    // 10 s between summary lines), where there were 157 lines.
+    let warnings: Vec<&str> = e.lines().filter(|l| l.contains("WARN")).collect();
+    assert_eq!(warnings.len(), evox::warnings::FIRST as usize + 1, "{e}");
+    assert!(warnings.last().unwrap().contains("152 more: packets refused: bad sensor size (157 in all)"), "{e}");
+    assert!(e.contains("157 bad sensor size"), "{e}");
+    assert!(e.lines().last().unwrap().contains("no packet was usable: all 157 were refused"), "{e}");
+}
+
+#[test]
+fn convert_refuses_a_header_sensor_over_the_limit_and_takes_the_size_given() {
+    let dir = tmp();
+    let raw = dir.path().join("huge.raw");
+    let mut bytes = b"% format EVT3;width=100000;height=100000\n% end\n".to_vec();
+    Evt3Encoder::new().encode(&sweeping_bar(64, 48, 2_000, 0), &mut bytes);
+    std::fs::write(&raw, bytes).unwrap();
+    let out = dir.path().join("out.mcap");
+    let o = evox(&[&"convert", &raw, &out]);
+    no_panic(&o);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("100000x100000 sensor, over evox's limit of 16777216 pixels") && stderr(&o).contains("--size WxH"), "{}", stderr(&o));
+    assert!(!out.exists());
+    let o = evox(&[&"convert", &raw, &out, &"--size", &"64x48"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = evox(&[&"run", &"--input", &out, &"--no-model"]);
+    assert!(o.status.success() && stderr(&o).contains("sensor            64x48"), "{}", stderr(&o));
+}

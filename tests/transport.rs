@@ -488,3 +488,37 @@ fn a_clean_run_with_every_sink_prints_no_error_line() {
     assert!(out.exists() && log.contains("voxel grids") && log.contains("ROS 2"), "{log}");
     assert!(!log.contains("ERROR"), "{log}");
 }
+
+#[test]
+fn bench_times_the_model_the_node_and_every_hop_into_a_listener_process() {
+    let o = evox(&[&"bench", &"--scans", &"2", &"--transport-grids", &"5"]);
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{out}{}", stderr(&o));
+    let rows: Vec<Vec<&str>> = out.lines().filter(|l| l.starts_with('|')).map(|l| l.split('|').map(str::trim).collect()).collect();
+    let row = |name: &str| rows.iter().find(|r| r[1].starts_with(name)).unwrap_or_else(|| panic!("no row {name:?} in\n{out}"));
+    assert_eq!(row("reconstruction (model only")[2], "2", "{out}");
+    assert!(row("scan complete -> VoxelGrid")[2].parse::<usize>().unwrap() >= 2, "{out}");
+    // Three hops (iceoryx2 after the model, after idle; ROS 2 through the sink thread), each
+    // every grid received: n = 5, lost = 0.
+    let hops: Vec<_> = rows.iter().filter(|r| r[1].starts_with("iceoryx2") || r[1].starts_with("the same after") || r[1].starts_with("ROS 2 loopback")).collect();
+    assert_eq!(hops.len(), 3, "{out}");
+    for h in hops {
+        assert_eq!((h[2], h[3]), ("5", "0"), "{out}");
+    }
+    let rss: f64 = row("peak RSS of `evox run`")[2].trim_end_matches(" MiB").parse().unwrap();
+    assert!(rss > 10.0, "{out}");
+}
+
+#[test]
+fn a_short_soak_reports_its_minutes_deliveries_and_a_clean_run() {
+    let o = evox(&[&"bench", &"--soak", &"0.05"]);
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{out}{}", stderr(&o));
+    let value = |name: &str| out.lines().find(|l| l.starts_with(&format!("| {name}"))).and_then(|l| l.split('|').nth(2)).map(str::trim).unwrap_or_else(|| panic!("no {name:?} in\n{out}")).to_string();
+    assert_eq!(value("run clean"), "true", "{out}");
+    let written: Vec<u64> = value("scans reconstructed / grids written").split(" / ").map(|v| v.parse().unwrap()).collect();
+    assert!(written[0] >= 2 && written[1] == written[0], "{out}");
+    let received: Vec<u64> = value("grids received").split(" / ").map(|v| v.parse().unwrap()).collect();
+    assert!(received.iter().all(|&r| r >= 1 && r <= written[1]), "{out}");
+    assert!(value("loops over the recordings").parse::<u64>().unwrap() >= 1, "{out}");
+}

@@ -32,6 +32,8 @@ pub enum Aedat4Error {
     Header { path: PathBuf, reason: String },
     #[error("{path}: no event stream (typeIdentifier EVTS with sizeX/sizeY) in the description")]
     NoEventStream { path: PathBuf },
+    #[error("{path}: the description says a {width}x{height} sensor, over evox's limit of {} pixels (16 Mpx, each side below 32768)", super::MAX_SENSOR_PIXELS)]
+    SensorTooLarge { path: PathBuf, width: u32, height: u32 },
     #[error("{path}: packet at byte {offset}: {reason}")]
     Packet { path: PathBuf, offset: u64, reason: String },
 }
@@ -109,7 +111,11 @@ impl Aedat4File {
 
     /// The first event stream that says its sensor size: (id, width, height).
     pub fn event_stream(&self) -> Result<(i32, u32, u32), Aedat4Error> {
-        self.streams.iter().find_map(|s| (s.kind == "EVTS").then_some(s.size.map(|(w, h)| (s.id, w, h))).flatten()).ok_or_else(|| Aedat4Error::NoEventStream { path: self.path.clone() })
+        let (id, width, height) = self.streams.iter().find_map(|s| (s.kind == "EVTS").then_some(s.size.map(|(w, h)| (s.id, w, h))).flatten()).ok_or_else(|| Aedat4Error::NoEventStream { path: self.path.clone() })?;
+        if !super::sensor_within_limits(width, height) {
+            return Err(Aedat4Error::SensorTooLarge { path: self.path.clone(), width, height });
+        }
+        Ok((id, width, height))
     }
 
     /// The packets in file order. A packet whose bytes cannot be had (decompression) is an error

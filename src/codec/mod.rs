@@ -193,13 +193,23 @@ pub enum CodecError {
     /// The packet declares a sensor size of zero.
     #[error("packet declares an empty sensor ({width}x{height})")]
     EmptySensor { width: u32, height: u32 },
-    /// The packet declares a sensor larger than evox takes (see `frame::windower::MAX_SENSOR_PIXELS`
+    /// The packet declares a sensor larger than evox takes (see [`MAX_SENSOR_PIXELS`]
     /// and the scan budget); refused before anything is allocated.
     #[error("packet declares a {width}x{height} sensor, over the limit of {max_pixels} pixels (16 Mpx; with frames at the sensor's size, one scan must fit in 1 GiB: set frame.size)")]
     SensorTooLarge { width: u32, height: u32, max_pixels: u64 },
     /// Big-endian payloads are not produced by any driver evox knows.
     #[error("big-endian {0} payloads are not supported")]
     BigEndian(String),
+}
+
+/// The largest sensor a stream may declare, in pixels (16 Mpx; today's largest event sensors have
+/// about 1.2 Mpx), each side below 32768. A packet declaring more is refused before anything is
+/// allocated for it, and `evox convert` refuses a file header that says more.
+pub const MAX_SENSOR_PIXELS: u64 = 1 << 24;
+
+/// Whether a `width` x `height` sensor is within [`MAX_SENSOR_PIXELS`] and 32767 a side.
+pub fn sensor_within_limits(width: u32, height: u32) -> bool {
+    width < 1 << 15 && height < 1 << 15 && u64::from(width) * u64::from(height) <= MAX_SENSOR_PIXELS
 }
 
 /// Supported packet encodings.

@@ -19,6 +19,8 @@ pub enum RawError {
     UnknownFormat { path: PathBuf, format: String },
     #[error("{path}: header names no format (no `% format` or `% evt` line)")]
     NoFormat { path: PathBuf },
+    #[error("{path}: the header says a {width}x{height} sensor, over evox's limit of {} pixels (16 Mpx, each side below 32768): give the real size with evox convert --size WxH", super::MAX_SENSOR_PIXELS)]
+    SensorTooLarge { path: PathBuf, width: u32, height: u32 },
 }
 
 /// The word format after the header.
@@ -87,9 +89,13 @@ impl RawFile {
             Some(other) => return Err(RawError::UnknownFormat { path: path.to_path_buf(), format: other.to_string() }),
             None => return Err(RawError::NoFormat { path: path.to_path_buf() }),
         };
-        let Some((width, height)) = width.zip(height).filter(|&(w, h)| w > 0 && h > 0).or(size) else {
+        // A size given by the caller wins over the header's (a header can be wrong).
+        let Some((width, height)) = size.or(width.zip(height).filter(|&(w, h)| w > 0 && h > 0)) else {
             return Err(RawError::NoGeometry { path: path.to_path_buf() });
         };
+        if !super::sensor_within_limits(width, height) {
+            return Err(RawError::SensorTooLarge { path: path.to_path_buf(), width, height });
+        }
         Ok(Self { map, data_start: pos, format, width, height, header })
     }
 

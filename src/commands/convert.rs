@@ -1,7 +1,7 @@
 use super::{CommandError, progress_bar};
 use crate::cli::ConvertArgs;
-use crate::codec::aedat4::{Aedat4Decoder, Aedat4File};
-use crate::codec::raw::{RawFile, RawFormat, split_by_time};
+use crate::codec::aedat4::{Aedat4Decoder, Aedat4Error, Aedat4File};
+use crate::codec::raw::{RawError, RawFile, RawFormat, split_by_time};
 use crate::codec::{DecodeStats, Event, EventVec, Evt2Decoder, Evt2Version, mono};
 use crate::msgs::EventPacket;
 use crate::recording::McapWriter;
@@ -23,10 +23,15 @@ pub fn convert(a: ConvertArgs) -> Result<(), CommandError> {
     }
     let mut head = [0u8; 14];
     let n = std::fs::File::open(&a.input).and_then(|mut f| f.read(&mut head)).with_context(|| format!("reading {}", a.input.display()))?;
+    // A header whose sensor evox would refuse is bad usage, answered before anything is written.
+    let too_large = |e: anyhow::Error| match e.chain().any(|c| matches!(c.downcast_ref(), Some(RawError::SensorTooLarge { .. })) || matches!(c.downcast_ref(), Some(Aedat4Error::SensorTooLarge { .. }))) {
+        true => CommandError::Usage(format!("{e:#}")),
+        false => CommandError::Runtime(e),
+    };
     let losses = if head[..n].starts_with(b"#!AER-DAT4.0") {
-        aedat4(&a)?
+        aedat4(&a).map_err(too_large)?
     } else if head[..n].starts_with(b"%") {
-        let raw = RawFile::open(&a.input, a.size).context("reading RAW file")?;
+        let raw = RawFile::open(&a.input, a.size).context("reading RAW file").map_err(too_large)?;
         match raw.format {
             RawFormat::Evt3 => evt3(&a, &raw)?,
             RawFormat::Evt2(version) => raw_events(&a, &raw, version)?,
@@ -36,10 +41,7 @@ pub fn convert(a: ConvertArgs) -> Result<(), CommandError> {
     };
     match losses {
         0 => Ok(()),
-        n => {
-            eprintln!("{}: {n} packets or trailing bytes could not be read (named above); everything else was converted", a.input.display());
-            Err(CommandError::Unclean)
-        }
+        n => Err(CommandError::Unclean(format!("{}: {n} packets or trailing bytes could not be read (named above); everything else was converted", a.input.display()))),
     }
 }
 

@@ -50,9 +50,9 @@ pub enum CommandError {
     Listen(#[from] crate::listen::ListenError),
     #[error(transparent)]
     Bench(#[from] crate::bench::BenchError),
-    /// The run ended, but its report lists errors.
-    #[error("run finished with errors (see above)")]
-    Unclean,
+    /// The run ended, but its report lists errors; the first is named.
+    #[error("run finished with errors: {0}")]
+    Unclean(String),
     /// stdout was closed by its reader (`evox info x | head`): not a failure, exit 0.
     #[error("stdout closed")]
     ClosedPipe,

@@ -86,7 +86,13 @@ pub fn load_reconstructor(cfg: &mut Config) -> Result<Option<Reconstructor>, Com
         cfg.window_ns() / 1000
     );
     let recorded = cfg.source.transport == Transport::Mcap;
-    let truth = if recorded { cfg.source.inputs.iter().find_map(|p| crate::dataset::read_ground_truth(p).ok().flatten()) } else { None };
+    let read = |p: &std::path::PathBuf| {
+        crate::dataset::read_ground_truth(p).unwrap_or_else(|e| {
+            tracing::warn!("{e}: no IoU against it is logged");
+            None
+        })
+    };
+    let truth = if recorded { cfg.source.inputs.iter().find_map(read) } else { None };
     if truth.is_some() {
         tracing::info!("the input carries ground truth: per-scan IoU is logged");
     }
@@ -121,9 +127,8 @@ pub fn run(a: RunArgs) -> Result<(), CommandError> {
     } else {
         eprintln!("  output            {}", outputs.join("; "));
     }
-    if report.clean() {
-        Ok(())
-    } else {
-        Err(CommandError::Unclean)
+    match report.clean() {
+        true => Ok(()),
+        false => Err(CommandError::Unclean(report.first_problem())),
     }
 }

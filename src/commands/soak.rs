@@ -28,7 +28,7 @@ pub fn soak(a: &BenchArgs, minutes: f64) -> Result<(), CommandError> {
     print!("{summary}");
     if !summary.report.clean() {
         eprintln!("{}", summary.report);
-        return Err(CommandError::Unclean);
+        return Err(CommandError::Unclean(summary.report.first_problem()));
     }
     Ok(())
 }

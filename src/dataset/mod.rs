@@ -390,7 +390,7 @@ pub fn read_recording(path: &Path) -> Result<Recording> {
 
 /// A ground-truth VoxelGrid message, checked to be 32^3.
 fn ground_truth_grid(path: &Path, cdr: &[u8]) -> Result<crate::msgs::VoxelGrid> {
-    let g: crate::msgs::VoxelGrid = crate::msgs::from_cdr(cdr).map_err(|e| format(path, format!("ground truth: {e}")))?;
+    let g = crate::msgs::VoxelGrid::from_cdr(cdr).map_err(|e| format(path, format!("ground truth: {e}")))?;
     if (g.size_x, g.size_y, g.size_z) != (GRID as u32, GRID as u32, GRID as u32) || g.occupancy.len() != GRID * GRID * GRID {
         return Err(format(path, format!("ground truth is {}x{}x{}, expected {GRID}^3", g.size_x, g.size_y, g.size_z)));
     }
@@ -445,6 +445,18 @@ pub fn events_to_packets(events: &[Event], width: u32, height: u32) -> Vec<crate
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ground_truth_written_before_the_crop_fields_still_reads() {
+        // The shipped recording's ground truth is a VoxelGrid of the layout before crop_x..height.
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/default.mcap");
+        let file = crate::recording::McapFile::open(&path).unwrap();
+        let m = file.messages().unwrap().map(|m| m.unwrap()).find(|m| m.topic() == "/evox/ground_truth").unwrap();
+        assert!(crate::msgs::from_cdr::<crate::msgs::VoxelGrid>(&m.data).is_err(), "the recording is of the current layout: this test no longer tests the old one");
+        let grid = read_ground_truth(&path).unwrap().unwrap();
+        assert_eq!(grid.len(), GRID * GRID * GRID);
+        assert!(grid.iter().filter(|&&v| v == 1).count() > 500);
+    }
 
     #[test]
     fn split_of_index_is_80_10_10() {

@@ -34,9 +34,7 @@ pub struct WindowerReport {
     pub windows: u64,
 }
 
-/// The largest sensor a stream may declare, in pixels (16 Mpx; today's largest event sensors have
-/// about 1.2 Mpx). A packet declaring more is refused before anything is allocated for it.
-pub const MAX_SENSOR_PIXELS: u64 = 1 << 24;
+pub use crate::codec::MAX_SENSOR_PIXELS;
 
 /// What one scan of frames may take in memory (f32 values); frames kept at the sensor's size
 /// (`frame.size = [0, 0]`) must fit, or the packet is refused before anything is allocated.
@@ -57,11 +55,12 @@ pub struct Windower {
     ros_offset: Option<u64>,
     last_seq: Option<u64>,
     report: WindowerReport,
+    warnings: crate::warnings::Warnings,
 }
 
 impl Windower {
     pub fn new(window_ns: u64, scan_windows: u64) -> Self {
-        Self { window_ns, scan_windows, max_pixels: MAX_SENSOR_PIXELS, decoder: None, retired: DecodeStats::default(), ros_offset: None, last_seq: None, report: WindowerReport::default() }
+        Self { window_ns, scan_windows, max_pixels: MAX_SENSOR_PIXELS, decoder: None, retired: DecodeStats::default(), ros_offset: None, last_seq: None, report: WindowerReport::default(), warnings: Default::default() }
     }
 
     /// At most `pixels` per sensor (never more than [`MAX_SENSOR_PIXELS`]): what the scan budget
@@ -109,8 +108,9 @@ impl Windower {
         self.ros_offset = None;
     }
 
-    fn refuse(p: &SourcePacket, e: &CodecError) {
-        tracing::warn!("{} packet seq {} ({} bytes): {e}", p.stream, p.seq, p.payload.len());
+    /// Logs a refused packet, the first few of each reason (see [`crate::warnings`]).
+    fn refuse(warnings: &mut crate::warnings::Warnings, reason: &'static str, p: &SourcePacket, e: &CodecError) {
+        warnings.warn(reason, || format!("{} packet seq {} ({} bytes): {e}", p.stream, p.seq, p.payload.len()));
     }
 }
 
@@ -142,20 +142,20 @@ impl Stage for Windower {
             Ok(e) => e,
             Err(e) => {
                 self.report.unknown_encoding += 1;
-                return Self::refuse(&p, &e);
+                return Self::refuse(&mut self.warnings, "packets refused: unknown encoding", &p, &e);
             }
         };
         if p.big_endian {
             self.report.big_endian += 1;
-            return Self::refuse(&p, &CodecError::BigEndian(p.encoding.clone()));
+            return Self::refuse(&mut self.warnings, "packets refused: big-endian", &p, &CodecError::BigEndian(p.encoding.clone()));
         }
         if p.width == 0 || p.height == 0 {
             self.report.bad_sensor_size += 1;
-            return Self::refuse(&p, &CodecError::EmptySensor { width: p.width, height: p.height });
+            return Self::refuse(&mut self.warnings, "packets refused: bad sensor size", &p, &CodecError::EmptySensor { width: p.width, height: p.height });
         }
-        if p.width >= 1 << 15 || p.height >= 1 << 15 || u64::from(p.width) * u64::from(p.height) > self.max_pixels {
+        if !crate::codec::sensor_within_limits(p.width, p.height) || u64::from(p.width) * u64::from(p.height) > self.max_pixels {
             self.report.bad_sensor_size += 1;
-            return Self::refuse(&p, &CodecError::SensorTooLarge { width: p.width, height: p.height, max_pixels: self.max_pixels });
+            return Self::refuse(&mut self.warnings, "packets refused: bad sensor size", &p, &CodecError::SensorTooLarge { width: p.width, height: p.height, max_pixels: self.max_pixels });
         }
         if let Some((dec, acc)) = &mut self.decoder
             && ((acc.width(), acc.height()) != (p.width, p.height) || dec.encoding() != enc)
@@ -177,7 +177,7 @@ impl Stage for Windower {
         let before = acc.last_time();
         if let Err(e) = dec.decode(&p.payload, p.time_base_ns, acc) {
             self.report.truncated_packets += 1;
-            Self::refuse(&p, &e);
+            Self::refuse(&mut self.warnings, "packets truncated", &p, &e);
         }
         // The header stamp is the ROS time of about the packet's first event; the previous
         // packet's last event is the closest sensor time to that (this packet's last, at first).
@@ -190,6 +190,7 @@ impl Stage for Windower {
     }
 
     fn finish(&mut self, out: &mut Vec<EventWindow>) {
+        self.warnings.flush();
         if let Some((_, acc)) = &mut self.decoder {
             acc.finish();
             Self::hand_on(acc, self.ros_offset, &mut self.report.windows, out);

@@ -137,7 +137,36 @@ pub struct VoxelGrid {
     pub crop_height: u32,
 }
 
+/// evox_msgs/msg/VoxelGrid as evox wrote it before the crop fields: recordings made then (the
+/// ground truth in `recordings/`, datasets) still read.
+#[derive(Deserialize)]
+struct VoxelGridWithoutCrop {
+    header: Header,
+    scan_seq: u64,
+    scan_start: Time,
+    scan_end: Time,
+    size_x: u32,
+    size_y: u32,
+    size_z: u32,
+    voxel_size: f32,
+    origin: Point,
+    threshold: f32,
+    #[serde(with = "serde_bytes")]
+    occupancy: Vec<u8>,
+    probability: Vec<f32>,
+    model: String,
+}
+
 impl VoxelGrid {
+    /// Decodes a CDR VoxelGrid of this layout or of the one before the crop fields (crop 0).
+    pub fn from_cdr(bytes: &[u8]) -> Result<Self, CdrError> {
+        from_cdr::<Self>(bytes).or_else(|e| {
+            let Ok(g) = from_cdr::<VoxelGridWithoutCrop>(bytes) else { return Err(e) };
+            let VoxelGridWithoutCrop { header, scan_seq, scan_start, scan_end, size_x, size_y, size_z, voxel_size, origin, threshold, occupancy, probability, model } = g;
+            Ok(Self { header, scan_seq, scan_start, scan_end, size_x, size_y, size_z, voxel_size, origin, threshold, occupancy, probability, model, crop_x: 0, crop_y: 0, crop_width: 0, crop_height: 0 })
+        })
+    }
+
     /// A 32^3-style grid over the unit cube centred on the origin (model_normalized's frame:
     /// largest extent 1), stamped at the scan's end.
     #[allow(clippy::too_many_arguments)]

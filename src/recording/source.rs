@@ -68,6 +68,7 @@ struct Replayer<'a> {
     /// Replay clock: (when, log time it maps to, last log time paced).
     clock: Option<(Instant, u64, u64)>,
     rep: SourceReport,
+    warnings: crate::warnings::Warnings,
     stop: &'a AtomicBool,
     /// Messages read from the current file (names a bad one).
     seen: u64,
@@ -230,7 +231,8 @@ impl Replayer<'_> {
             Ok(p) => p,
             Err(e) => {
                 self.rep.bad_messages += 1;
-                tracing::warn!("{}: {topic} message #{} of the file (log time {log_time}): {e}", path.display(), self.seen);
+                let seen = self.seen;
+                self.warnings.warn("undecodable messages", || format!("{}: {topic} message #{seen} of the file (log time {log_time}): {e}", path.display()));
                 return Replay::Continue;
             }
         };
@@ -247,12 +249,13 @@ impl Replayer<'_> {
 
 impl EventSource for McapSource {
     fn run(&mut self, stop: &AtomicBool, out: &mut dyn FnMut(SourcePacket) -> ControlFlow<()>) -> SourceReport {
-        let mut replay = Replayer { rate: self.rate, chosen: self.topic.clone(), clock: None, rep: SourceReport::default(), stop, seen: 0, event_topics_seen: false };
+        let mut replay = Replayer { rate: self.rate, chosen: self.topic.clone(), clock: None, rep: SourceReport::default(), warnings: Default::default(), stop, seen: 0, event_topics_seen: false };
         for path in &self.inputs {
             if let Replay::Ended = replay.input(path, out) {
                 break;
             }
         }
+        replay.warnings.flush();
         replay.rep
     }
 }

@@ -31,6 +31,7 @@ pub struct Ros2Source {
     ctx: Context,
     wanted: (Reliability, DurabilityKind),
     follower: PublisherFollower<Gid>,
+    warnings: crate::warnings::Warnings,
     _node: Node,
 }
 
@@ -86,7 +87,7 @@ impl Ros2Source {
             other => return Err(Ros2Error::EventsType { value: other.into() }),
         };
         let wanted = (cfg.events_reliability, cfg.events_durability);
-        Ok(Self { sub, topic: resolved, idle_timeout, ctx: participant.context()?, wanted, follower: PublisherFollower::new(), _node: node })
+        Ok(Self { sub, topic: resolved, idle_timeout, ctx: participant.context()?, wanted, follower: PublisherFollower::new(), warnings: Default::default(), _node: node })
     }
 
     /// Takes every queued message; false when `out` wants no more.
@@ -103,7 +104,8 @@ impl Ros2Source {
                 Ok(None) => break,
                 Err(e) => {
                     report.bad_messages += 1;
-                    tracing::warn!("{}: undecodable message: {e}", self.topic);
+                    let topic = &self.topic;
+                    self.warnings.warn("undecodable messages", || format!("{topic}: undecodable message: {e}"));
                     continue;
                 }
             };
@@ -174,6 +176,7 @@ impl EventSource for Ros2Source {
                 break;
             }
         }
+        self.warnings.flush();
         report
     }
 }

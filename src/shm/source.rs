@@ -18,6 +18,7 @@ pub struct ShmSource {
     idle_timeout: Option<Duration>,
     follower: PublisherFollower<UniquePublisherId>,
     service: EventService,
+    warnings: crate::warnings::Warnings,
     _node: Node<Svc>,
 }
 
@@ -26,7 +27,7 @@ impl ShmSource {
         let node = node("evox_events")?;
         let svc = event_service(&node, service)?;
         let subscriber = svc.subscriber_builder().buffer_size(qos::EV_SUB_BUFFER).create().map_err(|source| ShmError::Subscriber { service: service.into(), source })?;
-        Ok(Self { subscriber, service_name: service.into(), idle_timeout, follower: PublisherFollower::new(), service: svc, _node: node })
+        Ok(Self { subscriber, service_name: service.into(), idle_timeout, follower: PublisherFollower::new(), service: svc, warnings: Default::default(), _node: node })
     }
 }
 
@@ -64,7 +65,8 @@ impl EventSource for ShmSource {
                 }
                 let Some(encoding) = h.encoding_name() else {
                     report.bad_messages += 1;
-                    tracing::warn!("{}: packet seq {} has unknown encoding code {}", self.service_name, h.seq, h.encoding);
+                    let name = &self.service_name;
+                    self.warnings.warn("packets with an unknown encoding code", || format!("{name}: packet seq {} has unknown encoding code {}", h.seq, h.encoding));
                     continue;
                 };
                 let p = SourcePacket {
@@ -99,6 +101,7 @@ impl EventSource for ShmSource {
                 std::thread::sleep(Duration::from_micros(200));
             }
         }
+        self.warnings.flush();
         report
     }
 }
