@@ -424,3 +424,25 @@ fn convert_refuses_a_header_sensor_over_the_limit_and_takes_the_size_given() {
     let o = evox(&[&"run", &"--input", &out, &"--no-model"]);
     assert!(o.status.success() && stderr(&o).contains("sensor            64x48"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_mesh_of_one_face_repeated_three_million_times_scans_in_bounded_memory() {
+    // A legal 24 MB OBJ: 3 vertices and one face 3,000,000 times (12 GB resident before).
+    let dir = tmp();
+    let obj = dir.path().join("repeated.obj");
+    let mut text = String::from("v 0 0 0\nv 1 0 0\nv 0 1 0\n");
+    text.push_str(&"f 1 2 3\n".repeat(3_000_000));
+    std::fs::write(&obj, text).unwrap();
+    let out = dir.path().join("repeated.mcap");
+    let o = evox_in_512_mib(&[&"simulate", &"--mesh", &obj, &"--size", &"64", &"--out", &out]);
+    no_panic(&o);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("repeated.obj: 3000000 faces, 0 degenerate and 2999999 duplicate dropped"), "{}", stderr(&o));
+    assert!(out.exists());
+    // Over the file limit: refused by name before reading.
+    let big = dir.path().join("big.obj");
+    std::fs::File::create(&big).unwrap().set_len(evox::sim::mesh::MAX_MESH_BYTES + 1).unwrap();
+    let o = evox(&[&"simulate", &"--mesh", &big, &"--out", &out]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("big.obj") && stderr(&o).contains("over the limit of 268435456 bytes"), "{}", stderr(&o));
+}

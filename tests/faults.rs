@@ -4,7 +4,7 @@
 //! ledger, sent = processed + refused + dropped + lost, and asserts it.
 
 use crate::common::*;
-use crate::transport::{Proc, config, finish, grids_of, iox_subscriber, json_lines, offline_grids, spawn_evox, spawn_py, wait_for};
+use crate::transport::{Proc, config, finish, grids_of, iox_subscriber, json_lines, offline_grids, spawn_evox, spawn_py, spawn_rclpy, wait_for};
 use serde_json::Value;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -291,4 +291,48 @@ fn a_dds_subscriber_killed_mid_stream_leaves_the_node_serving_the_other() {
     let (ok, out, err) = finish(survivor, Duration::from_secs(30));
     assert!(ok, "cyclone_sub: {out}\n{err}");
     assert_eq!(grids_of(&json_lines(&out), "scan_seq"), want, "the other subscriber got every grid");
+}
+
+#[test]
+fn evox_killed_under_a_ros2_and_an_iceoryx2_subscriber_serves_both_again_once_restarted() {
+    let dir = tmp();
+    let (domain, tag) = (75, "k3");
+    let cfg = dir.path().join("node.toml");
+    std::fs::write(&cfg, format!("[ros2]\ndomain_id = {domain}\nlocalhost_only = true\nlinger_ms = 3000\n\n[shm]\nevents_service = \"evox-test/{tag}/events\"\nvoxels_service = \"evox-test/{tag}/voxels\"\n")).unwrap();
+    let want = offline_grids(dir.path());
+    assert_eq!(want.len(), 2);
+    // Both subscribers stay up across the crash: 1 grid of the killed run, then the new run's 2.
+    let (ready, matched) = (dir.path().join("rclpy.ready"), dir.path().join("rclpy.matched"));
+    let rclpy = spawn_rclpy("rclpy_sub.py", domain, &[&"--expect", &"=3", &"--timeout", &"150", &"--ready", &ready, &"--matched", &matched]);
+    let iox = iox_subscriber(dir.path(), tag, "sub", 3, 150);
+    wait_for(&ready);
+    let mut first = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"ros2,shm"]);
+    let pid = first.child.id();
+    let t = Instant::now();
+    while !matched.exists() {
+        assert!(t.elapsed() < Duration::from_secs(60), "rclpy never saw the evox topics");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // At a quarter of recorded speed a scan takes 2 s: the node is killed between its two grids.
+    let driver = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"0.25", &"--service", &format!("evox-test/{tag}/events")]);
+    wait_for_grids(&iox, "seq", 1);
+    wait_for_grids(&rclpy, "scan_seq", 1);
+    sigkill(&mut first);
+    let (ok, out, err) = finish(driver, Duration::from_secs(60));
+    assert!(ok, "the driver outlives the node it fed: {out}\n{err}");
+    let second = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"ros2,shm", &"--idle-timeout", &"3"]);
+    // The rclpy reader matches the new node's writers (volatile topics: only what comes after).
+    std::thread::sleep(Duration::from_secs(4));
+    let driver = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--service", &format!("evox-test/{tag}/events")]);
+    let (ok, out, err) = finish(driver, Duration::from_secs(60));
+    assert!(ok, "iox_pub: {out}\n{err}");
+    let (ok, _, log) = finish(second, Duration::from_secs(60));
+    assert!(ok, "{log}");
+    for (name, sub, key) in [("rclpy", rclpy, "scan_seq"), ("iceoryx2", iox, "seq")] {
+        let (ok, out, err) = finish(sub, Duration::from_secs(60));
+        assert!(ok, "{name} subscriber: {out}\n{err}");
+        assert_eq!(shas(&grids_of(&json_lines(&out), key)), shas_of(&[&want[..1], &want]), "{name}: the killed run's first grid, then the new run's two");
+    }
+    // The restarted node cleaned up the killed one's iceoryx2 node and ports.
+    assert_eq!(iox_nodes(pid), vec![], "the killed node's iceoryx2 nodes are gone");
 }

@@ -51,7 +51,7 @@ pub(crate) fn spawn_py(script: &str, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Pr
 }
 
 /// A peer script run by the ROS 2 Jazzy venv's Python in its environment (tests/ros2/env).
-fn spawn_rclpy(script: &str, domain: u32, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
+pub(crate) fn spawn_rclpy(script: &str, domain: u32, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Proc {
     let mut c = Command::new(repo().join("tests/ros2/env"));
     c.current_dir(repo()).env("ROS_DOMAIN_ID", domain.to_string()).arg(ros2_python()).arg(repo().join("tests/py").join(script));
     for a in args {

@@ -53,14 +53,23 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CommandError> {
 }
 
 fn single(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>) -> Result<(), CommandError> {
-    let mesh = a.mesh.as_deref().map(|p| crate::sim::mesh::load_upright(p, a.up)).transpose().map_err(|e| CommandError::Usage(e.to_string()))?;
+    let loaded = a.mesh.as_deref().map(|p| crate::sim::mesh::load_upright(p, a.up)).transpose().map_err(|e| CommandError::Usage(e.to_string()))?;
+    if let (Some((_, r)), Some(p)) = (&loaded, &a.mesh) {
+        let simplified = if r.faces < r.faces_in_file - r.degenerate - r.duplicate { format!(", simplified to {} faces (at most {})", r.faces, crate::sim::mesh::MAX_FACES) } else { String::new() };
+        eprintln!("{}: {} faces, {} degenerate and {} duplicate dropped{simplified}", p.display(), r.faces_in_file, r.degenerate, r.duplicate);
+    }
+    let mesh = loaded.map(|(m, _)| m);
     let model_id = match &a.mesh {
         Some(p) => p.file_stem().map_or_else(|| "mesh".into(), |s| s.to_string_lossy().into_owned()),
         None => format!("evox{}_0000", a.seed),
     };
     let job = Job { category: a.category, model_id, split: Split::Test, seed: a.seed, mesh };
-    let pb = progress_bar(None, "simulating");
-    let (occupancy, n) = write_mcap(&a.out, &job, cfg, appearance).map_err(anyhow::Error::from)?;
+    let pb = progress_bar(Some(0), "render steps");
+    let progress = |done: u64, total: u64| {
+        pb.set_length(total);
+        pb.set_position(done);
+    };
+    let (occupancy, n) = write_mcap(&a.out, &job, cfg, appearance, &progress).map_err(anyhow::Error::from)?;
     pb.finish_and_clear();
     eprintln!("{}: {} {}, {n} events, {} revolution(s), {} occupied voxels", a.out.display(), job.category.name(), job.model_id, cfg.revolutions, occupancy.iter().filter(|&&v| v == 1).count());
     if let Some(dir) = &a.preview {

@@ -94,17 +94,20 @@ pub fn run_job((mesh, cfg, mut rng): (Mesh, SimConfig, Rng), emit: impl FnMut(&[
 }
 
 /// Writes one recording: EVT3 EventPackets (1 ms) on /event_camera/events, the ground truth on
-/// /evox/ground_truth at the end of every revolution, object and camera as metadata.
-pub fn write_mcap(path: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<(Vec<u8>, u64)> {
+/// /evox/ground_truth at the end of every revolution, object and camera as metadata. `progress`
+/// hears (render steps done, of) after every step.
+pub fn write_mcap(path: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>, progress: &dyn Fn(u64, u64)) -> Result<(Vec<u8>, u64)> {
     let err = |source| GenerateError::Write { path: path.into(), source };
     let mut w = McapWriter::create(path).map_err(err)?;
     let prepared = prepare(job, base, appearance);
     let cfg = &prepared.1.clone();
     let mut rec = EventPacketRecorder::new(&mut w, "/event_camera/events", cfg.width, cfg.height, 1_000_000, "event_camera").map_err(err)?;
     let gt = w.channel::<VoxelGrid>("/evox/ground_truth").map_err(err)?;
-    let mut n = 0u64;
+    let (mut n, mut steps, total) = (0u64, 0u64, cfg.steps());
     let mut result = Ok(());
     let Simulated { occupancy, orbit, mesh, .. } = run_job(prepared, |events| {
+        steps += 1;
+        progress(steps, total);
         n += events.len() as u64;
         if result.is_ok() {
             result = rec.push(&mut w, events);
@@ -291,7 +294,7 @@ pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Resul
                                 n = write_synthevox(&dir, job, req.base, req.appearance)?;
                             }
                             if matches!(req.format, DataFormat::Mcap | DataFormat::Both) {
-                                n = write_mcap(&dir.join("scan.mcap"), job, req.base, req.appearance)?.1;
+                                n = write_mcap(&dir.join("scan.mcap"), job, req.base, req.appearance, &|_, _| {})?.1;
                             }
                             Ok(n)
                         });

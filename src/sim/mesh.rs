@@ -360,6 +360,8 @@ pub enum MeshError {
     Format { path: PathBuf },
     #[error("{path}: the mesh has no triangles")]
     Empty { path: PathBuf },
+    #[error("{path}: {size} bytes, over the limit of {MAX_MESH_BYTES} bytes for a mesh file")]
+    TooLarge { path: PathBuf, size: u64 },
 }
 
 /// The up axis of a mesh file.
@@ -371,60 +373,218 @@ pub enum UpAxis {
 }
 
 /// Loads a mesh file whose `up` axis points up, turned so that up is +y (the object convention)
-/// and normalised.
-pub fn load_upright(path: &Path, up: UpAxis) -> Result<Mesh, MeshError> {
-    let m = load(path)?;
+/// and normalised; with what loading did to its faces.
+pub fn load_upright(path: &Path, up: UpAxis) -> Result<(Mesh, LoadReport), MeshError> {
+    let (m, report) = load_reporting(path)?;
     let mut m = match up {
         UpAxis::Y => m,
         UpAxis::Z => m.rotated(rotation(0, -std::f64::consts::FRAC_PI_2)),
         UpAxis::X => m.rotated(rotation(2, std::f64::consts::FRAC_PI_2)),
     };
     m.normalise();
-    Ok(m)
+    Ok((m, report))
+}
+
+/// The most faces a mesh is rendered with. Larger meshes are simplified to this at load, by
+/// vertex clustering: render time grows with the faces, and at this size neither the 32^3 ground
+/// truth nor a 256-pixel view sees the difference.
+pub const MAX_FACES: usize = 100_000;
+
+/// The largest mesh file read, bytes; larger ones are refused before reading (memory grows with
+/// the file: under 1 GiB resident for a 100 MB OBJ).
+pub const MAX_MESH_BYTES: u64 = 256 << 20;
+
+/// A mesh as files hold it: shared vertices, and faces that index them.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Indexed {
+    pub positions: Vec<V3>,
+    pub faces: Vec<[u32; 3]>,
+}
+
+/// What loading did to a mesh file's faces.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LoadReport {
+    pub faces_in_file: usize,
+    /// Faces that repeat a vertex or have no area.
+    pub degenerate: usize,
+    /// Faces with the same three vertices as another (in any order).
+    pub duplicate: usize,
+    /// Faces after simplification to [`MAX_FACES`] (the same as before when it was not needed).
+    pub faces: usize,
+}
+
+impl Indexed {
+    /// Drops degenerate and duplicate faces; returns (degenerate, duplicate).
+    pub fn clean(&mut self) -> (usize, usize) {
+        let p = &self.positions;
+        let before = self.faces.len();
+        self.faces.retain(|f| {
+            let (a, b, c) = (p[f[0] as usize], p[f[1] as usize], p[f[2] as usize]);
+            let (e1, e2) = (sub(b, a), sub(c, a));
+            let n = cross(e1, e2);
+            // sin^2 of the angle at `a` over 1e-20: a line, not a triangle.
+            f[0] != f[1] && f[1] != f[2] && f[0] != f[2] && dot(n, n) > 1e-20 * dot(e1, e1) * dot(e2, e2)
+        });
+        let degenerate = before - self.faces.len();
+        let duplicate = dedup_faces(&mut self.faces);
+        (degenerate, duplicate)
+    }
+
+    /// Vertex clustering on ever coarser grids (1024 cells across the largest extent, then 0.7
+    /// times that, ...) until at most `budget` faces are left: the vertices of a cell merge at their mean, and
+    /// faces that lose a corner or repeat another go.
+    pub fn simplify(&mut self, budget: usize) {
+        if self.faces.len() <= budget || self.positions.is_empty() {
+            return;
+        }
+        let (lo, hi) = self.positions.iter().fold(([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]), |(lo, hi), v| (std::array::from_fn(|a| lo[a].min(v[a])), std::array::from_fn(|a| hi[a].max(v[a]))));
+        let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max).max(1e-12);
+        let mut cells = 1024u64;
+        loop {
+            let coarse = self.clustered(lo, extent, cells);
+            if coarse.faces.len() <= budget || cells <= 4 {
+                *self = coarse;
+                return;
+            }
+            cells = cells * 7 / 10;
+        }
+    }
+
+    /// The mesh with its vertices merged per cell of a `cells`^3 grid over the bounds.
+    fn clustered(&self, lo: V3, extent: f64, cells: u64) -> Self {
+        let q = |x: f64, a: usize| (((x - lo[a]) / extent * cells as f64) as u64).min(cells - 1);
+        let mut index: std::collections::HashMap<u64, u32> = std::collections::HashMap::new();
+        let mut sums: Vec<(V3, u32)> = Vec::new();
+        let remap: Vec<u32> = self
+            .positions
+            .iter()
+            .map(|v| {
+                let key = q(v[0], 0) + cells * (q(v[1], 1) + cells * q(v[2], 2));
+                let i = *index.entry(key).or_insert_with(|| {
+                    sums.push(([0.0; 3], 0));
+                    (sums.len() - 1) as u32
+                });
+                let s = &mut sums[i as usize];
+                s.0 = [s.0[0] + v[0], s.0[1] + v[1], s.0[2] + v[2]];
+                s.1 += 1;
+                i
+            })
+            .collect();
+        let mut faces: Vec<[u32; 3]> = self.faces.iter().map(|f| f.map(|i| remap[i as usize])).filter(|f| f[0] != f[1] && f[1] != f[2] && f[0] != f[2]).collect();
+        dedup_faces(&mut faces);
+        let positions = sums.into_iter().map(|(s, n)| s.map(|c| c / f64::from(n))).collect();
+        Self { positions, faces }
+    }
+
+    pub fn triangles(&self) -> Vec<[V3; 3]> {
+        self.faces.iter().map(|f| f.map(|i| self.positions[i as usize])).collect()
+    }
+
+    fn check_indices(&self) -> Result<(), String> {
+        match self.faces.iter().flatten().find(|&&i| i as usize >= self.positions.len()) {
+            Some(bad) => Err(format!("face refers to vertex {bad} of {}", self.positions.len())),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Sorts faces by their vertex set and drops repeats (keeping each one's winding); how many went.
+fn dedup_faces(faces: &mut Vec<[u32; 3]>) -> usize {
+    let key = |f: &[u32; 3]| {
+        let mut k = *f;
+        k.sort_unstable();
+        k
+    };
+    let before = faces.len();
+    faces.sort_unstable_by_key(key);
+    faces.dedup_by(|a, b| key(a) == key(b));
+    before - faces.len()
 }
 
 /// Loads a mesh file (OBJ, OFF, PLY, STL) as one part, normalised like ShapeNet's model_normalized.
 pub fn load(path: &Path) -> Result<Mesh, MeshError> {
+    load_reporting(path).map(|(m, _)| m)
+}
+
+/// [`load`], and what it did to the faces: degenerate and duplicate faces dropped, then simplified
+/// to at most [`MAX_FACES`].
+pub fn load_reporting(path: &Path) -> Result<(Mesh, LoadReport), MeshError> {
     let parse = |message: String| MeshError::Parse { path: path.into(), message };
+    let io = |source| MeshError::Io { path: path.into(), source };
+    let size = std::fs::metadata(path).map_err(io)?.len();
+    if size > MAX_MESH_BYTES {
+        return Err(MeshError::TooLarge { path: path.into(), size });
+    }
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
-    let tris: Vec<[V3; 3]> = match ext.as_str() {
-        "obj" => {
-            let (models, _) = tobj::load_obj(path, &tobj::LoadOptions { triangulate: true, single_index: true, ..Default::default() }).map_err(|e| parse(e.to_string()))?;
-            let mut t = Vec::new();
-            for m in models {
-                let p = &m.mesh.positions;
-                let v = |i: u32| [f64::from(p[3 * i as usize]), f64::from(p[3 * i as usize + 1]), f64::from(p[3 * i as usize + 2])];
-                for f in m.mesh.indices.chunks_exact(3) {
-                    t.push([v(f[0]), v(f[1]), v(f[2])]);
-                }
-            }
-            t
-        }
+    let mut mesh: Indexed = match ext.as_str() {
+        "obj" => load_obj(path).map_err(parse)?,
         "stl" => {
-            let mut f = std::fs::File::open(path).map_err(|source| MeshError::Io { path: path.into(), source })?;
-            let m = stl_io::read_stl(&mut f).map_err(|e| parse(e.to_string()))?;
-            let v = |i: usize| {
-                let p = m.vertices[i];
-                [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]
-            };
-            m.faces.iter().map(|f| [v(f.vertices[0]), v(f.vertices[1]), v(f.vertices[2])]).collect()
+            let mut f = std::fs::File::open(path).map_err(io)?;
+            let s = stl_io::read_stl(&mut f).map_err(|e| parse(e.to_string()))?;
+            let positions = s.vertices.iter().map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]).collect();
+            Indexed { positions, faces: s.faces.iter().map(|t| t.vertices.map(|i| i as u32)).collect() }
         }
         "ply" => load_ply(path).map_err(parse)?,
         "off" => {
-            let text = std::fs::read_to_string(path).map_err(|source| MeshError::Io { path: path.into(), source })?;
+            let text = std::fs::read_to_string(path).map_err(io)?;
             parse_off(&text).map_err(parse)?
         }
         _ => return Err(MeshError::Format { path: path.into() }),
     };
-    if tris.is_empty() {
+    mesh.check_indices().map_err(parse)?;
+    let faces_in_file = mesh.faces.len();
+    let (degenerate, duplicate) = mesh.clean();
+    mesh.simplify(MAX_FACES);
+    if mesh.faces.is_empty() {
         return Err(MeshError::Empty { path: path.into() });
     }
-    let mut mesh = Mesh { parts: vec![Part { triangles: tris, albedo: 0.8 }] };
+    let report = LoadReport { faces_in_file, degenerate, duplicate, faces: mesh.faces.len() };
+    let mut mesh = Mesh { parts: vec![Part { triangles: mesh.triangles(), albedo: 0.8 }] };
     mesh.normalise();
-    Ok(mesh)
+    Ok((mesh, report))
 }
 
-fn load_ply(path: &Path) -> Result<Vec<[V3; 3]>, String> {
+/// Wavefront OBJ, read a line at a time into shared vertices and faces (`v` and `f` lines; `f`
+/// corners as `v`, `v/vt`, `v//vn` or `v/vt/vn`, negative indices counting back; polygons as fans;
+/// everything else ignored). Memory is that of the mesh, 24 bytes a vertex and 12 a triangle:
+/// tobj, which this replaces, held about 145 bytes a face while it parsed, so that a 24 MB file of
+/// 3 M faces needed 436 MB at once.
+fn load_obj(path: &Path) -> Result<Indexed, String> {
+    use std::io::BufRead;
+    let mut f = std::io::BufReader::new(std::fs::File::open(path).map_err(|e| e.to_string())?);
+    let (mut m, mut line, mut corners) = (Indexed::default(), String::new(), Vec::with_capacity(8));
+    for n in 1.. {
+        line.clear();
+        if f.read_line(&mut line).map_err(|e| format!("line {n}: {e}"))? == 0 {
+            break;
+        }
+        let mut tokens = line.split_whitespace();
+        match tokens.next() {
+            Some("v") => {
+                let mut xyz = tokens.map(str::parse::<f64>);
+                let mut c = || xyz.next().and_then(Result::ok).ok_or_else(|| format!("line {n}: a vertex needs x, y and z"));
+                m.positions.push([c()?, c()?, c()?]);
+            }
+            Some("f") => {
+                corners.clear();
+                for t in tokens {
+                    let i: i64 = t.split('/').next().and_then(|v| v.parse().ok()).ok_or_else(|| format!("line {n}: bad face corner {t:?}"))?;
+                    let resolved = if i > 0 { i - 1 } else { m.positions.len() as i64 + i };
+                    if i == 0 || resolved < 0 {
+                        return Err(format!("line {n}: face corner {t:?} names no vertex"));
+                    }
+                    corners.push(resolved as usize);
+                }
+                // Vertices may come after the faces that use them: indices are checked at the end.
+                fan(&corners, u32::MAX as usize, &mut m.faces).map_err(|e| format!("line {n}: {e}"))?;
+            }
+            _ => {}
+        }
+    }
+    Ok(m)
+}
+
+fn load_ply(path: &Path) -> Result<Indexed, String> {
     use ply_rs_bw::{parser::Parser, ply::{DefaultElement, Property}};
     let mut f = std::io::BufReader::new(std::fs::File::open(path).map_err(|e| e.to_string())?);
     let ply = Parser::<DefaultElement>::new().read_ply(&mut f).map_err(|e| e.to_string())?;
@@ -441,14 +601,14 @@ fn load_ply(path: &Path) -> Result<Vec<[V3; 3]>, String> {
             _ => None,
         }
     };
-    let verts: Vec<V3> = ply
+    let positions: Vec<V3> = ply
         .payload
         .get("vertex")
         .ok_or("no vertex element")?
         .iter()
         .map(|e| Ok([num(e.get("x")).ok_or("vertex without x")?, num(e.get("y")).ok_or("vertex without y")?, num(e.get("z")).ok_or("vertex without z")?]))
         .collect::<Result<_, &str>>()?;
-    let mut tris = Vec::new();
+    let mut faces = Vec::new();
     for face in ply.payload.get("face").ok_or("no face element")? {
         let idx: Vec<usize> = match face.get("vertex_indices").or_else(|| face.get("vertex_index")) {
             Some(Property::ListInt(v)) => v.iter().map(|&i| i as usize).collect(),
@@ -458,24 +618,24 @@ fn load_ply(path: &Path) -> Result<Vec<[V3; 3]>, String> {
             Some(Property::ListShort(v)) => v.iter().map(|&i| i as usize).collect(),
             _ => return Err("face without vertex_indices".into()),
         };
-        fan(&idx, &verts, &mut tris)?;
+        fan(&idx, positions.len(), &mut faces)?;
     }
-    Ok(tris)
+    Ok(Indexed { positions, faces })
 }
 
 /// Triangulates a polygon (as a fan) into `out`, checking its indices.
-fn fan(idx: &[usize], verts: &[V3], out: &mut Vec<[V3; 3]>) -> Result<(), String> {
-    if let Some(&bad) = idx.iter().find(|&&i| i >= verts.len()) {
-        return Err(format!("face refers to vertex {bad} of {}", verts.len()));
+fn fan(idx: &[usize], vertices: usize, out: &mut Vec<[u32; 3]>) -> Result<(), String> {
+    if let Some(&bad) = idx.iter().find(|&&i| i >= vertices || i > u32::MAX as usize) {
+        return Err(format!("face refers to vertex {bad} of {vertices}"));
     }
     for k in 1..idx.len().saturating_sub(1) {
-        out.push([verts[idx[0]], verts[idx[k]], verts[idx[k + 1]]]);
+        out.push([idx[0] as u32, idx[k] as u32, idx[k + 1] as u32]);
     }
     Ok(())
 }
 
 /// Object File Format: `OFF`, then `V F E`, V vertex lines, F face lines `n i0 i1 ...`.
-pub fn parse_off(text: &str) -> Result<Vec<[V3; 3]>, String> {
+pub fn parse_off(text: &str) -> Result<Indexed, String> {
     let mut tokens = text.lines().map(|l| l.split('#').next().unwrap_or("")).flat_map(str::split_whitespace);
     let head = tokens.next().ok_or("empty file")?;
     let mut rest: Vec<&str> = Vec::new();
@@ -492,22 +652,66 @@ pub fn parse_off(text: &str) -> Result<Vec<[V3; 3]>, String> {
     let nv = int(next()?)?;
     let nf = int(next()?)?;
     let _ne = next()?;
-    let mut verts = Vec::with_capacity(nv.min(text.len() / 6));
+    let mut positions = Vec::with_capacity(nv.min(text.len() / 6));
     for _ in 0..nv {
-        verts.push([num(next()?)?, num(next()?)?, num(next()?)?]);
+        positions.push([num(next()?)?, num(next()?)?, num(next()?)?]);
     }
-    let mut tris = Vec::new();
+    let mut faces = Vec::new();
     for _ in 0..nf {
         let k = int(next()?)?;
         let idx = (0..k).map(|_| next().and_then(&int)).collect::<Result<Vec<_>, _>>()?;
-        fan(&idx, &verts, &mut tris)?;
+        fan(&idx, positions.len(), &mut faces)?;
     }
-    Ok(tris)
+    Ok(Indexed { positions, faces })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A UV sphere of radius 0.4 with `lat` x `lon` quads, as an indexed mesh.
+    fn sphere(lat: u32, lon: u32) -> Indexed {
+        let mut m = Indexed::default();
+        for i in 0..=lat {
+            for k in 0..lon {
+                let (th, ph) = (std::f64::consts::PI * f64::from(i) / f64::from(lat), std::f64::consts::TAU * f64::from(k) / f64::from(lon));
+                m.positions.push([0.4 * th.sin() * ph.cos(), 0.4 * th.cos(), 0.4 * th.sin() * ph.sin()]);
+            }
+        }
+        let at = |i: u32, k: u32| i * lon + k % lon;
+        for i in 0..lat {
+            for k in 0..lon {
+                m.faces.push([at(i, k), at(i + 1, k), at(i + 1, k + 1)]);
+                m.faces.push([at(i, k), at(i + 1, k + 1), at(i, k + 1)]);
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn degenerate_and_repeated_faces_are_dropped_and_the_rest_kept_with_its_winding() {
+        let mut m = Indexed { positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [2.0, 0.0, 0.0]], faces: vec![[0, 1, 2]; 1000] };
+        m.faces.extend([[2, 0, 1], [1, 0, 2], [0, 0, 1], [0, 1, 3]]);
+        assert_eq!(m.clean(), (2, 1001));
+        assert_eq!(m.faces, [[0, 1, 2]]);
+    }
+
+    #[test]
+    fn a_mesh_over_the_budget_is_simplified_to_it_and_keeps_its_shape() {
+        let mut m = sphere(200, 400);
+        assert_eq!(m.clean(), (800, 0), "the poles' collapsed triangles");
+        let full = Mesh { parts: vec![Part { triangles: m.triangles(), albedo: 1.0 }] }.voxelize(32);
+        let faces = m.faces.len();
+        m.simplify(20_000);
+        assert!(m.faces.len() <= 20_000 && m.faces.len() > 2_000, "{faces} -> {} faces", m.faces.len());
+        let simple = Mesh { parts: vec![Part { triangles: m.triangles(), albedo: 1.0 }] }.voxelize(32);
+        let (both, either) = full.iter().zip(&simple).fold((0, 0), |(b, e), (&x, &y)| (b + usize::from(x & y), e + usize::from(x | y)));
+        assert!(both as f64 / either as f64 > 0.95, "IoU of the 32^3 grids {both} / {either}");
+        let mut small = sphere(10, 20);
+        let before = small.clone();
+        small.simplify(20_000);
+        assert_eq!(small, before, "under the budget nothing changes");
+    }
 
     /// Voxels whose closed box holds a point of the solid `inside`, by 9^3 samples per voxel
     /// (boundary included): the rule's exact answer for a smooth solid, up to sampling.
@@ -578,7 +782,7 @@ mod tests {
                 text += &format!("4 {a} {d} {c} {b}\n");
             }
         }
-        let mut m = Mesh { parts: vec![Part { triangles: parse_off(&text).unwrap(), albedo: 1.0 }] };
+        let mut m = Mesh { parts: vec![Part { triangles: parse_off(&text).unwrap().triangles(), albedo: 1.0 }] };
         m.normalise();
         let g = m.voxelize(32);
         // Normalised to extent 1: R = 0.3 / 0.84, r = 0.12 / 0.84.
