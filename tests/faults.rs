@@ -316,7 +316,12 @@ fn evox_killed_under_a_ros2_and_an_iceoryx2_subscriber_serves_both_again_once_re
     // At a quarter of recorded speed a scan takes 2 s: the node is killed between its two grids.
     let driver = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"0.25", &"--service", &format!("evox-test/{tag}/events")]);
     wait_for_grids(&iox, "seq", 1);
-    wait_for_grids(&rclpy, "scan_seq", 1);
+    // The grid, its point cloud and its markers: rclpy_sub counts all three.
+    let t = Instant::now();
+    while !json_lines(&std::fs::read_to_string(rclpy.out.path()).unwrap_or_default()).iter().any(|v| v["type"] == "Marker") {
+        assert!(t.elapsed() < Duration::from_secs(60), "rclpy got no markers of the first grid");
+        std::thread::sleep(Duration::from_millis(20));
+    }
     sigkill(&mut first);
     let (ok, out, err) = finish(driver, Duration::from_secs(60));
     assert!(ok, "the driver outlives the node it fed: {out}\n{err}");

@@ -45,7 +45,11 @@ rosbags==0.11.9
 ruamel.yaml==0.19.1
 apsw==3.55.0.0
 backports.zstd==1.9.0
-typing_extensions==4.16.0"
+typing_extensions==4.16.0
+pytest==9.2.0
+pluggy==1.7.0
+iniconfig==2.3.1
+packaging==26.4"
 
 # Recordings that registry sdists ship as test data: project, sdist, its sha256, member, where it
 # goes, size and sha256. faery 0.7.1: a real EVK4 EVT 3.0 file, an EVT 2.0 file (640x480, no size

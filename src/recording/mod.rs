@@ -7,12 +7,14 @@
 //! and typed writer that make them ([`McapSink`], [`McapWriter`]) sit here beside the reader.
 
 pub mod bag;
+pub mod events;
 pub mod sink;
 pub mod source;
 pub mod inspect;
 pub mod recover;
 
 pub use bag::{Bag, BagStorage};
+pub use events::{FileEvents, read_events, read_voxel_grids};
 pub use sink::{McapSink, McapWriter};
 pub use source::McapSource;
 
@@ -44,6 +46,9 @@ pub enum RecordingError {
     Text(Box<crate::text::TextError>),
     #[error("{path}: cannot recover: {reason}")]
     Recover { path: PathBuf, reason: String },
+    /// Events that do not decode (`read_events`).
+    #[error("{path}: {reason}")]
+    Events { path: PathBuf, reason: String },
 }
 
 pub type Result<T, E = RecordingError> = std::result::Result<T, E>;
