@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
 /// Every target by name, for the corpus replay.
-pub const TARGETS: [(&str, fn(&[u8])); 6] = [("mcap", mcap), ("cdr", cdr), ("codec", codec), ("npz", npz), ("mesh", mesh), ("raw", raw)];
+pub const TARGETS: [(&str, fn(&[u8])); 8] = [("mcap", mcap), ("cdr", cdr), ("codec", codec), ("npz", npz), ("mesh", mesh), ("raw", raw), ("bag", bag), ("events", events)];
 
 /// Writes `bytes` to a file named `name` in this process's scratch directory: the readers under
 /// test map files, as they do in the node.
@@ -183,7 +183,7 @@ pub fn codec(mut data: &[u8]) {
 /// events.npz and voxels.npz of the dataset layout: read, or a named error.
 pub fn npz(bytes: &[u8]) {
     let path = scratch("events.npz", bytes);
-    let _ = evox::dataset::read_events(&path);
+    let _ = evox::dataset::read_events_npz(&path);
     let _ = evox::dataset::read_voxels(&path);
 }
 
@@ -214,4 +214,39 @@ pub fn raw(bytes: &[u8]) {
         at = range.end;
     }
     assert_eq!(at, words.len(), "the packets end before the words do");
+}
+
+/// A rosbag2 directory: the first byte picks what the rest is, its `metadata.yaml` (a `.db3` of
+/// the seed's beside it) or its `.db3` file (under a fixed metadata.yaml). A bag that opens replays
+/// into packets, each counted.
+pub fn bag(bytes: &[u8]) {
+    // What rosbags writes for the seed bag (tests/py/bag_write.py), one event topic.
+    const METADATA: &str = "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: sqlite3\n  relative_file_paths:\n  - bag.db3\n  duration:\n    nanoseconds: 1000000000\n  starting_time:\n    nanoseconds_since_epoch: 0\n  message_count: 4\n  topics_with_message_count:\n  - message_count: 4\n    topic_metadata:\n      name: /event_camera/events\n      offered_qos_profiles: []\n      serialization_format: cdr\n      type: event_camera_msgs/msg/EventPacket\n";
+    let Some((&kind, rest)) = bytes.split_first() else { return };
+    let dir = scratch("bag", b"").with_extension("d");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("the bag directory");
+    let (meta, db3): (&[u8], &[u8]) = if kind % 2 == 0 { (rest, b"") } else { (METADATA.as_bytes(), rest) };
+    std::fs::write(dir.join("metadata.yaml"), meta).expect("metadata.yaml");
+    std::fs::write(dir.join("bag.db3"), db3).expect("bag.db3");
+    if evox::recording::Bag::open(&dir).is_err() {
+        return;
+    }
+    let mut n = 0u64;
+    let report = McapSource::new(vec![dir], None, 0.0).run(&AtomicBool::new(false), &mut |_| {
+        n += 1;
+        ControlFlow::Continue(())
+    });
+    assert_eq!(report.packets, n, "the report counts every packet handed on");
+}
+
+/// Any file through `recording::read_events` (RAW, AEDAT4 with its header and packets, MCAP), as
+/// the Python package reads them: events inside the sensor, or a named error.
+pub fn events(bytes: &[u8]) {
+    let Some((&kind, rest)) = bytes.split_first() else { return };
+    let path = scratch(["input.aedat4", "input.raw", "input.mcap"][usize::from(kind % 3)], rest);
+    if let Ok(f) = evox::recording::read_events(&path, None, Some((1280, 720))) {
+        let (w, h) = f.sensor;
+        assert!(f.events.iter().all(|e| u32::from(e.x) < w && u32::from(e.y) < h), "an event outside the {w}x{h} sensor");
+    }
 }

@@ -119,6 +119,28 @@ def raw_seeds() -> None:
         seed("raw", f"{name}-header-and-words", struct.pack("<H", 1000) + data[: end + 16384])
 
 
+def bag_seeds() -> None:
+    # first byte: even, the rest is metadata.yaml; odd, the rest is the .db3 under a fixed metadata.yaml
+    import subprocess, sys, tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        small = pathlib.Path(tmp) / "small.mcap"
+        small.write_bytes(small_mcap(ROOT / "recordings" / "default.mcap", 4, CompressionType.NONE))
+        bag = pathlib.Path(tmp) / "bag"
+        subprocess.run([sys.executable, ROOT / "tests" / "py" / "bag_write.py", small, bag, "--storage", "sqlite3"], check=True)
+        seed("bag", "rosbags-metadata", bytes([0]) + (bag / "metadata.yaml").read_bytes())
+        seed("bag", "rosbags-db3", bytes([1]) + next(bag.glob("*.db3")).read_bytes())
+
+
+def events_seeds() -> None:
+    # first byte: 0 AEDAT4, 1 RAW, 2 MCAP
+    for name in ("davis346", "dvxplorer"):
+        seed("events", f"{name}-aedat4-head", bytes([0]) + (ROOT / "target" / "testdata" / f"{name}.aedat4").read_bytes()[:49152])
+    for name in ("evt3", "evt2"):
+        data = (ROOT / "target" / "testdata" / f"{name}.raw").read_bytes()
+        seed("events", f"{name}-raw-head", bytes([1]) + data[: header_end(data) + 16384])
+    seed("events", "default-4-mcap", bytes([2]) + small_mcap(ROOT / "recordings" / "default.mcap", 4, CompressionType.NONE))
+
+
 if __name__ == "__main__":
     for rec, keep, comp, name in [("default", 4, CompressionType.NONE, "default-4"), ("default", 60, CompressionType.ZSTD, "default-60-zstd"), ("car", 6, CompressionType.LZ4, "car-6-lz4")]:
         seed("mcap", name, small_mcap(ROOT / "recordings" / f"{rec}.mcap", keep, comp))
@@ -127,3 +149,5 @@ if __name__ == "__main__":
     npz_seeds()
     mesh_seeds()
     raw_seeds()
+    bag_seeds()
+    events_seeds()

@@ -316,10 +316,11 @@ fn evox_killed_under_a_ros2_and_an_iceoryx2_subscriber_serves_both_again_once_re
     // At a quarter of recorded speed a scan takes 2 s: the node is killed between its two grids.
     let driver = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"0.25", &"--service", &format!("evox-test/{tag}/events")]);
     wait_for_grids(&iox, "seq", 1);
-    // The grid, its point cloud and its markers: rclpy_sub counts all three.
+    // The grid, its point cloud and its markers, which rclpy_sub counts alike: each arrives on its
+    // own (the 290 KB grid in many fragments), so the node is killed once all three are there.
     let t = Instant::now();
-    while !json_lines(&std::fs::read_to_string(rclpy.out.path()).unwrap_or_default()).iter().any(|v| v["type"] == "Marker") {
-        assert!(t.elapsed() < Duration::from_secs(60), "rclpy got no markers of the first grid");
+    while !["VoxelGrid", "PointCloud2", "Marker"].iter().all(|k| json_lines(&std::fs::read_to_string(rclpy.out.path()).unwrap_or_default()).iter().any(|v| v["type"] == *k)) {
+        assert!(t.elapsed() < Duration::from_secs(60), "rclpy did not get the first grid's three messages");
         std::thread::sleep(Duration::from_millis(20));
     }
     sigkill(&mut first);

@@ -22,11 +22,13 @@ __all__ = ["EVENT_DTYPE", "Model", "frames", "read_events", "read_voxels"]
 EVENT_DTYPE = np.dtype([("t", "<i8"), ("x", "<u2"), ("y", "<u2"), ("p", "?")])
 
 
-def read_events(path, topic=None):
+def read_events(path, topic=None, sensor_size=None):
     """Every event of a recording (MCAP, rosbag2 directory), Prophesee RAW (EVT 2.0, 2.1, 3.0) or
     AEDAT4 file: a structured array of EVENT_DTYPE, and the sensor's (width, height). `topic` picks
-    the event stream of an MCAP or bag (default: the first). Raises OSError naming the file."""
-    t, x, y, p, size = _evox.read_event_columns(os.fspath(path), topic)
+    the event stream of an MCAP or bag (default: the first); `sensor_size` (width, height) is for
+    RAW files whose header does not say it (it wins over the header's). Raises OSError naming the
+    file."""
+    t, x, y, p, size = _evox.read_event_columns(os.fspath(path), topic, None if sensor_size is None else tuple(int(v) for v in sensor_size))
     events = np.empty(len(t), dtype=EVENT_DTYPE)
     events["t"], events["x"], events["y"], events["p"] = t, x, y, p
     return events, tuple(size)

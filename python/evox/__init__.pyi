@@ -27,7 +27,7 @@ class Voxels(TypedDict):
     crop: npt.NDArray[np.int32]
     model: list[str]
 
-def read_events(path: _Path, topic: Optional[str] = None) -> Tuple[npt.NDArray[np.void], Tuple[int, int]]: ...
+def read_events(path: _Path, topic: Optional[str] = None, sensor_size: Optional[Tuple[int, int]] = None) -> Tuple[npt.NDArray[np.void], Tuple[int, int]]: ...
 def frames(
     events: npt.NDArray[np.void],
     sensor_size: Tuple[int, int],

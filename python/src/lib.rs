@@ -33,9 +33,9 @@ fn word<'de, T: serde::Deserialize<'de>>(what: &str, s: &'de str) -> PyResult<T>
 type Columns<'py> = (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<u16>>, Bound<'py, PyArray1<u16>>, Bound<'py, PyArray1<bool>>, (u32, u32));
 
 #[pyfunction]
-#[pyo3(signature = (path, topic=None))]
-fn read_event_columns(py: Python<'_>, path: PathBuf, topic: Option<String>) -> PyResult<Columns<'_>> {
-    let f = py.detach(|| evox::recording::read_events(&path, topic.as_deref())).map_err(os_error)?;
+#[pyo3(signature = (path, topic=None, sensor_size=None))]
+fn read_event_columns(py: Python<'_>, path: PathBuf, topic: Option<String>, sensor_size: Option<(u32, u32)>) -> PyResult<Columns<'_>> {
+    let f = py.detach(|| evox::recording::read_events(&path, topic.as_deref(), sensor_size)).map_err(os_error)?;
     let n = f.events.len();
     let (mut t, mut x, mut y, mut p) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
     for e in &f.events {

@@ -3,6 +3,7 @@
 
 import pathlib
 import subprocess
+import sys
 import threading
 import time
 
@@ -25,21 +26,37 @@ def run(*args):
     return done
 
 
-def faery_events(path, file_type):
-    stream = faery.events_stream_from_file(path, file_type=file_type)
+def faery_events(path, file_type, size=None):
+    kwargs = {"dimensions_fallback": size} if size else {}
+    stream = faery.events_stream_from_file(path, file_type=file_type, **kwargs)
     packets = [p for p in stream if len(p)]
     return np.concatenate(packets), tuple(int(v) for v in stream.dimensions())
 
 
-@pytest.mark.parametrize("path,file_type", [(EVK4, "evt"), (REPO / "target/testdata/davis346.aedat4", "aedat"), (REPO / "target/testdata/dvxplorer.aedat4", "aedat")])
-def test_read_events_equals_faery_event_for_event(path, file_type):
-    events, size = evox.read_events(path)
-    theirs, their_size = faery_events(path, file_type)
+@pytest.mark.parametrize("path,file_type,size", [
+    (EVK4, "evt", None),
+    (REPO / "target/testdata/evt2.raw", "evt", (640, 480)),  # EVT 2.0, no size in its header
+    (REPO / "target/testdata/davis346.aedat4", "aedat", None),
+    (REPO / "target/testdata/dvxplorer.aedat4", "aedat", None),
+])
+def test_read_events_equals_faery_event_for_event(path, file_type, size):
+    events, size = evox.read_events(path, sensor_size=size)
+    theirs, their_size = faery_events(path, file_type, size)
     assert events.dtype == evox.EVENT_DTYPE and size == their_size
     assert len(events) == len(theirs) > 50_000
     assert np.array_equal(events["t"], theirs["t"].astype(np.int64))
     assert np.array_equal(events["x"], theirs["x"]) and np.array_equal(events["y"], theirs["y"])
     assert np.array_equal(events["p"], theirs["on"])
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_rosbag2_directory_reads_as_its_recording(storage, tmp_path):
+    bag = tmp_path / f"bag-{storage}"
+    made = subprocess.run([sys.executable, REPO / "tests/py/bag_write.py", DEFAULT, bag, "--storage", storage], capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr
+    theirs, size = evox.read_events(DEFAULT)
+    events, bag_size = evox.read_events(bag)
+    assert bag_size == size and np.array_equal(events, theirs) and len(events) > 1_000_000
 
 
 @pytest.fixture(scope="module")

@@ -172,7 +172,7 @@ pub fn write_events(path: &Path, events: &[Event]) -> Result<()> {
 
 /// Reads events.npz. SynthEVox3D-Tiny releases store time in seconds or in microseconds: a 0.5 s
 /// scan whose time column spans more than 1000 units is taken to be in microseconds.
-pub fn read_events(path: &Path) -> Result<Vec<Event>> {
+pub fn read_events_npz(path: &Path) -> Result<Vec<Event>> {
     let f = std::fs::File::open(path).map_err(io(path))?;
     let a: ndarray::Array2<f64> = read_npz(path, std::io::BufReader::new(f))?;
     if a.ncols() != 4 {
@@ -324,7 +324,7 @@ impl Dataset {
         let npz = dir.join("events.npz");
         if npz.exists() {
             let ground_truth = Some(read_voxels(&dir.join("model_normalized.npz"))?);
-            return Ok(Recording { events: read_events(&npz)?, sensor: SYNTHEVOX_SENSOR, ground_truth, revolution_ns: Some(SYNTHEVOX_REVOLUTION_NS) });
+            return Ok(Recording { events: read_events_npz(&npz)?, sensor: SYNTHEVOX_SENSOR, ground_truth, revolution_ns: Some(SYNTHEVOX_REVOLUTION_NS) });
         }
         let path = dir.join("scan.mcap");
         let rec = read_recording(&path)?;
@@ -488,15 +488,15 @@ mod tests {
         // The reported file: about 300 bytes declaring (2^31, 4) float64, i.e. 64 GiB.
         npz_with_header(&p, "{'descr': '<f8', 'fortran_order': False, 'shape': (2147483648, 4), }", &[0; 64]);
         assert!(std::fs::metadata(&p).unwrap().len() < 400);
-        let e = read_events(&p).unwrap_err().to_string();
+        let e = read_events_npz(&p).unwrap_err().to_string();
         assert!(e.contains("events.npz") && e.contains("declares shape [2147483648, 4] of 8-byte items, more than the 64 bytes it holds"), "{e}");
         // Dimensions whose product overflows u64 too.
         npz_with_header(&p, "{'descr': '<f8', 'fortran_order': False, 'shape': (4294967296, 4294967296, 4), }", &[]);
-        assert!(read_events(&p).unwrap_err().to_string().contains("declares shape"));
+        assert!(read_events_npz(&p).unwrap_err().to_string().contains("declares shape"));
         // The same header with the data there reads.
         let rows: Vec<u8> = [0.0f64, 1.0, 2.0, 1.0, 0.001, 3.0, 4.0, -1.0].iter().flat_map(|v| v.to_le_bytes()).collect();
         npz_with_header(&p, "{'descr': '<f8', 'fortran_order': False, 'shape': (2, 4), }", &rows);
-        let ev = read_events(&p).unwrap();
+        let ev = read_events_npz(&p).unwrap();
         assert_eq!(ev, vec![Event { t: 0, x: 1, y: 2, p: true }, Event { t: 1_000_000, x: 3, y: 4, p: false }]);
     }
 
@@ -533,17 +533,17 @@ mod tests {
         let evs = vec![Event { t: 1_000, x: 3, y: 4, p: true }, Event { t: 499_999_000, x: 511, y: 0, p: false }];
         let p = dir.path().join("events.npz");
         write_events(&p, &evs).unwrap();
-        assert_eq!(read_events(&p).unwrap(), evs);
+        assert_eq!(read_events_npz(&p).unwrap(), evs);
         // Microsecond files (t up to 5e5 "units") are recognised.
         let us = ndarray::arr2(&[[1.0, 3.0, 4.0, 1.0], [499_999.0, 511.0, 0.0, -1.0]]);
         write_npz(&p, &us).unwrap();
-        assert_eq!(read_events(&p).unwrap(), evs);
+        assert_eq!(read_events_npz(&p).unwrap(), evs);
         let g: Vec<u8> = (0..GRID * GRID * GRID).map(|i| u8::from(i % 7 == 0)).collect();
         let v = dir.path().join("model_normalized.npz");
         write_voxels(&v, &g, GRID).unwrap();
         assert_eq!(read_voxels(&v).unwrap(), g);
         let bad = ndarray::arr2(&[[1.0, 2.0, 3.0]]);
         write_npz(&p, &bad).unwrap();
-        assert!(read_events(&p).unwrap_err().to_string().contains("events.npz"));
+        assert!(read_events_npz(&p).unwrap_err().to_string().contains("events.npz"));
     }
 }

@@ -24,8 +24,8 @@ fn bad(path: &Path, reason: impl ToString) -> RecordingError {
 }
 
 /// Reads every event of `path`; the first packet or word that does not decode is an error naming
-/// the file.
-pub fn read_events(path: &Path, topic: Option<&str>) -> Result<FileEvents, RecordingError> {
+/// the file. `sensor` is the sensor size of a RAW file whose header does not give it.
+pub fn read_events(path: &Path, topic: Option<&str>, sensor: Option<(u32, u32)>) -> Result<FileEvents, RecordingError> {
     let mut head = [0u8; 12];
     let n = match std::fs::File::open(path).and_then(|mut f| std::io::Read::read(&mut f, &mut head)) {
         Ok(n) => n,
@@ -35,14 +35,14 @@ pub fn read_events(path: &Path, topic: Option<&str>) -> Result<FileEvents, Recor
     if head[..n].starts_with(b"#!AER-DAT4.0") {
         aedat4(path)
     } else if head[..n].starts_with(b"%") {
-        raw(path)
+        raw(path, sensor)
     } else {
         mcap_or_bag(path, topic)
     }
 }
 
-fn raw(path: &Path) -> Result<FileEvents, RecordingError> {
-    let file = RawFile::open(path, None).map_err(|e| bad(path, e))?;
+fn raw(path: &Path, sensor: Option<(u32, u32)>) -> Result<FileEvents, RecordingError> {
+    let file = RawFile::open(path, sensor).map_err(|e| bad(path, e))?;
     let mut sink = EventVec::new();
     match file.format {
         RawFormat::Evt3 => StreamDecoder::new(Encoding::Evt3, file.width, file.height).decode(file.data(), 0, &mut sink),
