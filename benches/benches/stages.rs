@@ -3,7 +3,10 @@
 //! - one 5 ms window -> Sobel Event Frame at the model's size (Sobel at the sensor's size, then
 //!   resized), for a sparse window of the real EVK4 recording and a dense one of the ~1 Gev/s stream;
 //! - scan assembly: 100 frames -> one [T, C, H, W] scan;
-//! - one reconstruction: the scan through the shipped model (burn-flex).
+//! - one reconstruction: the scan through the shipped model (burn-flex);
+//! - the simulator's renderer: one 256x256 view of a sphere of 10,000 and of 100,000 faces (the
+//!   most a loaded mesh keeps, `sim::mesh::MAX_FACES`), in faces per second: the render time per
+//!   face of `evox simulate --mesh`.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use evox::codec::Evt3Decoder;
@@ -81,5 +84,41 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
+/// A UV sphere of radius 0.4 with about `faces` triangles.
+fn sphere(faces: usize) -> evox::sim::mesh::Mesh {
+    let lat = ((faces / 4) as f64).sqrt().round() as u32;
+    let lon = 2 * lat;
+    let mut m = evox::sim::mesh::Indexed::default();
+    for i in 0..=lat {
+        for k in 0..lon {
+            let (th, ph) = (std::f64::consts::PI * f64::from(i) / f64::from(lat), std::f64::consts::TAU * f64::from(k) / f64::from(lon));
+            m.positions.push([0.4 * th.sin() * ph.cos(), 0.4 * th.cos(), 0.4 * th.sin() * ph.sin()]);
+        }
+    }
+    let at = |i: u32, k: u32| i * lon + k % lon;
+    for i in 0..lat {
+        for k in 0..lon {
+            m.faces.push([at(i, k), at(i + 1, k), at(i + 1, k + 1)]);
+            m.faces.push([at(i, k), at(i + 1, k + 1), at(i, k + 1)]);
+        }
+    }
+    evox::sim::mesh::Mesh { parts: vec![evox::sim::mesh::Part { triangles: m.triangles(), albedo: 0.8 }] }
+}
+
+fn mesh_render(c: &mut Criterion) {
+    let mut g = c.benchmark_group("mesh render (one 256x256 view)");
+    g.sample_size(10);
+    for faces in [10_000, 100_000] {
+        let mesh = sphere(faces);
+        let n = mesh.parts[0].triangles.len();
+        let mut r = evox::sim::render::Renderer::new(256, 256, 40.0);
+        let cam = evox::sim::render::Camera::orbit(0.3, 0.4, 2.2);
+        let mut img = vec![0.0f32; 256 * 256];
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(BenchmarkId::new("faces", n), |b| b.iter(|| r.render_into(&mesh, &cam, &mut img, |v| v as f32)));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench, mesh_render);
 criterion_main!(benches);
