@@ -84,32 +84,12 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-/// A UV sphere of radius 0.4 with about `faces` triangles.
-fn sphere(faces: usize) -> evox::sim::mesh::Mesh {
-    let lat = ((faces / 4) as f64).sqrt().round() as u32;
-    let lon = 2 * lat;
-    let mut m = evox::sim::mesh::Indexed::default();
-    for i in 0..=lat {
-        for k in 0..lon {
-            let (th, ph) = (std::f64::consts::PI * f64::from(i) / f64::from(lat), std::f64::consts::TAU * f64::from(k) / f64::from(lon));
-            m.positions.push([0.4 * th.sin() * ph.cos(), 0.4 * th.cos(), 0.4 * th.sin() * ph.sin()]);
-        }
-    }
-    let at = |i: u32, k: u32| i * lon + k % lon;
-    for i in 0..lat {
-        for k in 0..lon {
-            m.faces.push([at(i, k), at(i + 1, k), at(i + 1, k + 1)]);
-            m.faces.push([at(i, k), at(i + 1, k + 1), at(i, k + 1)]);
-        }
-    }
-    evox::sim::mesh::Mesh { parts: vec![evox::sim::mesh::Part { triangles: m.triangles(), albedo: 0.8 }] }
-}
-
 fn mesh_render(c: &mut Criterion) {
     let mut g = c.benchmark_group("mesh render (one 256x256 view)");
     g.sample_size(10);
     for faces in [10_000, 100_000] {
-        let mesh = sphere(faces);
+        let lat = ((faces / 4) as f64).sqrt().round() as u32;
+        let mesh = evox::sim::mesh::Indexed::uv_sphere(lat, 2 * lat, 0.4).to_mesh(0.8);
         let n = mesh.parts[0].triangles.len();
         let mut r = evox::sim::render::Renderer::new(256, 256, 40.0);
         let cam = evox::sim::render::Camera::orbit(0.3, 0.4, 2.2);

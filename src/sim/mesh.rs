@@ -423,7 +423,7 @@ impl Indexed {
             let (e1, e2) = (sub(b, a), sub(c, a));
             let n = cross(e1, e2);
             // sin^2 of the angle at `a` over 1e-20: a line, not a triangle.
-            f[0] != f[1] && f[1] != f[2] && f[0] != f[2] && dot(n, n) > 1e-20 * dot(e1, e1) * dot(e2, e2)
+            three_corners(f) && dot(n, n) > 1e-20 * dot(e1, e1) * dot(e2, e2)
         });
         let degenerate = before - self.faces.len();
         let duplicate = dedup_faces(&mut self.faces);
@@ -470,14 +470,40 @@ impl Indexed {
                 i
             })
             .collect();
-        let mut faces: Vec<[u32; 3]> = self.faces.iter().map(|f| f.map(|i| remap[i as usize])).filter(|f| f[0] != f[1] && f[1] != f[2] && f[0] != f[2]).collect();
+        let mut faces: Vec<[u32; 3]> = self.faces.iter().map(|f| f.map(|i| remap[i as usize])).filter(three_corners).collect();
         dedup_faces(&mut faces);
         let positions = sums.into_iter().map(|(s, n)| s.map(|c| c / f64::from(n))).collect();
         Self { positions, faces }
     }
 
+    /// A UV sphere of radius `r` about the origin, of `lat` x `lon` quads (two triangles each; the
+    /// poles' rings of collapsed triangles are left in): a mesh of a chosen size, for tests and
+    /// benches.
+    pub fn uv_sphere(lat: u32, lon: u32, r: f64) -> Self {
+        let mut m = Self::default();
+        for i in 0..=lat {
+            for k in 0..lon {
+                let (th, ph) = (std::f64::consts::PI * f64::from(i) / f64::from(lat), std::f64::consts::TAU * f64::from(k) / f64::from(lon));
+                m.positions.push([r * th.sin() * ph.cos(), r * th.cos(), r * th.sin() * ph.sin()]);
+            }
+        }
+        let at = |i: u32, k: u32| i * lon + k % lon;
+        for i in 0..lat {
+            for k in 0..lon {
+                m.faces.push([at(i, k), at(i + 1, k), at(i + 1, k + 1)]);
+                m.faces.push([at(i, k), at(i + 1, k + 1), at(i, k + 1)]);
+            }
+        }
+        m
+    }
+
     pub fn triangles(&self) -> Vec<[V3; 3]> {
         self.faces.iter().map(|f| f.map(|i| self.positions[i as usize])).collect()
+    }
+
+    /// As one part of `albedo`.
+    pub fn to_mesh(&self, albedo: f64) -> Mesh {
+        Mesh { parts: vec![Part { triangles: self.triangles(), albedo }] }
     }
 
     fn check_indices(&self) -> Result<(), String> {
@@ -486,6 +512,11 @@ impl Indexed {
             None => Ok(()),
         }
     }
+}
+
+/// Whether a face names three different vertices.
+fn three_corners(f: &[u32; 3]) -> bool {
+    f[0] != f[1] && f[1] != f[2] && f[0] != f[2]
 }
 
 /// Sorts faces by their vertex set and drops repeats (keeping each one's winding); how many went.
@@ -539,7 +570,7 @@ pub fn load_reporting(path: &Path) -> Result<(Mesh, LoadReport), MeshError> {
         return Err(MeshError::Empty { path: path.into() });
     }
     let report = LoadReport { faces_in_file, degenerate, duplicate, faces: mesh.faces.len() };
-    let mut mesh = Mesh { parts: vec![Part { triangles: mesh.triangles(), albedo: 0.8 }] };
+    let mut mesh = mesh.to_mesh(0.8);
     mesh.normalise();
     Ok((mesh, report))
 }
@@ -669,25 +700,6 @@ pub fn parse_off(text: &str) -> Result<Indexed, String> {
 mod tests {
     use super::*;
 
-    /// A UV sphere of radius 0.4 with `lat` x `lon` quads, as an indexed mesh.
-    fn sphere(lat: u32, lon: u32) -> Indexed {
-        let mut m = Indexed::default();
-        for i in 0..=lat {
-            for k in 0..lon {
-                let (th, ph) = (std::f64::consts::PI * f64::from(i) / f64::from(lat), std::f64::consts::TAU * f64::from(k) / f64::from(lon));
-                m.positions.push([0.4 * th.sin() * ph.cos(), 0.4 * th.cos(), 0.4 * th.sin() * ph.sin()]);
-            }
-        }
-        let at = |i: u32, k: u32| i * lon + k % lon;
-        for i in 0..lat {
-            for k in 0..lon {
-                m.faces.push([at(i, k), at(i + 1, k), at(i + 1, k + 1)]);
-                m.faces.push([at(i, k), at(i + 1, k + 1), at(i, k + 1)]);
-            }
-        }
-        m
-    }
-
     #[test]
     fn degenerate_and_repeated_faces_are_dropped_and_the_rest_kept_with_its_winding() {
         let mut m = Indexed { positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [2.0, 0.0, 0.0]], faces: vec![[0, 1, 2]; 1000] };
@@ -698,16 +710,16 @@ mod tests {
 
     #[test]
     fn a_mesh_over_the_budget_is_simplified_to_it_and_keeps_its_shape() {
-        let mut m = sphere(200, 400);
+        let mut m = Indexed::uv_sphere(200, 400, 0.4);
         assert_eq!(m.clean(), (800, 0), "the poles' collapsed triangles");
-        let full = Mesh { parts: vec![Part { triangles: m.triangles(), albedo: 1.0 }] }.voxelize(32);
+        let full = m.to_mesh(1.0).voxelize(32);
         let faces = m.faces.len();
         m.simplify(20_000);
         assert!(m.faces.len() <= 20_000 && m.faces.len() > 2_000, "{faces} -> {} faces", m.faces.len());
-        let simple = Mesh { parts: vec![Part { triangles: m.triangles(), albedo: 1.0 }] }.voxelize(32);
+        let simple = m.to_mesh(1.0).voxelize(32);
         let (both, either) = full.iter().zip(&simple).fold((0, 0), |(b, e), (&x, &y)| (b + usize::from(x & y), e + usize::from(x | y)));
         assert!(both as f64 / either as f64 > 0.95, "IoU of the 32^3 grids {both} / {either}");
-        let mut small = sphere(10, 20);
+        let mut small = Indexed::uv_sphere(10, 20, 0.4);
         let before = small.clone();
         small.simplify(20_000);
         assert_eq!(small, before, "under the budget nothing changes");
@@ -782,7 +794,7 @@ mod tests {
                 text += &format!("4 {a} {d} {c} {b}\n");
             }
         }
-        let mut m = Mesh { parts: vec![Part { triangles: parse_off(&text).unwrap().triangles(), albedo: 1.0 }] };
+        let mut m = parse_off(&text).unwrap().to_mesh(1.0);
         m.normalise();
         let g = m.voxelize(32);
         // Normalised to extent 1: R = 0.3 / 0.84, r = 0.12 / 0.84.
