@@ -160,3 +160,56 @@ fn plain_last_and_sep_frames_match_numpy() {
     frames_match("last", true);
     frames_match("sep", true);
 }
+
+/// Dense windows at the shipped model's input size (64x64) equal the whole sensor's Sobel frame
+/// area-resized, exactly: the renderer computes magnitudes only where the crop reads and the rest
+/// of the sensor only for the normalisation's range. The real file's busiest windows and a
+/// synthetic one with 80% of the 1280x720 pixels touched, through the centre crop and a crop past
+/// the sensor's edge, in a binary mode, the signed one and the two-channel one.
+#[test]
+fn dense_frames_equal_the_whole_sensor_sobel_then_the_resize() {
+    use evox::codec::{EventSink, evt3::Evt3Decoder};
+    use evox::frame::{AreaResizer, FrameMode, FrameRenderer, Representation, WindowAccumulator, sobel};
+    use evox::payload::{CropBox, EventWindow, WindowState};
+    let raw = RawFile::open(&evk4_raw(), None).unwrap();
+    let (w, h) = (raw.width as usize, raw.height as usize);
+    let mut acc = WindowAccumulator::new(raw.width, raw.height, 5_000_000);
+    Evt3Decoder::new(raw.width, raw.height).decode(&raw.data()[..raw.data().len() & !1], &mut acc).unwrap();
+    acc.finish();
+    let mut windows = std::mem::take(&mut acc.out);
+    windows.sort_by_key(|win| std::cmp::Reverse(win.events));
+    windows.truncate(4);
+    let mut synthetic = WindowAccumulator::new(raw.width, raw.height, 5_000_000);
+    let mut seed = 17u64;
+    synthetic.time(0);
+    for i in 0..w * h {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        if (seed >> 33) % 10 < 8 {
+            synthetic.event((i % w) as u16, (i / w) as u16, seed >> 20 & 1 == 1);
+        }
+    }
+    synthetic.finish();
+    windows.append(&mut synthetic.out);
+    let (ow, oh) = (64, 64);
+    let crops = [CropBox { x: 280, y: 0, width: 720, height: 720 }, CropBox { x: 1000, y: 500, width: 400, height: 400 }];
+    for win in &windows {
+        let dense = EventWindow { state: WindowState::Dense(win.state.to_dense(w * h)), ..win.clone() };
+        for mode in [FrameMode::Pos, FrameMode::Last, FrameMode::Sep] {
+            let plane = FrameRenderer::new(mode, Representation::Plain, None).render(&dense).data;
+            for crop in crops {
+                let got = FrameRenderer::new(mode, Representation::Sobel, Some((ow, oh))).render_crop(&dense, crop).data;
+                let resizer = AreaResizer::with_crop(w, h, ow, oh, crop);
+                let mut want = vec![0.0f32; got.len()];
+                for (values, out) in plane.chunks_exact(w * h).zip(want.chunks_exact_mut(ow * oh)) {
+                    let values: Vec<i8> = values.iter().map(|&v| v as i8).collect();
+                    let mut magnitudes = vec![0.0f32; w * h];
+                    sobel::sobel_normalised(&values, w, h, &mut magnitudes);
+                    resizer.resize(&magnitudes, out);
+                }
+                assert!(got == want, "{mode:?} {crop:?}, window of {} events", win.events);
+                assert!(crop != crops[0] || got.iter().any(|&v| v > 0.0), "{mode:?}: an empty centre");
+            }
+        }
+    }
+    assert!(windows.last().unwrap().events > 700_000);
+}

@@ -44,17 +44,25 @@ impl FrameMode {
 
     /// Writes channel `c` of this mode, from window state bits, into `dst` (one value per pixel).
     fn fill(self, c: usize, state: &[u8], dst: &mut [i8]) {
-        let f: fn(u8) -> i8 = match (self, c) {
-            (Self::Pos, _) => |s| (s & LAST_ON != 0) as i8,
-            (Self::Neg, _) => |s| (s & LAST_OFF != 0) as i8,
-            (Self::Last, _) => |s| (s & LAST_ON != 0) as i8 - (s & LAST_OFF != 0) as i8,
-            (Self::Any, _) => |s| (s & (ANY_ON | ANY_OFF) != 0) as i8,
-            (Self::Sep, 0) => |s| (s & ANY_ON != 0) as i8,
-            (Self::Sep, _) => |s| (s & ANY_OFF != 0) as i8,
-        };
-        for (d, &s) in dst.iter_mut().zip(state) {
-            *d = f(s);
+        // One loop per mode, each inlined and vectorised (a function pointer per pixel is not).
+        fn each(state: &[u8], dst: &mut [i8], f: impl Fn(u8) -> i8) {
+            for (d, &s) in dst.iter_mut().zip(state) {
+                *d = f(s);
+            }
         }
+        match (self, c) {
+            (Self::Pos, _) => each(state, dst, |s| (s & LAST_ON != 0) as i8),
+            (Self::Neg, _) => each(state, dst, |s| (s & LAST_OFF != 0) as i8),
+            (Self::Last, _) => each(state, dst, |s| (s & LAST_ON != 0) as i8 - (s & LAST_OFF != 0) as i8),
+            (Self::Any, _) => each(state, dst, |s| (s & (ANY_ON | ANY_OFF) != 0) as i8),
+            (Self::Sep, 0) => each(state, dst, |s| (s & ANY_ON != 0) as i8),
+            (Self::Sep, _) => each(state, dst, |s| (s & ANY_OFF != 0) as i8),
+        }
+    }
+
+    /// The largest squared Sobel magnitude this mode's frames can have.
+    fn sobel_ceiling(self) -> u8 {
+        if self == Self::Last { sobel::CEILING_SIGNED } else { sobel::CEILING_BINARY }
     }
 }
 
@@ -77,6 +85,8 @@ pub struct FrameRenderer {
     resizer: Option<AreaResizer>,
     plane: Vec<i8>,
     native: Vec<f32>,
+    /// A dense Sobel frame's squared magnitudes over the part the resize reads.
+    squares: Vec<u8>,
     sobel: sobel::SobelScratch,
     /// Sparse-path scratch, kept all zero / false between frames.
     zero_plane: Vec<i8>,
@@ -130,6 +140,7 @@ impl FrameRenderer {
             resizer: None,
             plane: Vec::new(),
             native: Vec::new(),
+            squares: Vec::new(),
             sobel: Default::default(),
             zero_plane: Vec::new(),
             mark: Vec::new(),
@@ -196,19 +207,27 @@ impl FrameRenderer {
 
     fn render_dense(&mut self, state: &[u8], sw: usize, sh: usize, plane_out: usize, data: &mut [f32]) {
         self.plane.resize(sw * sh, 0);
-        self.native.resize(sw * sh, 0.0);
         let resizer = self.resizer.as_ref().expect("set by render");
         for (c, out) in data.chunks_exact_mut(plane_out).enumerate() {
             self.mode.fill(c, state, &mut self.plane);
             match self.representation {
-                Representation::Sobel => sobel::sobel_normalised_with(&self.plane, sw, sh, &mut self.native, &mut self.sobel),
+                // Magnitudes only where the resize reads, normalised as it reads them.
+                Representation::Sobel => {
+                    let (xs, ys) = resizer.source_rect();
+                    let (lo, hi) = sobel::squares(&self.plane, sw, sh, xs, ys, self.mode.sobel_ceiling(), &mut self.squares, &mut self.sobel);
+                    match sobel::normaliser(lo, hi) {
+                        Some(norm) => resizer.resize_table(&self.squares, &norm, out),
+                        None => out.fill(0.0),
+                    }
+                }
                 Representation::Plain => {
+                    self.native.resize(sw * sh, 0.0);
                     for (n, &p) in self.native.iter_mut().zip(&self.plane) {
                         *n = f32::from(p);
                     }
+                    resizer.resize(&self.native, out);
                 }
             }
-            resizer.resize(&self.native, out);
         }
     }
 
@@ -295,14 +314,21 @@ mod tests {
         let dense = EventWindow { state: WindowState::Dense(sparse.state.to_dense(1500)), ..sparse.clone() };
         for mode in [FrameMode::Pos, FrameMode::Neg, FrameMode::Last, FrameMode::Any, FrameMode::Sep] {
             for repr in [Representation::Plain, Representation::Sobel] {
-                for size in [None, Some((16, 12)), Some((64, 64))] {
+                // Crops inside the sensor (the frame's range then comes partly from outside them)
+                // and past its edges.
+                let crops = [None, Some(CropBox { x: 10, y: 4, width: 20, height: 20 }), Some(CropBox { x: -6, y: 20, width: 24, height: 24 }), Some(CropBox { x: 40, y: -3, width: 16, height: 16 })];
+                for (size, crop) in [None, Some((16, 12)), Some((64, 64))].into_iter().flat_map(|s| crops.map(|c| (s, c))) {
                     let mut r = FrameRenderer::new(mode, repr, size);
-                    let (a, b) = (r.render(&sparse), r.render(&dense));
+                    let mut draw = |w: &EventWindow| match crop {
+                        Some(c) => r.render_crop(w, c),
+                        None => r.render(w),
+                    };
+                    let (a, b) = (draw(&sparse), draw(&dense));
                     assert_eq!((a.width, a.height, a.channels), (b.width, b.height, b.channels));
                     for (x, y) in a.data.iter().zip(&b.data) {
-                        assert!((x - y).abs() < 1e-5, "{mode:?} {repr:?} {size:?}: {x} vs {y}");
+                        assert!((x - y).abs() < 1e-5, "{mode:?} {repr:?} {size:?} {crop:?}: {x} vs {y}");
                     }
-                    assert!(a.data.iter().any(|&v| v != 0.0));
+                    assert!(crop.is_some() || a.data.iter().any(|&v| v != 0.0), "{mode:?} {repr:?} {size:?}");
                 }
             }
         }

@@ -64,6 +64,18 @@ impl Axis {
     }
 }
 
+impl Axis {
+    /// The input indices some output reads.
+    fn reads(&self) -> std::ops::Range<usize> {
+        let start = self.taps.iter().filter(|t| !t.1.is_empty()).map(|t| t.0).min();
+        let end = self.taps.iter().map(|t| t.0 + t.1.len()).max();
+        match (start, end) {
+            (Some(s), Some(e)) if s < e => s..e,
+            _ => 0..0,
+        }
+    }
+}
+
 /// A precomputed area resize from one size to another.
 #[derive(Debug, Clone)]
 pub struct AreaResizer {
@@ -132,6 +144,40 @@ impl AreaResizer {
 }
 
 impl AreaResizer {
+    /// The input columns and rows the output reads: the crop inside the input.
+    pub fn source_rect(&self) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
+        (self.x.reads(), self.y.reads())
+    }
+
+    /// [`Self::resize`] of the image whose pixel is `table[v]` for each `v` of `src`, which holds
+    /// only [`Self::source_rect`] (row-major, the rect's width a row): what a Sobel frame needs,
+    /// its magnitudes stored as u8 and normalised by table, without an f32 copy of the sensor.
+    pub fn resize_table(&self, src: &[u8], table: &[f32], dst: &mut [f32]) {
+        let (xs, ys) = self.source_rect();
+        assert_eq!(src.len(), xs.len() * ys.len());
+        assert_eq!(dst.len(), self.dst_w * self.dst_h);
+        if xs.is_empty() || ys.is_empty() {
+            dst.fill(0.0);
+            return;
+        }
+        // As in `resize`, the same sums in the same order: the same values.
+        let mut tmp = vec![0.0f32; ys.len() * self.dst_w];
+        for (srow, trow) in src.chunks_exact(xs.len()).zip(tmp.chunks_exact_mut(self.dst_w)) {
+            for (t, (first, w)) in trow.iter_mut().zip(&self.x.taps) {
+                *t = srow[first - xs.start..].iter().zip(w).map(|(&s, w)| table[usize::from(s)] * w).sum();
+            }
+        }
+        for (drow, (first, w)) in dst.chunks_exact_mut(self.dst_w).zip(&self.y.taps) {
+            drow.fill(0.0);
+            for (k, wk) in w.iter().enumerate() {
+                let trow = &tmp[(first + k - ys.start) * self.dst_w..][..self.dst_w];
+                for (d, t) in drow.iter_mut().zip(trow) {
+                    *d += wk * t;
+                }
+            }
+        }
+    }
+
     /// Adds one input pixel's contribution (`value` at row-major `index`) to the resized `dst`:
     /// resizing a sparse image costs O(its non-zero pixels).
     #[inline]
