@@ -56,7 +56,7 @@ fn single(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>) ->
     let loaded = a.mesh.as_deref().map(|p| crate::sim::mesh::load_upright(p, a.up)).transpose().map_err(|e| CommandError::Usage(e.to_string()))?;
     if let (Some((_, r)), Some(p)) = (&loaded, &a.mesh) {
         let simplified = if r.faces < r.faces_in_file - r.degenerate - r.duplicate { format!(", simplified to {} faces (at most {})", r.faces, crate::sim::mesh::MAX_FACES) } else { String::new() };
-        eprintln!("{}: {} faces, {} degenerate and {} duplicate dropped{simplified}", p.display(), r.faces_in_file, r.degenerate, r.duplicate);
+        eprintln!("{}: {} faces, {} degenerate and {} duplicate dropped{simplified}; {} on closed surfaces (seen from the front only)", p.display(), r.faces_in_file, r.degenerate, r.duplicate, r.closed);
     }
     let mesh = loaded.map(|(m, _)| m);
     let model_id = match &a.mesh {

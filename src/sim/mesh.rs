@@ -29,11 +29,15 @@ pub(crate) fn norm(a: V3) -> V3 {
     [a[0] / l, a[1] / l, a[2] / l]
 }
 
-/// A closed triangle mesh (outward, counter-clockwise winding) with one albedo.
+/// A triangle mesh with one albedo.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Part {
     pub triangles: Vec<[V3; 3]>,
     pub albedo: f64,
+    /// The faces enclose a volume and are wound outward (counter-clockwise seen from outside), so
+    /// a face seen from behind is hidden and never drawn. The simulator's shapes are; a loaded
+    /// mesh's surfaces are where [`Indexed::orient`] finds them so.
+    pub closed: bool,
 }
 
 /// An object: a union of closed parts.
@@ -69,7 +73,7 @@ pub fn compose(a: Rot, b: Rot) -> Rot {
 
 impl Mesh {
     fn push(&mut self, triangles: Vec<[V3; 3]>, albedo: f64) {
-        self.parts.push(Part { triangles, albedo });
+        self.parts.push(Part { triangles, albedo, closed: true });
     }
 
     /// A box with half extents `half`, rotated by `rot`, at `centre`.
@@ -394,6 +398,54 @@ pub const MAX_FACES: usize = 100_000;
 /// the file: under 1 GiB resident for a 100 MB OBJ).
 pub const MAX_MESH_BYTES: u64 = 256 << 20;
 
+/// The most border edges of a hole in a closed surface, and the share of its face edges that may
+/// be shared by more than two faces: see [`Indexed::orient`].
+pub const MAX_HOLE_EDGES: u32 = 12;
+pub const SEAM_EDGES: f64 = 0.01;
+
+/// The borders of a mesh's holes (edges of one face), joined where they share a vertex.
+struct Holes {
+    parent: Vec<u32>,
+    /// Border edges per joined border, at its root.
+    edges: Vec<u32>,
+    border: std::collections::HashSet<(u32, u32)>,
+}
+
+impl Holes {
+    fn new(vertices: usize) -> Self {
+        Self { parent: (0..vertices as u32).collect(), edges: vec![0; vertices], border: Default::default() }
+    }
+
+    fn root(&mut self, mut v: u32) -> u32 {
+        while self.parent[v as usize] != v {
+            let up = self.parent[self.parent[v as usize] as usize];
+            self.parent[v as usize] = up;
+            v = up;
+        }
+        v
+    }
+
+    fn edge(&mut self, a: u32, b: u32) {
+        self.border.insert((a, b));
+        let (ra, rb) = (self.root(a), self.root(b));
+        if ra != rb {
+            self.parent[rb as usize] = ra;
+            self.edges[ra as usize] += self.edges[rb as usize];
+        }
+        self.edges[ra as usize] += 1;
+    }
+
+    fn is_edge(&self, a: u32, b: u32) -> bool {
+        self.border.contains(&(a, b))
+    }
+
+    /// The border edges joined with vertex `v`'s (0 when it is on none).
+    fn size(&mut self, v: u32) -> u32 {
+        let r = self.root(v);
+        self.edges[r as usize]
+    }
+}
+
 /// A mesh as files hold it: shared vertices, and faces that index them.
 #[derive(Debug, Default, Clone, PartialEq)]
 pub struct Indexed {
@@ -411,6 +463,8 @@ pub struct LoadReport {
     pub duplicate: usize,
     /// Faces after simplification to [`MAX_FACES`] (the same as before when it was not needed).
     pub faces: usize,
+    /// Of those, the faces of closed surfaces ([`Indexed::orient`]): drawn from the front only.
+    pub closed: usize,
 }
 
 impl Indexed {
@@ -501,9 +555,107 @@ impl Indexed {
         self.faces.iter().map(|f| f.map(|i| self.positions[i as usize])).collect()
     }
 
-    /// As one part of `albedo`.
+    /// As parts of `albedo`: the closed surfaces ([`Self::orient`]), wound outward, and the rest.
     pub fn to_mesh(&self, albedo: f64) -> Mesh {
-        Mesh { parts: vec![Part { triangles: self.triangles(), albedo }] }
+        let mut oriented = self.clone();
+        let closed = oriented.orient();
+        let part = |want: bool| {
+            let triangles: Vec<[V3; 3]> = oriented.faces.iter().zip(&closed).filter(|f| *f.1 == want).map(|(f, _)| f.map(|i| oriented.positions[i as usize])).collect();
+            (!triangles.is_empty()).then_some(Part { triangles, albedo, closed: want })
+        };
+        Mesh { parts: [part(true), part(false)].into_iter().flatten().collect() }
+    }
+
+    /// Winds the faces of each connected surface consistently (faces connect through edges that
+    /// exactly two faces share), and those of each closed surface outward (a positive signed
+    /// volume). A surface is closed when it is orientable, no hole in it is bordered by more than
+    /// [`MAX_HOLE_EDGES`] edges, and at most [`SEAM_EDGES`] of its face edges are shared by
+    /// more than two faces: vertex clustering leaves such pinholes and seams in a closed mesh,
+    /// too small to see through, while an open sheet, tube or bowl has a long border. Returns,
+    /// per face, whether its surface is closed.
+    pub fn orient(&mut self) -> Vec<bool> {
+        let n = self.faces.len();
+        // Vertices at one position (to a billionth of the mesh's size) are one: files split
+        // vertices along texture seams, STL never shares them.
+        let size = self.positions.iter().flatten().fold(0.0f64, |m, c| m.max(c.abs())).max(1e-300);
+        let mut first: std::collections::HashMap<[i64; 3], u32> = std::collections::HashMap::with_capacity(self.positions.len());
+        let weld: Vec<u32> = self.positions.iter().enumerate().map(|(i, p)| *first.entry(p.map(|c| (c / size * 1e9).round() as i64)).or_insert(i as u32)).collect();
+        // Every edge as (low vertex, high vertex, face, whether the face runs low -> high).
+        let mut edges: Vec<(u32, u32, u32, bool)> = Vec::with_capacity(3 * n);
+        for (fi, f) in self.faces.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = (weld[f[k] as usize], weld[f[(k + 1) % 3] as usize]);
+                edges.push((a.min(b), a.max(b), fi as u32, a < b));
+            }
+        }
+        edges.sort_unstable();
+        // Links between the two faces of a manifold edge: (other face, same direction), per face.
+        let mut links: Vec<Vec<(u32, bool)>> = vec![Vec::new(); n];
+        let mut seams = vec![0u32; n];
+        let mut holes = Holes::new(self.positions.len());
+        for group in edges.chunk_by(|a, b| (a.0, a.1) == (b.0, b.1)) {
+            match group {
+                [a, b] => {
+                    links[a.2 as usize].push((b.2, a.3 == b.3));
+                    links[b.2 as usize].push((a.2, a.3 == b.3));
+                }
+                [a] => holes.edge(a.0, a.1),
+                _ => group.iter().for_each(|e| seams[e.2 as usize] += 1),
+            }
+        }
+        // Per face, the longest hole its edges border (0: none).
+        let mut hole = vec![0u32; n];
+        for e in edges.iter() {
+            let size = holes.size(e.0);
+            if size > 0 && holes.is_edge(e.0, e.1) {
+                hole[e.2 as usize] = hole[e.2 as usize].max(size);
+            }
+        }
+        let mut flip: Vec<Option<bool>> = vec![None; n];
+        let mut closed = vec![false; n];
+        let mut queue = Vec::new();
+        for start in 0..n {
+            if flip[start].is_some() {
+                continue;
+            }
+            // One surface, breadth first: a neighbour running an edge the same way is flipped
+            // relative to this face.
+            let (mut members, mut orientable, mut seam_edges, mut widest_hole) = (vec![start], true, 0u64, 0u32);
+            flip[start] = Some(false);
+            queue.push(start);
+            while let Some(f) = queue.pop() {
+                seam_edges += u64::from(seams[f]);
+                widest_hole = widest_hole.max(hole[f]);
+                for &(g, same) in &links[f] {
+                    let want = flip[f] != Some(same);
+                    match flip[g as usize] {
+                        None => {
+                            flip[g as usize] = Some(want);
+                            members.push(g as usize);
+                            queue.push(g as usize);
+                        }
+                        Some(had) => orientable &= had == want,
+                    }
+                }
+            }
+            let wound: Vec<[u32; 3]> = members
+                .iter()
+                .map(|&f| {
+                    let [a, b, c] = self.faces[f];
+                    if flip[f] == Some(true) { [a, c, b] } else { [a, b, c] }
+                })
+                .collect();
+            let volume: f64 = wound.iter().map(|f| f.map(|i| self.positions[i as usize])).map(|[a, b, c]| dot(a, cross(b, c))).sum();
+            let is_closed = orientable && widest_hole <= MAX_HOLE_EDGES && seam_edges as f64 <= SEAM_EDGES * (3 * members.len()) as f64 && volume != 0.0;
+            for (&f, w) in members.iter().zip(wound) {
+                // An open surface keeps the winding it has: which side is out is unknown.
+                if is_closed {
+                    self.faces[f] = if volume < 0.0 { [w[0], w[2], w[1]] } else { w };
+                }
+                closed[f] = is_closed;
+            }
+        }
+        closed
     }
 
     fn check_indices(&self) -> Result<(), String> {
@@ -569,8 +721,9 @@ pub fn load_reporting(path: &Path) -> Result<(Mesh, LoadReport), MeshError> {
     if mesh.faces.is_empty() {
         return Err(MeshError::Empty { path: path.into() });
     }
-    let report = LoadReport { faces_in_file, degenerate, duplicate, faces: mesh.faces.len() };
     let mut mesh = mesh.to_mesh(0.8);
+    let closed = mesh.parts.iter().filter(|p| p.closed).map(|p| p.triangles.len()).sum();
+    let report = LoadReport { faces_in_file, degenerate, duplicate, faces: mesh.parts.iter().map(|p| p.triangles.len()).sum(), closed };
     mesh.normalise();
     Ok((mesh, report))
 }
@@ -698,6 +851,80 @@ pub fn parse_off(text: &str) -> Result<Indexed, String> {
 
 #[cfg(test)]
 mod tests {
+
+    /// A cleaned UV sphere with every third face's winding flipped, and its faces' outward
+    /// winding: (normal . centroid) > 0.
+    fn scrambled_sphere() -> Indexed {
+        let mut m = Indexed::uv_sphere(12, 24, 0.5);
+        m.clean();
+        for f in m.faces.iter_mut().step_by(3) {
+            f.swap(1, 2);
+        }
+        m
+    }
+
+    fn outward(m: &Indexed) -> usize {
+        m.triangles().iter().filter(|[a, b, c]| dot(cross(sub(*b, *a), sub(*c, *a)), [0, 1, 2].map(|k| a[k] + b[k] + c[k])) > 0.0).count()
+    }
+
+    #[test]
+    fn orient_winds_a_closed_surface_outward_even_with_a_pinhole() {
+        let mut m = scrambled_sphere();
+        assert!(outward(&m) < m.faces.len());
+        assert!(m.orient().iter().all(|&c| c));
+        assert_eq!(outward(&m), m.faces.len());
+        // One face gone: a hole of three edges, still closed; turned inside out, wound outward again.
+        let mut holed = scrambled_sphere();
+        holed.faces.remove(40);
+        for f in &mut holed.faces {
+            f.swap(1, 2);
+        }
+        assert!(holed.orient().iter().all(|&c| c));
+        assert_eq!(outward(&holed), holed.faces.len());
+    }
+
+    #[test]
+    fn orient_leaves_bowls_sheets_and_tubes_open() {
+        let open = |mut m: Indexed| m.orient().iter().all(|&c| !c);
+        // A bowl: the sphere without its top rings.
+        let mut bowl = scrambled_sphere();
+        bowl.faces.retain(|f| f.iter().all(|&i| bowl.positions[i as usize][1] < 0.3));
+        assert!(open(bowl));
+        // A 20 x 20 sheet, and a tube of 24 x 10 quads.
+        let grid = |wrap: bool| {
+            let mut m = Indexed::default();
+            let (nu, nv) = (24u32, 10u32);
+            for v in 0..=nv {
+                for u in 0..nu {
+                    let a = std::f64::consts::TAU * f64::from(u) / f64::from(nu);
+                    m.positions.push(if wrap { [a.cos(), f64::from(v) * 0.1, a.sin()] } else { [f64::from(u), 0.0, f64::from(v)] });
+                }
+            }
+            let cols = if wrap { nu } else { nu - 1 };
+            for v in 0..nv {
+                for u in 0..cols {
+                    let at = |u: u32, v: u32| v * nu + u % nu;
+                    m.faces.push([at(u, v), at(u + 1, v), at(u + 1, v + 1)]);
+                    m.faces.push([at(u, v), at(u + 1, v + 1), at(u, v + 1)]);
+                }
+            }
+            m
+        };
+        assert!(open(grid(false)));
+        assert!(open(grid(true)));
+    }
+
+    #[test]
+    fn a_mesh_of_a_closed_and_an_open_surface_is_two_parts() {
+        let mut m = scrambled_sphere();
+        let base = m.positions.len() as u32;
+        m.positions.extend([[2.0, 0.0, 0.0], [3.0, 0.0, 0.0], [2.0, 1.0, 0.0]]);
+        m.faces.push([base, base + 1, base + 2]);
+        let mesh = m.to_mesh(0.5);
+        let parts: Vec<(usize, bool)> = mesh.parts.iter().map(|p| (p.triangles.len(), p.closed)).collect();
+        assert_eq!(parts, [(m.faces.len() - 1, true), (1, false)]);
+    }
+
     use super::*;
 
     #[test]

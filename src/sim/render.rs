@@ -193,21 +193,15 @@ impl Renderer {
         let tex = sh.texture;
         for (pi, part) in mesh.parts.iter().enumerate() {
             let lit = |n: V3| part.albedo * (sh.ambient + (1.0 - sh.ambient) * sh.intensity * dot(n, light).max(0.0));
+            // A closed part hides its back faces, whatever the shading says.
+            let cull = part.closed || !sh.two_sided;
             'tri: for (ti, tri) in part.triangles.iter().enumerate() {
-                let mut n = norm(cross(sub(tri[1], tri[0]), sub(tri[2], tri[0])));
-                let facing = if dot(n, sub(cam.pos, tri[0])) > 0.0 { 1.0 } else { -1.0 };
-                if facing < 0.0 {
-                    if !sh.two_sided {
-                        continue; // back face
-                    }
-                    n = n.map(|c| -c);
+                let raw = cross(sub(tri[1], tri[0]), sub(tri[2], tri[0]));
+                let front = dot(raw, sub(cam.pos, tri[0])) > 0.0;
+                if cull && !front {
+                    continue; // back face
                 }
-                let shade = lit(n);
-                // Stored values: plain, and the two checker phases when textured.
-                let vals = [map(shade.clamp(0.0, 1.0)), map((shade * (1.0 + tex)).clamp(0.0, 1.0)), map((shade * (1.0 - tex)).clamp(0.0, 1.0))];
-                // Smooth: the corners' intensities, interpolated per pixel (Gouraud).
-                let corner = if sh.smooth { self.normals.0[pi][ti].map(|vn| lit(vn.map(|c| c * facing))) } else { [shade; 3] };
-                let gouraud = corner[0] != corner[1] || corner[1] != corner[2];
+                // Projected before shading: most faces of a large mesh cover no pixel centre.
                 let mut s = [[0.0f64; 3]; 3];
                 for (k, v) in tri.iter().enumerate() {
                     let d = sub(*v, cam.pos);
@@ -221,7 +215,20 @@ impl Renderer {
                 if area.abs() < 1e-12 {
                     continue;
                 }
-                self.fill_triangle(&s, tri, area, Shades { vals, corner, gouraud, tex }, img, &map);
+                let Some(pixels) = PixelBox::of(&s, w, h) else { continue };
+                let facing = if front { 1.0 } else { -1.0 };
+                let shade = lit(norm(raw).map(|c| c * facing));
+                // Smooth: the corners' intensities, interpolated per pixel (Gouraud).
+                let corner = if sh.smooth { self.normals.0[pi][ti].map(|vn| lit(vn.map(|c| c * facing))) } else { [shade; 3] };
+                let gouraud = corner[0] != corner[1] || corner[1] != corner[2];
+                // Stored values: plain, and the two checker phases when textured; mapped only
+                // when used (the simulator's map is a logarithm).
+                let vals = match (gouraud, tex > 0.0) {
+                    (true, _) => [0.0; 3],
+                    (false, false) => [map(shade.clamp(0.0, 1.0)), 0.0, 0.0],
+                    (false, true) => [map(shade.clamp(0.0, 1.0)), map((shade * (1.0 + tex)).clamp(0.0, 1.0)), map((shade * (1.0 - tex)).clamp(0.0, 1.0))],
+                };
+                self.fill_triangle(&s, pixels, tri, area, Shades { vals, corner, gouraud, tex }, img, &map);
             }
         }
     }
@@ -246,13 +253,10 @@ impl Renderer {
 
     /// Rasterises one projected triangle (`s`: pixel x, y and 1/z per corner) into the depth
     /// buffer and `img`.
-    fn fill_triangle(&mut self, s: &[[f64; 3]; 3], tri: &[V3; 3], area: f64, shades: Shades, img: &mut [f32], map: &impl Fn(f64) -> f32) {
-        let (w, h) = (self.width as usize, self.height as usize);
+    fn fill_triangle(&mut self, s: &[[f64; 3]; 3], pixels: PixelBox, tri: &[V3; 3], area: f64, shades: Shades, img: &mut [f32], map: &impl Fn(f64) -> f32) {
+        let w = self.width as usize;
         let Shades { vals, corner, gouraud, tex } = shades;
-        let x0 = s.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
-        let x1 = (s.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max).ceil().max(0.0) as usize).min(w);
-        let y0 = s.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min).floor().max(0.0) as usize;
-        let y1 = (s.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max).ceil().max(0.0) as usize).min(h);
+        let PixelBox { x0, x1, y0, y1 } = pixels;
         // Edge functions, normalised by the area: barycentric weight k = a*x + b*y + c, so
         // each step along a row adds `a`.
         let inv = 1.0 / area;
@@ -294,6 +298,31 @@ impl Renderer {
                 }
             }
         }
+    }
+}
+
+/// The pixels whose centres lie in a projected triangle's bounding box: the only ones it can cover.
+#[derive(Debug, Clone, Copy)]
+struct PixelBox {
+    x0: usize,
+    x1: usize,
+    y0: usize,
+    y1: usize,
+}
+
+impl PixelBox {
+    /// None when no pixel centre of the `w` x `h` image is inside the box (a face smaller than a
+    /// pixel, or off the image).
+    fn of(s: &[[f64; 3]; 3], w: usize, h: usize) -> Option<Self> {
+        // Pixel k's centre is k + 0.5: the first and one past the last centre in [lo, hi].
+        let span = |a: usize, n: usize| {
+            let (lo, hi) = s.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p[a]), hi.max(p[a])));
+            let first = (lo - 0.5).ceil().max(0.0);
+            let end = ((hi - 0.5).floor() + 1.0).clamp(0.0, n as f64);
+            (first < end).then_some((first as usize, end as usize))
+        };
+        let ((x0, x1), (y0, y1)) = (span(0, w)?, span(1, h)?);
+        Some(Self { x0, x1, y0, y1 })
     }
 }
 
@@ -356,6 +385,8 @@ mod tests {
         for t in &mut flipped.parts[0].triangles {
             t.swap(1, 2);
         }
+        // Wound inward, as a loaded mesh may be: not a closed part.
+        flipped.parts[0].closed = false;
         let cam = Camera::orbit(0.3, 0.4, 2.4);
         let mut r = Renderer::new(64, 64, 40.0);
         let object = |img: &[f32]| img.iter().filter(|&&v| v != BACKGROUND).count();
