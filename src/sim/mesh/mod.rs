@@ -11,6 +11,8 @@
 //! would cancel overlaps). Voxel (x, y, z) is at index (x * n + y) * n + z, the order of
 //! evox_msgs/msg/VoxelGrid.
 
+mod ply;
+
 use std::path::{Path, PathBuf};
 
 pub type V3 = [f64; 3];
@@ -707,7 +709,7 @@ pub fn load_reporting(path: &Path) -> Result<(Mesh, LoadReport), MeshError> {
             let positions = s.vertices.iter().map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]).collect();
             Indexed { positions, faces: s.faces.iter().map(|t| t.vertices.map(|i| i as u32)).collect() }
         }
-        "ply" => load_ply(path).map_err(parse)?,
+        "ply" => ply::load(path).map_err(parse)?,
         "off" => {
             let text = std::fs::read_to_string(path).map_err(io)?;
             parse_off(&text).map_err(parse)?
@@ -766,45 +768,6 @@ fn load_obj(path: &Path) -> Result<Indexed, String> {
         }
     }
     Ok(m)
-}
-
-fn load_ply(path: &Path) -> Result<Indexed, String> {
-    use ply_rs_bw::{parser::Parser, ply::{DefaultElement, Property}};
-    let mut f = std::io::BufReader::new(std::fs::File::open(path).map_err(|e| e.to_string())?);
-    let ply = Parser::<DefaultElement>::new().read_ply(&mut f).map_err(|e| e.to_string())?;
-    let num = |p: Option<&Property>| -> Option<f64> {
-        match p? {
-            Property::Float(v) => Some(f64::from(*v)),
-            Property::Double(v) => Some(*v),
-            Property::Int(v) => Some(f64::from(*v)),
-            Property::UInt(v) => Some(f64::from(*v)),
-            Property::Short(v) => Some(f64::from(*v)),
-            Property::UShort(v) => Some(f64::from(*v)),
-            Property::Char(v) => Some(f64::from(*v)),
-            Property::UChar(v) => Some(f64::from(*v)),
-            _ => None,
-        }
-    };
-    let positions: Vec<V3> = ply
-        .payload
-        .get("vertex")
-        .ok_or("no vertex element")?
-        .iter()
-        .map(|e| Ok([num(e.get("x")).ok_or("vertex without x")?, num(e.get("y")).ok_or("vertex without y")?, num(e.get("z")).ok_or("vertex without z")?]))
-        .collect::<Result<_, &str>>()?;
-    let mut faces = Vec::new();
-    for face in ply.payload.get("face").ok_or("no face element")? {
-        let idx: Vec<usize> = match face.get("vertex_indices").or_else(|| face.get("vertex_index")) {
-            Some(Property::ListInt(v)) => v.iter().map(|&i| i as usize).collect(),
-            Some(Property::ListUInt(v)) => v.iter().map(|&i| i as usize).collect(),
-            Some(Property::ListUChar(v)) => v.iter().map(|&i| usize::from(i)).collect(),
-            Some(Property::ListUShort(v)) => v.iter().map(|&i| usize::from(i)).collect(),
-            Some(Property::ListShort(v)) => v.iter().map(|&i| i as usize).collect(),
-            _ => return Err("face without vertex_indices".into()),
-        };
-        fan(&idx, positions.len(), &mut faces)?;
-    }
-    Ok(Indexed { positions, faces })
 }
 
 /// Triangulates a polygon (as a fan) into `out`, checking its indices.
