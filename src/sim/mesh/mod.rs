@@ -368,7 +368,14 @@ pub enum MeshError {
     Empty { path: PathBuf },
     #[error("{path}: {size} bytes, over the limit of {MAX_MESH_BYTES} bytes for a mesh file")]
     TooLarge { path: PathBuf, size: u64 },
+    #[error("{path}: the faces' area is {ratio:.0} times that of the mesh's bounding box (at most {MAX_AREA_RATIO}): a soup of overlapping faces, whose every view would draw each pixel that many times")]
+    Soup { path: PathBuf, ratio: f64 },
 }
+
+/// The most surface a mesh may have, in multiples of its bounding box's surface: a solid has
+/// less than one, a detailed scan a few, foliage tens. Rendering costs the area drawn, so a soup of
+/// large overlapping faces (say 100,000 random triangles across the box) would take hours a scan.
+pub const MAX_AREA_RATIO: f64 = 200.0;
 
 /// The up axis of a mesh file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -553,6 +560,16 @@ impl Indexed {
         m
     }
 
+    /// The faces' total area over the surface of their bounding box.
+    pub fn area_ratio(&self) -> f64 {
+        let (lo, hi) = self.positions.iter().fold(([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]), |(lo, hi), v| (std::array::from_fn(|a| lo[a].min(v[a])), std::array::from_fn(|a| hi[a].max(v[a]))));
+        let e: [f64; 3] = std::array::from_fn(|a| (hi[a] - lo[a]).max(0.0));
+        let box_area = 2.0 * (e[0] * e[1] + e[1] * e[2] + e[2] * e[0]);
+        let p = |i: u32| self.positions[i as usize];
+        let area: f64 = self.faces.iter().map(|&[a, b, c]| cross(sub(p(b), p(a)), sub(p(c), p(a)))).map(|n| dot(n, n).sqrt() / 2.0).sum();
+        if area == 0.0 { 0.0 } else { area / box_area.max(1e-300) }
+    }
+
     pub fn triangles(&self) -> Vec<[V3; 3]> {
         self.faces.iter().map(|f| f.map(|i| self.positions[i as usize])).collect()
     }
@@ -719,6 +736,11 @@ pub fn load_reporting(path: &Path) -> Result<(Mesh, LoadReport), MeshError> {
     mesh.check_indices().map_err(parse)?;
     let faces_in_file = mesh.faces.len();
     let (degenerate, duplicate) = mesh.clean();
+    // Before simplifying, which would only take long to leave a soup a soup.
+    let ratio = mesh.area_ratio();
+    if ratio > MAX_AREA_RATIO {
+        return Err(MeshError::Soup { path: path.into(), ratio });
+    }
     mesh.simplify(MAX_FACES);
     if mesh.faces.is_empty() {
         return Err(MeshError::Empty { path: path.into() });
@@ -875,6 +897,27 @@ mod tests {
         };
         assert!(open(grid(false)));
         assert!(open(grid(true)));
+    }
+
+    #[test]
+    fn a_soup_of_large_faces_is_refused_by_name_and_real_surfaces_are_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rng = crate::sim::Rng::new(4);
+        let mut soup = String::new();
+        for _ in 0..300 {
+            soup += &format!("v {} {} {}\n", rng.uniform(), rng.uniform(), rng.uniform());
+        }
+        for _ in 0..20_000 {
+            let mut i = || 1 + (rng.uniform() * 300.0) as usize % 300;
+            soup += &format!("f {} {} {}\n", i(), i(), i());
+        }
+        let path = dir.path().join("soup.obj");
+        std::fs::write(&path, soup).unwrap();
+        let e = load(&path).unwrap_err();
+        assert!(matches!(e, MeshError::Soup { ratio, .. } if ratio > MAX_AREA_RATIO), "{e}");
+        assert!(e.to_string().contains("soup.obj") && e.to_string().contains("a soup of overlapping faces"), "{e}");
+        let sphere = Indexed::uv_sphere(40, 80, 0.5).area_ratio();
+        assert!((0.5..0.55).contains(&sphere), "{sphere}");
     }
 
     #[test]
