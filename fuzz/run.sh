@@ -13,6 +13,12 @@ work="target/corpus/$target"
 mkdir -p "$work" "artifacts/$target"
 cp -n corpus/"$target"/* "$work"/
 export RUSTC_BOOTSTRAP=1
+# The harness writes each input to a temporary directory (a bag, a mesh file, a RAW file): on
+# tmpfs where there is one, since on the disk the targets mostly waited for it (raw ran 666 inputs
+# a second there, 14,000 on /dev/shm).
+if [ -z "${TMPDIR:-}" ] && [ -d /dev/shm ] && [ -w /dev/shm ]; then
+    export TMPDIR=/dev/shm
+fi
 exec cargo fuzz run -s none "$target" "$work" -- \
     -rss_limit_mb=2048 -malloc_limit_mb=2048 -timeout=60 \
     -max_total_time=$((minutes * 60)) -print_final_stats=1 \

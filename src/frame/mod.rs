@@ -213,8 +213,7 @@ impl FrameRenderer {
             match self.representation {
                 // Magnitudes only where the resize reads, normalised as it reads them.
                 Representation::Sobel => {
-                    let (xs, ys) = resizer.source_rect();
-                    let (lo, hi) = sobel::squares(&self.plane, sw, sh, xs, ys, self.mode.sobel_ceiling(), &mut self.squares, &mut self.sobel);
+                    let (lo, hi) = sobel::squares(&self.plane, sw, sh, resizer.source_rect(), self.mode.sobel_ceiling(), &mut self.squares, &mut self.sobel);
                     match sobel::normaliser(lo, hi) {
                         Some(norm) => resizer.resize_table(&self.squares, &norm, out),
                         None => out.fill(0.0),

@@ -35,12 +35,12 @@ pub struct SobelScratch {
     row: Vec<u8>,
 }
 
-/// Writes the squared Sobel magnitudes of the part `xs` x `ys` of `src` (`w` x `h`, values in
+/// Writes the squared Sobel magnitudes of the part `(xs, ys)` (columns, rows) of `src` (`w` x `h`, values in
 /// -1..=1) into `dst` (row-major, `xs.len()` a row) and returns the (min, max) squared magnitude of
 /// the whole frame. Pixels outside the part are visited only while the range may still widen:
 /// once it is 0..`ceiling` (the most the frame's values allow, [`CEILING_BINARY`] or
 /// [`CEILING_SIGNED`]) nothing can change it.
-pub fn squares(src: &[i8], w: usize, h: usize, xs: Range<usize>, ys: Range<usize>, ceiling: u8, dst: &mut Vec<u8>, scratch: &mut SobelScratch) -> (u8, u8) {
+pub fn squares(src: &[i8], w: usize, h: usize, (xs, ys): (Range<usize>, Range<usize>), ceiling: u8, dst: &mut Vec<u8>, scratch: &mut SobelScratch) -> (u8, u8) {
     assert_eq!(src.len(), w * h);
     assert!(xs.end <= w && ys.end <= h);
     dst.resize(xs.len() * ys.len(), 0);
@@ -110,7 +110,7 @@ fn row_squares<'a>(src: &[i8], w: usize, h: usize, y: usize, xs: Range<usize>, s
 pub fn sobel_normalised(src: &[i8], w: usize, h: usize, dst: &mut [f32]) {
     assert_eq!(dst.len(), w * h);
     let mut sq = Vec::new();
-    let (lo, hi) = squares(src, w, h, 0..w, 0..h, CEILING_SIGNED, &mut sq, &mut SobelScratch::default());
+    let (lo, hi) = squares(src, w, h, (0..w, 0..h), CEILING_SIGNED, &mut sq, &mut SobelScratch::default());
     match normaliser(lo, hi) {
         Some(norm) => dst.iter_mut().zip(&sq).for_each(|(d, &v)| *d = norm[v as usize]),
         None => dst.fill(0.0),
@@ -264,7 +264,7 @@ mod tests {
             let best = (0..n)
                 .map(|mut k| {
                     let patch: Vec<i8> = (0..9).map(|_| (values[k % values.len()], k /= values.len()).0).collect();
-                    squares(&patch, 3, 3, 1..2, 1..2, CEILING_SIGNED, &mut sq, &mut scratch);
+                    squares(&patch, 3, 3, (1..2, 1..2), CEILING_SIGNED, &mut sq, &mut scratch);
                     sq[0]
                 })
                 .max();
@@ -285,11 +285,11 @@ mod tests {
                     })
                     .collect();
                 let mut whole = Vec::new();
-                let range = squares(&src, w, h, 0..w, 0..h, CEILING_BINARY, &mut whole, &mut scratch);
+                let range = squares(&src, w, h, (0..w, 0..h), CEILING_BINARY, &mut whole, &mut scratch);
                 assert_eq!(range, (*whole.iter().min().unwrap(), *whole.iter().max().unwrap()));
                 for (xs, ys) in [(0..w, 0..h), (w / 3..w, 0..h / 2), (0..w / 2 + 1, h / 4..h), (w / 2..w / 2, 0..h), (w / 2..w / 2 + 1, h / 2..h / 2 + 1)] {
                     let mut part = Vec::new();
-                    assert_eq!(squares(&src, w, h, xs.clone(), ys.clone(), CEILING_BINARY, &mut part, &mut scratch), range, "{w}x{h} {xs:?} {ys:?}");
+                    assert_eq!(squares(&src, w, h, (xs.clone(), ys.clone()), CEILING_BINARY, &mut part, &mut scratch), range, "{w}x{h} {xs:?} {ys:?}");
                     let want: Vec<u8> = ys.clone().flat_map(|y| xs.clone().map(move |x| (x, y))).map(|(x, y)| whole[y * w + x]).collect();
                     assert_eq!(part, want, "{w}x{h} {xs:?} {ys:?}");
                 }
