@@ -62,9 +62,7 @@ impl Axis {
         }
         Self { taps, inverse }
     }
-}
 
-impl Axis {
     /// The input indices some output reads.
     fn reads(&self) -> std::ops::Range<usize> {
         let start = self.taps.iter().filter(|t| !t.1.is_empty()).map(|t| t.0).min();
@@ -124,22 +122,7 @@ impl AreaResizer {
             dst.copy_from_slice(src);
             return;
         }
-        // Horizontal pass into src_h x dst_w, then vertical.
-        let mut tmp = vec![0.0f32; self.src_h * self.dst_w];
-        for (srow, trow) in src.chunks_exact(self.src_w).zip(tmp.chunks_exact_mut(self.dst_w)) {
-            for (t, (first, w)) in trow.iter_mut().zip(&self.x.taps) {
-                *t = srow[*first..].iter().zip(w).map(|(s, w)| s * w).sum();
-            }
-        }
-        for (drow, (first, w)) in dst.chunks_exact_mut(self.dst_w).zip(&self.y.taps) {
-            drow.fill(0.0);
-            for (k, wk) in w.iter().enumerate() {
-                let trow = &tmp[(first + k) * self.dst_w..][..self.dst_w];
-                for (d, t) in drow.iter_mut().zip(trow) {
-                    *d += wk * t;
-                }
-            }
-        }
+        self.resize_part(src, (0..self.src_w, 0..self.src_h), |v| v, dst);
     }
 }
 
@@ -160,11 +143,17 @@ impl AreaResizer {
             dst.fill(0.0);
             return;
         }
-        // As in `resize`, the same sums in the same order: the same values.
+        self.resize_part(src, (xs, ys), |v| table[usize::from(v)], dst);
+    }
+
+    /// The resize of `src`, which holds the input's part `(xs, ys)` (row-major) holding every
+    /// pixel the output reads, each pixel's value being `value(v)`: a horizontal pass into
+    /// `ys.len()` x dst_w, then a vertical one.
+    fn resize_part<T: Copy>(&self, src: &[T], (xs, ys): (std::ops::Range<usize>, std::ops::Range<usize>), value: impl Fn(T) -> f32, dst: &mut [f32]) {
         let mut tmp = vec![0.0f32; ys.len() * self.dst_w];
         for (srow, trow) in src.chunks_exact(xs.len()).zip(tmp.chunks_exact_mut(self.dst_w)) {
             for (t, (first, w)) in trow.iter_mut().zip(&self.x.taps) {
-                *t = srow[first - xs.start..].iter().zip(w).map(|(&s, w)| table[usize::from(s)] * w).sum();
+                *t = srow[first - xs.start..].iter().zip(w).map(|(&s, w)| value(s) * w).sum();
             }
         }
         for (drow, (first, w)) in dst.chunks_exact_mut(self.dst_w).zip(&self.y.taps) {

@@ -417,12 +417,11 @@ struct Holes {
     parent: Vec<u32>,
     /// Border edges per joined border, at its root.
     edges: Vec<u32>,
-    border: std::collections::HashSet<(u32, u32)>,
 }
 
 impl Holes {
     fn new(vertices: usize) -> Self {
-        Self { parent: (0..vertices as u32).collect(), edges: vec![0; vertices], border: Default::default() }
+        Self { parent: (0..vertices as u32).collect(), edges: vec![0; vertices] }
     }
 
     fn root(&mut self, mut v: u32) -> u32 {
@@ -435,7 +434,6 @@ impl Holes {
     }
 
     fn edge(&mut self, a: u32, b: u32) {
-        self.border.insert((a, b));
         let (ra, rb) = (self.root(a), self.root(b));
         if ra != rb {
             self.parent[rb as usize] = ra;
@@ -444,11 +442,7 @@ impl Holes {
         self.edges[ra as usize] += 1;
     }
 
-    fn is_edge(&self, a: u32, b: u32) -> bool {
-        self.border.contains(&(a, b))
-    }
-
-    /// The border edges joined with vertex `v`'s (0 when it is on none).
+    /// The border edges joined with vertex `v`'s.
     fn size(&mut self, v: u32) -> u32 {
         let r = self.root(v);
         self.edges[r as usize]
@@ -612,23 +606,25 @@ impl Indexed {
         let mut links: Vec<Vec<(u32, bool)>> = vec![Vec::new(); n];
         let mut seams = vec![0u32; n];
         let mut holes = Holes::new(self.positions.len());
+        // Each border edge's vertex and face, for the size of its hole once all are joined.
+        let mut borders = Vec::new();
         for group in edges.chunk_by(|a, b| (a.0, a.1) == (b.0, b.1)) {
             match group {
                 [a, b] => {
                     links[a.2 as usize].push((b.2, a.3 == b.3));
                     links[b.2 as usize].push((a.2, a.3 == b.3));
                 }
-                [a] => holes.edge(a.0, a.1),
+                [a] => {
+                    holes.edge(a.0, a.1);
+                    borders.push((a.0, a.2));
+                }
                 _ => group.iter().for_each(|e| seams[e.2 as usize] += 1),
             }
         }
         // Per face, the longest hole its edges border (0: none).
         let mut hole = vec![0u32; n];
-        for e in edges.iter() {
-            let size = holes.size(e.0);
-            if size > 0 && holes.is_edge(e.0, e.1) {
-                hole[e.2 as usize] = hole[e.2 as usize].max(size);
-            }
+        for (v, f) in borders {
+            hole[f as usize] = hole[f as usize].max(holes.size(v));
         }
         let mut flip: Vec<Option<bool>> = vec![None; n];
         let mut closed = vec![false; n];
