@@ -313,8 +313,9 @@ fn evox_killed_under_a_ros2_and_an_iceoryx2_subscriber_serves_both_again_once_re
         assert!(t.elapsed() < Duration::from_secs(60), "rclpy never saw the evox topics");
         std::thread::sleep(Duration::from_millis(50));
     }
-    // At a quarter of recorded speed a scan takes 2 s: the node is killed between its two grids.
-    let driver = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--rate", &"0.25", &"--service", &format!("evox-test/{tag}/events")]);
+    // The driver sends the first 0.8 s only: the first scan completes, the second cannot, so the
+    // node is killed after its first grid however slow the subscribers are to report it.
+    let driver = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--until", &"0.8", &"--service", &format!("evox-test/{tag}/events")]);
     wait_for_grids(&iox, "seq", 1);
     // The grid, its point cloud and its markers, which rclpy_sub counts alike: each arrives on its
     // own (the 290 KB grid in many fragments), so the node is killed once all three are there.

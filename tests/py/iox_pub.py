@@ -4,11 +4,12 @@ on the iceoryx2 service evox/events, as a camera driver process would: a slice o
 bytes with an evox::EventPacketHeader user header. An independent peer of evox's Rust subscriber.
 
 Usage: iox_pub.py FILE.mcap [FILE.mcap ...] [--wait-subscriber S] [--rate R] [--service evox/events]
-                  [--kill-self-after N] [--ready FILE]
+                  [--kill-self-after N] [--until S] [--ready FILE]
 Several files are sent one after another as one stream: seq keeps counting up across them (so a
 second file of another sensor size is a size change mid-stream, not a restart).
 Prints {"sent": n} on success. With --kill-self-after N it prints {"sent": N} after the N-th packet
-and then SIGKILLs itself (no clean-up: what a crashed driver leaves behind). FILE is touched when
+and then SIGKILLs itself (no clean-up: what a crashed driver leaves behind). With --until S it sends
+only the packets of each file's first S seconds of log time. FILE is touched when
 the subscriber is connected, just before the first packet.
 """
 import argparse
@@ -33,6 +34,7 @@ def main() -> int:
     ap.add_argument("--service", default="evox/events")
     ap.add_argument("--rate", type=float, default=0.0, help="x recorded time; 0 = as fast as the buffer allows")
     ap.add_argument("--kill-self-after", type=int, default=0)
+    ap.add_argument("--until", type=float, default=0.0, help="seconds of log time per file; 0 = all")
     ap.add_argument("--ready")
     args = ap.parse_args()
     n = node("evox_test_pub")
@@ -57,8 +59,10 @@ def main() -> int:
                 if schema.name != "event_camera_msgs/msg/EventPacket":
                     continue
                 data = bytes(p.events)
+                first = first if first is not None else message.log_time
+                if args.until > 0 and message.log_time - first >= args.until * 1e9:
+                    break
                 if args.rate > 0:
-                    first = first if first is not None else message.log_time
                     delay = t0 + (message.log_time - first) / 1e9 / args.rate - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
