@@ -153,6 +153,12 @@ pub struct BenchArgs {
     /// threads, latency and deliveries every minute, then the RSS slope.
     #[arg(long, value_name = "MINUTES")]
     pub soak: Option<f64>,
+    /// Instead: N cameras replaying --input in a loop at recorded speed through one node (one
+    /// model, each camera its own framing and MCAP sink) for the time of --scans scans, printing
+    /// per camera its drops and scan complete -> written p50/p99, then the peak RSS of `evox run`
+    /// with N cameras.
+    #[arg(long, value_name = "N", conflicts_with = "soak")]
+    pub cameras: Option<usize>,
 }
 
 /// Dataset sizes `evox simulate --preset` knows.
@@ -296,6 +302,11 @@ pub struct RunArgs {
     /// `auto` finds it in the events (0.1 to 4 s) and locks on it.
     #[arg(long, value_name = "S|auto")]
     pub revolution_s: Option<crate::config::Revolution>,
+    /// A camera of a node of several, `NAME` or `NAME=INPUT[,INPUT...]` (repeat for each): its
+    /// own stream under its own names (ROS 2 namespace /NAME, iceoryx2 services NAME/evox/...,
+    /// OUT_NAME.mcap), one model for all ([[cameras]] in the config).
+    #[arg(long = "camera", value_name = "NAME[=INPUT,...]")]
+    pub cameras: Vec<crate::config::CameraConfig>,
 }
 
 /// A live transport (`ros2`: the topics of `[ros2]`; `shm`: the services of `[shm]`), for `--to`

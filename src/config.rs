@@ -177,6 +177,47 @@ pub struct Config {
     pub fusion: crate::fusion::FusionConfig,
     pub ros2: crate::ros2::Ros2Config,
     pub shm: ShmConfig,
+    /// Several cameras in one node (`[[cameras]]`, `evox run --camera`); none = one camera, the
+    /// settings above as they are.
+    pub cameras: Vec<CameraConfig>,
+}
+
+/// One camera of a node of several: its own stream through the node's framing, under its own
+/// names, one model for all (see [`Config::cameras`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    /// Letters, digits and `_`, starting with a letter: a ROS 2 namespace, an iceoryx2 service
+    /// prefix and a file-name suffix.
+    pub name: String,
+    /// Its recordings (`source.transport = "mcap"`); empty = `source.inputs`.
+    #[serde(default)]
+    pub inputs: Vec<PathBuf>,
+}
+
+/// The most cameras one node takes.
+pub const MAX_CAMERAS: usize = 64;
+
+impl std::str::FromStr for CameraConfig {
+    type Err = String;
+    /// `NAME` or `NAME=INPUT[,INPUT...]` (`evox run --camera`).
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (name, inputs) = s.split_once('=').map_or((s, None), |(n, i)| (n, Some(i)));
+        let inputs = inputs.map_or_else(Vec::new, |i| i.split(',').map(PathBuf::from).collect());
+        let c = Self { name: name.to_string(), inputs };
+        c.check().map(|()| c)
+    }
+}
+
+impl CameraConfig {
+    fn check(&self) -> Result<(), String> {
+        let mut chars = self.name.chars();
+        let named = chars.next().is_some_and(|c| c.is_ascii_alphabetic()) && chars.all(|c| c.is_ascii_alphanumeric() || c == '_');
+        match named {
+            true => Ok(()),
+            false => Err(format!("camera name {:?}: letters, digits and _, starting with a letter", self.name)),
+        }
+    }
 }
 
 impl Config {
@@ -258,7 +299,53 @@ impl Config {
         if self.pipeline.capacity == 0 {
             return bad("pipeline.capacity", "must be > 0", "0".into());
         }
+        if self.cameras.len() > MAX_CAMERAS {
+            return bad("cameras", "at most 64 cameras per node", self.cameras.len().to_string());
+        }
+        for (i, c) in self.cameras.iter().enumerate() {
+            if c.check().is_err() {
+                return bad("cameras.name", "letters, digits and _, starting with a letter", c.name.clone());
+            }
+            if self.cameras[..i].iter().any(|o| o.name == c.name) {
+                return bad("cameras.name", "must differ from camera to camera", c.name.clone());
+            }
+        }
         Ok(())
+    }
+
+    /// Each camera's own configuration: the node's settings with the camera's names. Camera
+    /// `NAME` reads and publishes in ROS 2 namespace `ros2.namespace/NAME` (its node is
+    /// `/NAME/evox`, its grids `/NAME/evox/voxels`), uses iceoryx2 services `NAME/evox/events`
+    /// and `NAME/evox/voxels`, writes `OUT_NAME.mcap` for `output.path` `OUT.mcap`, and stamps
+    /// its grids in frame `NAME/evox`; its inputs are its own or `source.inputs`. With no
+    /// `[[cameras]]`, the one camera is the configuration itself, named "".
+    pub fn cameras(&self) -> Vec<(String, Config)> {
+        if self.cameras.is_empty() {
+            return vec![(String::new(), self.clone())];
+        }
+        self.cameras
+            .iter()
+            .map(|c| {
+                let mut cfg = Config { cameras: Vec::new(), ..self.clone() };
+                let name = &c.name;
+                if !c.inputs.is_empty() {
+                    cfg.source.inputs = c.inputs.clone();
+                }
+                cfg.ros2.namespace = format!("{}/{name}", self.ros2.namespace.trim_end_matches('/'));
+                let prefixed = |service: &str| if service.is_empty() { String::new() } else { format!("{name}/{service}") };
+                cfg.shm.events_service = prefixed(&self.shm.events_service);
+                cfg.shm.voxels_service = prefixed(&self.shm.voxels_service);
+                cfg.shm.fused_service = prefixed(&self.shm.fused_service);
+                if !self.output.path.as_os_str().is_empty() {
+                    let p = &self.output.path;
+                    let stem = p.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+                    let ext = p.extension().map_or_else(String::new, |e| format!(".{}", e.to_string_lossy()));
+                    cfg.output.path = p.with_file_name(format!("{stem}_{name}{ext}"));
+                }
+                cfg.output.frame_id = format!("{name}/{}", self.output.frame_id);
+                (name.clone(), cfg)
+            })
+            .collect()
     }
 
     /// `frame.window_us`, or the revolution over the scan's frames when the period is given.
@@ -326,6 +413,30 @@ mod tests {
             let e = Config::from_toml(toml).unwrap_err().to_string();
             assert!(e.contains(key), "{toml}: {e}");
         }
+    }
+
+    #[test]
+    fn each_camera_gets_the_nodes_settings_under_its_own_names() {
+        let cfg = Config::from_toml("[ros2]\nnamespace = \"/lab\"\n[output]\npath = \"out/run.mcap\"\n[frame]\nmode = \"neg\"\n[[cameras]]\nname = \"left\"\ninputs = [\"l.mcap\"]\n[[cameras]]\nname = \"right\"\n").unwrap();
+        let cams = cfg.cameras();
+        assert_eq!(cams.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(), ["left", "right"]);
+        let (left, right) = (&cams[0].1, &cams[1].1);
+        assert_eq!(left.source.inputs, [PathBuf::from("l.mcap")]);
+        assert_eq!(right.source.inputs, cfg.source.inputs, "no inputs of its own: the node's");
+        assert_eq!((left.ros2.namespace.as_str(), left.ros2.resolve(&left.ros2.voxels_topic).as_str()), ("/lab/left", "/lab/left/evox/voxels"));
+        assert_eq!((left.shm.events_service.as_str(), left.shm.voxels_service.as_str(), left.shm.fused_service().as_str()), ("left/evox/events", "left/evox/voxels", "left/evox/voxels/fused"));
+        assert_eq!((left.output.path.as_path(), left.output.frame_id.as_str()), (Path::new("out/run_left.mcap"), "left/evox"));
+        assert_eq!((right.frame.mode, right.cameras.len()), (FrameMode::Neg, 0), "the node's settings, no cameras of its own");
+        // A node of one camera is the configuration itself.
+        let one = Config::default().cameras();
+        assert_eq!((one.len(), one[0].0.as_str()), (1, ""));
+        assert_eq!(one[0].1, Config::default());
+        for (toml, key) in [("[[cameras]]\nname = \"a b\"\n", "cameras.name"), ("[[cameras]]\nname = \"a\"\n[[cameras]]\nname = \"a\"\n", "cameras.name"), ("[[cameras]]\nname = \"a\"\ntopic = \"x\"\n", "topic")] {
+            let e = Config::from_toml(toml).unwrap_err().to_string();
+            assert!(e.contains(key), "{toml}: {e}");
+        }
+        assert!("cam1=a.mcap,b.mcap".parse::<CameraConfig>().is_ok_and(|c| c.name == "cam1" && c.inputs.len() == 2));
+        assert!("1cam".parse::<CameraConfig>().is_err() && "".parse::<CameraConfig>().is_err());
     }
 
     #[test]

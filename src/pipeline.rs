@@ -1,9 +1,9 @@
 //! Wiring only: each stage on its own thread, joined by bounded crossbeam channels.
 //!
 //! ```text
-//! source -> [packets] -> windower -> [windows] -> renderer -> [frames] -> scans -> [scans]
-//!        -> reconstruct (when a model is loaded) -> [voxels] -> queued sinks
-//!                       \-> immediate sinks (iceoryx2), on the reconstruction thread
+//! per camera: source -> [packets] -> windower -> [windows] -> renderer -> [frames] -> scans -> [scans]
+//! all cameras' [scans] -> reconstruct (one model, when loaded) -> per camera: [voxels] -> queued sinks
+//!                                     \-> immediate sinks (iceoryx2), on the reconstruction thread
 //! ```
 //! A full channel blocks (`block`, files: nothing lost) or drops its oldest item and counts it
 //! (`drop-oldest`, live sources: the source never waits). The last edge, into the sink, always
@@ -12,9 +12,12 @@
 
 use crate::config::{Config, OverloadPolicy};
 use crate::frame::WindowerReport;
-use crate::framing::FramingChain;
+use crate::frame::Windower;
+use crate::framing::{FramingChain, Renderer};
 use crate::payload::NodeOutput;
-use crate::reconstruct::{ReconstructReport, Reconstructor};
+use crate::reconstruct::{ReconstructReport, Reconstructor, StreamState};
+use crate::payload::ScanOutput;
+use crate::scan::ScanStage;
 use crate::publish::{Sink, SinkError, Sinks};
 use crate::scan::Leftover;
 use crate::source::{EventSource, SourceReport};
@@ -121,6 +124,8 @@ pub fn run_stage<S: Stage>(mut stage: S, rx: Receiver<S::In>, mut emit: impl FnM
 /// Everything the run counted.
 #[derive(Debug, Default, Clone)]
 pub struct RunReport {
+    /// The camera's name in a node of several ("" in a node of one).
+    pub camera: String,
     pub source: SourceReport,
     pub windower: WindowerReport,
     /// What the period lock found (`scan.revolution_s = "auto"`).
@@ -173,7 +178,10 @@ impl fmt::Display for RunReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let (s, r, d) = (&self.source, &self.windower, &self.windower.decode);
         let secs = self.elapsed.as_secs_f64().max(1e-9);
-        writeln!(f, "evox run: {:.3} s wall", secs)?;
+        match self.camera.as_str() {
+            "" => writeln!(f, "evox run: {secs:.3} s wall")?,
+            name => writeln!(f, "evox run, camera {name}: {secs:.3} s wall")?,
+        }
         if let Some((w, h)) = self.sensor {
             writeln!(f, "  sensor            {w}x{h}")?;
         }
@@ -432,41 +440,64 @@ impl<'scope> Delivery<'scope> {
     }
 }
 
+/// One camera's stream through the node: its own source, framing stages and sinks. The model
+/// is the node's, shared by every camera ([`run_cameras`]).
+pub struct Camera {
+    /// Its name in the report ("" for a node of one camera).
+    pub name: String,
+    /// Its framing, edges and fusion (a camera's settings are the node's, its names its own:
+    /// `Config::cameras`).
+    pub cfg: Config,
+    pub source: Box<dyn EventSource>,
+    pub sinks: Sinks,
+    /// The recording's ground truth, when it has one.
+    pub ground_truth: Option<Vec<u8>>,
+}
+
 /// Runs source -> windower -> renderer -> scans [-> reconstruct] -> sinks until the source ends or
-/// `stop` is set.
-pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option<Reconstructor>, sinks: impl Into<Sinks>, stop: &AtomicBool, progress: Progress) -> RunReport {
-    let sinks = sinks.into();
-    let (cap, policy) = (cfg.pipeline.capacity, cfg.pipeline.overload);
-    let (p_tx, p_rx, p_drop) = edge(cap, policy);
-    let (w_tx, w_rx, w_drop) = edge(cap, policy);
-    let (f_tx, f_rx, f_drop) = edge(cap, policy);
-    let (o_tx, o_rx, o_drop) = edge(cap, OverloadPolicy::Block);
-    let FramingChain { windower, renderer, scans } = FramingChain::new(&cfg.framing(), sinks.queued.wants_frames());
-    let started = Instant::now();
-    let mut report = std::thread::scope(|s| {
-        let src = s.spawn(move || run_source(source.as_mut(), stop, progress, p_tx));
-        let wd = s.spawn(move || run_stage(windower, p_rx, |o| w_tx.send(o), stop));
-        let rd = s.spawn(move || run_stage(renderer, w_rx, |o| f_tx.send(o), stop));
-        let sc = s.spawn(move || run_stage(scans, f_rx, |o| o_tx.send(o), stop));
-        let rc = s.spawn(move || {
-            let mut delivery = Delivery::start(s, sinks, cap, stop);
-            let (report, busy, skipped) = match reconstructor {
-                Some(r) => {
-                    let (r, busy, skipped) = run_stage(r, o_rx, |o| delivery.deliver(o), stop);
-                    (Some(r.report), busy, skipped)
-                }
-                None => {
-                    o_rx.iter().map(NodeOutput::from).try_for_each(|item| delivery.deliver(item)).ok();
-                    (None, Duration::ZERO, 0)
-                }
-            };
-            (report, busy, skipped, delivery.finish())
-        });
-        let (source, src_busy) = src.join().expect("source thread panicked");
-        let (windower, wd_busy, wd_skip) = wd.join().expect("windower thread panicked");
-        let (renderer, rd_busy, rd_skip) = rd.join().expect("renderer thread panicked");
-        let (scans, sc_busy, sc_skip) = sc.join().expect("scan thread panicked");
-        let (reconstruct, rc_busy, rc_skip, sinks) = rc.join().expect("reconstruction thread panicked");
+/// `stop` is set: one camera ([`run_cameras`] with the one).
+pub fn run(cfg: &Config, source: Box<dyn EventSource>, model: Option<Reconstructor>, sinks: impl Into<Sinks>, stop: &AtomicBool, progress: Progress) -> RunReport {
+    let camera = Camera { name: String::new(), cfg: cfg.clone(), source, sinks: sinks.into(), ground_truth: None };
+    run_cameras(vec![camera], model, stop, progress).pop().expect("one camera, one report")
+}
+
+/// The stages of one camera up to its scans, on threads of a scope; what they did, once joined.
+struct Framing<'scope> {
+    source: std::thread::ScopedJoinHandle<'scope, (SourceReport, Duration)>,
+    windower: std::thread::ScopedJoinHandle<'scope, (Windower, Duration, u64)>,
+    renderer: std::thread::ScopedJoinHandle<'scope, (Renderer, Duration, u64)>,
+    scans: std::thread::ScopedJoinHandle<'scope, (ScanStage, Duration, u64)>,
+    /// Drop counters of its edges: packets, windows, frames, scan outputs.
+    drops: [Arc<AtomicU64>; 4],
+}
+
+impl<'scope> Framing<'scope> {
+    /// Starts the camera's stages in `s`; its scan outputs come out of the returned receiver.
+    fn start(s: &'scope std::thread::Scope<'scope, '_>, cfg: &Config, mut source: Box<dyn EventSource>, wants_frames: bool, stop: &'scope AtomicBool, progress: Progress<'scope>) -> (Self, Receiver<ScanOutput>) {
+        let (cap, policy) = (cfg.pipeline.capacity, cfg.pipeline.overload);
+        let (p_tx, p_rx, p_drop) = edge(cap, policy);
+        let (w_tx, w_rx, w_drop) = edge(cap, policy);
+        let (f_tx, f_rx, f_drop) = edge(cap, policy);
+        // The last edge blocks: a finished scan is never dropped.
+        let (o_tx, o_rx, o_drop) = edge(cap, OverloadPolicy::Block);
+        let FramingChain { windower, renderer, scans } = FramingChain::new(&cfg.framing(), wants_frames);
+        let framing = Self {
+            source: s.spawn(move || run_source(source.as_mut(), stop, progress, p_tx)),
+            windower: s.spawn(move || run_stage(windower, p_rx, |o| w_tx.send(o), stop)),
+            renderer: s.spawn(move || run_stage(renderer, w_rx, |o| f_tx.send(o), stop)),
+            scans: s.spawn(move || run_stage(scans, f_rx, |o| o_tx.send(o), stop)),
+            drops: [p_drop, w_drop, f_drop, o_drop],
+        };
+        (framing, o_rx)
+    }
+
+    /// Waits for the camera's stages and puts what they counted in a report; the reconstruction
+    /// and sink fields are the caller's to fill in.
+    fn join(self) -> RunReport {
+        let (source, src_busy) = self.source.join().expect("source thread panicked");
+        let (windower, wd_busy, wd_skip) = self.windower.join().expect("windower thread panicked");
+        let (renderer, rd_busy, rd_skip) = self.renderer.join().expect("renderer thread panicked");
+        let (scans, sc_busy, sc_skip) = self.scans.join().expect("scan thread panicked");
         RunReport {
             source,
             windower: windower.report(),
@@ -475,21 +506,117 @@ pub fn run(cfg: &Config, mut source: Box<dyn EventSource>, reconstructor: Option
             frames: scans.frames,
             scans: scans.scans,
             leftover: scans.leftover,
-            edge_drops: [0; 4],
-            // The immediate sinks' time is the reconstruction thread's.
-            busy: [src_busy, wd_busy, rd_busy, sc_busy, rc_busy + sinks.immediate_busy, sinks.queued_busy],
-            reconstruct,
-            sink_error: sinks.error,
-            sink_drops: sinks.dropped,
-            dropped_on_stop: wd_skip + rd_skip + sc_skip + rc_skip + sinks.skipped_on_stop,
-            elapsed: Duration::ZERO,
+            edge_drops: self.drops.map(|d| d.load(Ordering::Relaxed)),
+            busy: [src_busy, wd_busy, rd_busy, sc_busy, Duration::ZERO, Duration::ZERO],
+            dropped_on_stop: wd_skip + rd_skip + sc_skip,
+            ..Default::default()
         }
-    });
-    report.elapsed = started.elapsed();
-    report.edge_drops = [&p_drop, &w_drop, &f_drop, &o_drop].map(|d| d.load(Ordering::Relaxed));
-    report
+    }
 }
 
+/// What the reconstruction thread did for one camera.
+#[derive(Default)]
+struct Delivered {
+    busy: Duration,
+    skipped_on_stop: u64,
+    sinks: DeliveryReport,
+}
+
+/// Runs the node: per camera source -> windower -> renderer -> scans, each stage on its own
+/// thread; then one thread that runs the model over every camera's scans in the order they
+/// complete and hands each camera's outputs to that camera's sinks. When all of a camera's sinks
+/// have failed, its last edge is closed, so its stages stop as a one-camera node does; the other
+/// cameras go on. Returns a report per camera, in their order.
+pub fn run_cameras(cameras: Vec<Camera>, model: Option<Reconstructor>, stop: &AtomicBool, progress: Progress) -> Vec<RunReport> {
+    let started = Instant::now();
+    let mut streams: Vec<StreamState> = cameras.iter().map(|c| StreamState::new(c.ground_truth.clone(), c.cfg.fusion.clone())).collect();
+    let has_model = model.is_some();
+    let mut reports = std::thread::scope(|s| {
+        let mut sinks = Vec::new();
+        let mut outputs = Vec::new();
+        let mut framing = Vec::new();
+        let mut names = Vec::new();
+        for Camera { name, cfg, source, sinks: camera_sinks, .. } in cameras {
+            names.push(name);
+            let (f, rx) = Framing::start(s, &cfg, source, camera_sinks.queued.wants_frames(), stop, progress);
+            framing.push(f);
+            outputs.push((rx, cfg.pipeline.capacity));
+            sinks.push(camera_sinks);
+        }
+        let streams = &mut streams;
+        let worker = s.spawn(move || reconstruct_and_deliver(s, outputs, model.as_ref(), streams, sinks, stop));
+        let framed: Vec<RunReport> = framing.into_iter().map(Framing::join).collect();
+        let delivered = worker.join().expect("reconstruction thread panicked");
+        framed
+            .into_iter()
+            .zip(delivered)
+            .zip(names)
+            .map(|((mut report, d), camera)| {
+                report.camera = camera;
+                // The immediate sinks' time is the reconstruction thread's.
+                report.busy[4] = d.busy + d.sinks.immediate_busy;
+                report.busy[5] = d.sinks.queued_busy;
+                report.sink_error = d.sinks.error;
+                report.sink_drops = d.sinks.dropped;
+                report.dropped_on_stop += d.skipped_on_stop + d.sinks.skipped_on_stop;
+                report
+            })
+            .collect::<Vec<_>>()
+    });
+    for (report, stream) in reports.iter_mut().zip(streams) {
+        report.elapsed = started.elapsed();
+        report.reconstruct = has_model.then_some(stream.report);
+    }
+    reports
+}
+
+/// The reconstruction thread: every camera's scan outputs as they come (one `Select` over the
+/// cameras' last edges), through the model when there is one, into that camera's [`Delivery`].
+fn reconstruct_and_deliver<'scope>(
+    s: &'scope std::thread::Scope<'scope, '_>,
+    outputs: Vec<(Receiver<ScanOutput>, usize)>,
+    model: Option<&Reconstructor>,
+    streams: &mut [StreamState],
+    sinks: Vec<Sinks>,
+    stop: &'scope AtomicBool,
+) -> Vec<Delivered> {
+    let mut deliveries: Vec<Delivery> = sinks.into_iter().zip(&outputs).map(|(k, (_, cap))| Delivery::start(s, k, *cap, stop)).collect();
+    let mut open: Vec<Option<Receiver<ScanOutput>>> = outputs.into_iter().map(|(rx, _)| Some(rx)).collect();
+    let mut done: Vec<Delivered> = open.iter().map(|_| Delivered::default()).collect();
+    let mut out = Vec::new();
+    loop {
+        let mut select = crossbeam_channel::Select::new();
+        let cameras: Vec<usize> = open.iter().enumerate().filter_map(|(i, rx)| rx.as_ref().map(|rx| (select.recv(rx), i).1)).collect();
+        if cameras.is_empty() {
+            break;
+        }
+        let op = select.select();
+        let i = cameras[op.index()];
+        let Ok(item) = op.recv(open[i].as_ref().expect("selected edges are open")) else {
+            open[i] = None; // the camera's stream ended
+            streams[i].finish();
+            continue;
+        };
+        if stop.load(Ordering::Relaxed) {
+            done[i].skipped_on_stop += 1;
+            continue;
+        }
+        let t = Instant::now();
+        match model {
+            Some(m) => streams[i].process(m, item, &mut out),
+            None => out.push(item.into()),
+        }
+        done[i].busy += t.elapsed();
+        if out.drain(..).try_for_each(|o| deliveries[i].deliver(o)).is_err() {
+            open[i] = None; // no sink left: hanging up stops the camera's stages
+            out.clear();
+        }
+    }
+    for (d, delivery) in done.iter_mut().zip(deliveries) {
+        d.sinks = delivery.finish();
+    }
+    done
+}
 #[cfg(test)]
 mod tests {
     use super::*;

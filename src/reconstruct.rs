@@ -81,22 +81,20 @@ impl LatencyHistogram {
     }
 }
 
+/// The model on its own workers. A node has one, shared by all its cameras' streams
+/// ([`StreamState`]): the model is loaded once and its scans are run one at a time.
 pub struct Reconstructor {
     model: Model,
     /// The model's own workers: fewer than the CPUs by default, so the threads that publish a
     /// grid are not queued behind the model's (see `model.threads`).
     pool: rayon::ThreadPool,
     label: String,
-    ground_truth: Option<Vec<u8>>,
-    fusion: crate::fusion::Fusion,
-    warnings: crate::warnings::Warnings,
-    pub report: ReconstructReport,
 }
 
 impl Reconstructor {
     /// Loads nothing: `model` is loaded already. Starts `threads` workers for it and runs one
     /// warm-up inference there, so the first scan does not pay for allocation and kernel set-up.
-    pub fn new(model: Model, ground_truth: Option<Vec<u8>>, threads: usize) -> Result<Self, ModelError> {
+    pub fn new(model: Model, threads: usize) -> Result<Self, ModelError> {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads.max(1))
             .thread_name(|i| format!("evox-model-{i}"))
@@ -105,14 +103,7 @@ impl Reconstructor {
         let zeros = vec![0f32; model.manifest.model.input.len()];
         let _ = pool.install(|| model.probabilities(&zeros));
         let label = model.label();
-        let fusion = crate::fusion::Fusion::new(crate::fusion::FusionConfig { scans: 0, ..Default::default() });
-        Ok(Self { model, pool, label, ground_truth: ground_truth.filter(|g| g.len() == VOXELS), fusion, warnings: Default::default(), report: ReconstructReport::default() })
-    }
-
-    /// Also a fused grid after each scan's (none by default).
-    pub fn with_fusion(mut self, cfg: crate::fusion::FusionConfig) -> Self {
-        self.fusion = crate::fusion::Fusion::new(cfg);
-        self
+        Ok(Self { model, pool, label })
     }
 
     /// The model's worker threads.
@@ -120,14 +111,14 @@ impl Reconstructor {
         self.pool.current_num_threads()
     }
 
-    pub fn reconstruct(&mut self, scan: &Scan) -> Result<Reconstruction, ModelError> {
+    /// The scan's grid, binarised at the model's p* (no IoU: that is the stream's).
+    pub fn reconstruct(&self, scan: &Scan) -> Result<Reconstruction, ModelError> {
         let scan_complete = Instant::now();
         let model = &self.model;
         let probability = self.pool.install(|| model.scan_probabilities(scan))?;
         let inference = scan_complete.elapsed();
         let threshold = self.model.manifest.threshold.miou;
         let occupancy: Vec<u8> = probability.iter().map(|&p| u8::from(p >= threshold)).collect();
-        let iou = self.ground_truth.as_ref().map(|g| Confusion::of(&probability, g, threshold).iou());
         Ok(Reconstruction {
             scan_seq: scan.seq,
             start_ns: scan.start_ns,
@@ -137,7 +128,7 @@ impl Reconstructor {
             occupancy,
             probability,
             model: self.label.clone(),
-            iou,
+            iou: None,
             crop: scan.crop,
             scan_complete,
             inference,
@@ -145,25 +136,41 @@ impl Reconstructor {
     }
 }
 
-impl crate::stage::Stage for Reconstructor {
-    type In = ScanOutput;
-    type Out = NodeOutput;
-    fn process(&mut self, item: ScanOutput, out: &mut Vec<NodeOutput>) {
+/// What the reconstruction keeps per camera: the recording's ground truth, the fusion over its
+/// revolutions and its counters.
+pub struct StreamState {
+    ground_truth: Option<Vec<u8>>,
+    fusion: crate::fusion::Fusion,
+    warnings: crate::warnings::Warnings,
+    pub report: ReconstructReport,
+}
+
+impl StreamState {
+    /// A stream compared against `ground_truth` (when it is a whole grid), fused as `fusion` says.
+    pub fn new(ground_truth: Option<Vec<u8>>, fusion: crate::fusion::FusionConfig) -> Self {
+        Self { ground_truth: ground_truth.filter(|g| g.len() == VOXELS), fusion: crate::fusion::Fusion::new(fusion), warnings: Default::default(), report: ReconstructReport::default() }
+    }
+
+    /// One item of this stream's scan stage through `model`: a scan becomes its grid, then its
+    /// fused grid (when fusion is on), then the scan itself; frames pass through.
+    pub fn process(&mut self, model: &Reconstructor, item: ScanOutput, out: &mut Vec<NodeOutput>) {
         let ScanOutput::Scan(scan) = item else {
             out.push(item.into());
             return;
         };
-        match self.reconstruct(&scan) {
-            Ok(r) => {
+        match model.reconstruct(&scan) {
+            Ok(mut r) => {
+                r.iou = self.ground_truth.as_ref().map(|g| Confusion::of(&r.probability, g, r.threshold).iou());
                 self.report.reconstructed += 1;
                 self.report.inference.record(r.inference);
+                let occupied = r.occupancy.iter().filter(|&&v| v == 1).count();
                 match r.iou {
                     Some(iou) => {
                         self.report.iou_scans += 1;
                         self.report.iou_sum += iou;
-                        tracing::info!("scan {}: {} occupied voxels, IoU {iou:.3} against the ground truth ({:.0} ms)", r.scan_seq, r.occupancy.iter().filter(|&&v| v == 1).count(), r.inference.as_secs_f64() * 1e3);
+                        tracing::info!("scan {}: {occupied} occupied voxels, IoU {iou:.3} against the ground truth ({:.0} ms)", r.scan_seq, r.inference.as_secs_f64() * 1e3);
                     }
-                    None => tracing::info!("scan {}: {} occupied voxels ({:.0} ms)", r.scan_seq, r.occupancy.iter().filter(|&&v| v == 1).count(), r.inference.as_secs_f64() * 1e3),
+                    None => tracing::info!("scan {}: {occupied} occupied voxels ({:.0} ms)", r.scan_seq, r.inference.as_secs_f64() * 1e3),
                 }
                 let (fused, reset) = self.fusion.add(&r);
                 out.push(NodeOutput::Voxels(r));
@@ -191,7 +198,8 @@ impl crate::stage::Stage for Reconstructor {
         out.push(NodeOutput::Scan(scan));
     }
 
-    fn finish(&mut self, _out: &mut Vec<NodeOutput>) {
+    /// End of stream.
+    pub fn finish(&mut self) {
         self.warnings.flush();
     }
 }
@@ -220,7 +228,7 @@ mod tests {
         let on_every_cpu = model.probabilities(&crate::model::scan_input(&scan, &spec).unwrap());
         for threads in [1, 3] {
             let model = Model { manifest: model.manifest.clone(), net: model.net.clone(), device: model.device.clone(), dir: model.dir.clone() };
-            let mut r = Reconstructor::new(model, None, threads).unwrap();
+            let r = Reconstructor::new(model, threads).unwrap();
             assert_eq!(r.threads(), threads);
             let grid = r.reconstruct(&scan).unwrap();
             assert_eq!(grid.scan_seq, 4);

@@ -390,8 +390,27 @@ fn ctrl_c_ends_a_paced_replay_waiting_across_a_jump_in_log_time_within_a_second(
 /// output. Each namespace gets exactly the grids of its own recording's offline run.
 #[test]
 fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
+    cameras_between_real_ros2_nodes(71, Nodes::OnePerCamera);
+}
+
+#[test]
+fn one_evox_node_of_two_cameras_between_real_ros2_nodes_keeps_them_apart() {
+    cameras_between_real_ros2_nodes(77, Nodes::OneForBoth);
+}
+
+/// How the cameras of [`cameras_between_real_ros2_nodes`] are served.
+#[derive(Clone, Copy, PartialEq)]
+enum Nodes {
+    /// An evox process per camera, each in the camera's namespace (`ros2.namespace`).
+    OnePerCamera,
+    /// One evox process with a `[[cameras]]` entry per camera, one model for both.
+    OneForBoth,
+}
+
+/// Two cameras' drivers (rclpy publishers in /cam1 and /cam2) into evox, and an rclpy subscriber
+/// of both cameras' outputs: each camera's grids are its own recording's, as offline.
+fn cameras_between_real_ros2_nodes(domain: u32, nodes: Nodes) {
     let dir = tmp();
-    let domain = 71;
     let cams = [("cam1", "recordings/default.mcap"), ("cam2", "recordings/car.mcap")];
     let want: Vec<Vec<(u64, String)>> = cams.iter().map(|(cam, rec)| {
         let d = dir.path().join(cam);
@@ -402,11 +421,17 @@ fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
     let (ready, matched) = (dir.path().join("ready"), dir.path().join("matched"));
     let sub = spawn_rclpy("rclpy_sub.py", domain, &[&"--expect", &format!("/cam1={}", want[0].len()), &"--expect", &format!("/cam2={}", want[1].len()), &"--timeout", &"150", &"--ready", &ready, &"--matched", &matched]);
     wait_for(&ready);
-    let nodes: Vec<Proc> = cams.iter().map(|(cam, _)| {
-        let cfg = dir.path().join(format!("{cam}.toml"));
-        std::fs::write(&cfg, format!("[ros2]\ndomain_id = {domain}\nlocalhost_only = true\nlinger_ms = 3000\nnamespace = \"/{cam}\"\n\n[output]\nframe_id = \"{cam}_grid\"\n")).unwrap();
+    let ros2 = format!("[ros2]\ndomain_id = {domain}\nlocalhost_only = true\nlinger_ms = 3000\n");
+    let node = |name: &str, toml: String| {
+        let cfg = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&cfg, toml).unwrap();
         spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--sink", &"ros2", &"--idle-timeout", &"4"])
-    }).collect();
+    };
+    // The grid frame of each camera: the node's own frame_id, or under one node the camera's name before it.
+    let (nodes, frame_of): (Vec<Proc>, fn(&str) -> String) = match nodes {
+        Nodes::OnePerCamera => (cams.iter().map(|(cam, _)| node(cam, format!("{ros2}namespace = \"/{cam}\"\n\n[output]\nframe_id = \"{cam}_grid\"\n"))).collect(), |cam| format!("{cam}_grid")),
+        Nodes::OneForBoth => (vec![node("both", format!("{ros2}\n[output]\nframe_id = \"grid\"\n\n[[cameras]]\nname = \"cam1\"\n\n[[cameras]]\nname = \"cam2\"\n"))], |cam| format!("{cam}/grid")),
+    };
     // The outputs are volatile, as ROS 2's default: the drivers start once the subscriber has them.
     let t = Instant::now();
     while !matched.exists() {
@@ -423,13 +448,15 @@ fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
         assert!(ok && out.contains("\"sent\": "), "rclpy_pub: {out}\n{err}");
     }
     let mut logs = String::new();
-    for (n, (cam, _)) in nodes.into_iter().zip(&cams) {
+    for n in nodes {
         let (ok, _, log) = finish(n, Duration::from_secs(60));
         logs.push_str(&log);
         assert!(ok, "{log}");
-        assert!(log.contains(" 0 lost (seq gaps)"), "best effort on loopback lost packets: {log}");
-        assert!(log.contains(&format!("ROS 2 /{cam}/evox/voxels, /{cam}/evox/voxels/points, /{cam}/evox/voxels/markers")), "{log}");
     }
+    for (cam, _) in &cams {
+        assert!(logs.contains(&format!("ROS 2 /{cam}/evox/voxels, /{cam}/evox/voxels/points, /{cam}/evox/voxels/markers")), "{logs}");
+    }
+    assert_eq!(logs.matches(" 0 lost (seq gaps)").count(), 2, "a report per camera, and best effort on loopback lost no packet: {logs}");
     let (ok, out, err) = finish(sub, Duration::from_secs(30));
     assert!(ok, "rclpy_sub: {out}\n{err}\nnodes: {logs}");
     let lines = json_lines(&out);
@@ -459,7 +486,7 @@ fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
         assert_eq!((clouds.len(), markers.len()), (grids.len(), grids.len()));
         for ((g, c), m) in grids.iter().zip(&clouds).zip(&markers) {
             for v in [g, c, m] {
-                assert_eq!(v["frame_id"], format!("{cam}_grid").as_str());
+                assert_eq!(v["frame_id"], frame_of(cam).as_str());
             }
             assert_eq!(c["points"], g["occupied"]);
             assert_eq!((m["points"].clone(), m["colors"].clone()), (g["occupied"].clone(), g["occupied"].clone()));
@@ -467,7 +494,7 @@ fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
             assert_eq!(m["scale"], serde_json::json!([0.03125, 0.03125, 0.03125]));
             assert!(m["colors_in_range"].as_bool().unwrap() && m["max_abs"].as_f64().unwrap() < 0.5, "{m}");
         }
-        let tf: Vec<&Value> = lines.iter().filter(|v| v["type"] == "tf_static" && v["child"] == format!("{cam}_grid").as_str()).collect();
+        let tf: Vec<&Value> = lines.iter().filter(|v| v["type"] == "tf_static" && v["child"] == frame_of(cam).as_str()).collect();
         assert_eq!(tf.len(), 1, "{out}");
         assert_eq!(tf[0]["parent"], "world");
         let h = std::f64::consts::FRAC_1_SQRT_2;
@@ -507,6 +534,57 @@ fn bench_times_the_model_the_node_and_every_hop_into_a_listener_process() {
     }
     let rss: f64 = row("peak RSS of `evox run`")[2].trim_end_matches(" MiB").parse().unwrap();
     assert!(rss > 10.0, "{out}");
+}
+
+#[test]
+fn bench_runs_each_camera_through_its_own_stages_and_one_model() {
+    let o = evox(&[&"bench", &"--cameras", &"3", &"--scans", &"4"]);
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{out}{}", stderr(&o));
+    let rows: Vec<Vec<&str>> = out.lines().filter(|l| l.starts_with("| cam") && !l.starts_with("| camera |")).map(|l| l.split('|').map(str::trim).collect()).collect();
+    assert_eq!(rows.iter().map(|r| r[1]).collect::<Vec<_>>(), ["cam0", "cam1", "cam2"], "{out}");
+    for r in &rows {
+        // Four scans' time of a 1 s recording of two scans, looped: each pass's two grids.
+        let (scans, grids): (u64, u64) = (r[2].parse().unwrap(), r[3].parse().unwrap());
+        assert!(scans >= 3 && grids == scans, "{out}");
+        assert_eq!(r[4].split(" / ").count(), 4, "{out}");
+        let (p50, p99): (f64, f64) = (r[5].parse().unwrap(), r[6].parse().unwrap());
+        assert!(p50 > 0.0 && p99 >= p50, "{out}");
+    }
+    let rss = out.lines().find(|l| l.starts_with("| peak RSS of `evox run` with 3 cameras")).unwrap_or_else(|| panic!("{out}"));
+    assert!(rss.split('|').nth(2).unwrap().trim().trim_end_matches(" MiB").parse::<f64>().unwrap() > 10.0, "{out}");
+}
+
+#[test]
+fn one_node_of_two_recorded_cameras_writes_each_cameras_grids_to_its_own_file() {
+    let dir = tmp();
+    let cams = [("a", "recordings/default.mcap"), ("b", "recordings/car.mcap")];
+    let want: Vec<Vec<(u64, String)>> = cams.iter().map(|(cam, rec)| {
+        let d = dir.path().join(cam);
+        std::fs::create_dir_all(&d).unwrap();
+        offline_grids_of(&d, rec)
+    }).collect();
+    let out = dir.path().join("out.mcap");
+    let o = evox(&[&"run", &"--camera", &"a=recordings/default.mcap", &"--camera", &"b=recordings/car.mcap", &"--output", &out]);
+    let log = stderr(&o);
+    assert!(o.status.success(), "{log}");
+    for ((cam, _), want) in cams.iter().zip(&want) {
+        assert!(log.contains(&format!("evox run, camera {cam}: ")), "a report per camera: {log}");
+        let file = dir.path().join(format!("out_{cam}.mcap"));
+        assert!(log.contains(&format!("MCAP {}", file.display())), "{log}");
+        let j: Value = serde_json::from_str(py("read_mcap.py", &[&file]).trim()).unwrap();
+        let got: Vec<(u64, String)> = j["grids"]["/evox/voxels"].as_array().unwrap().iter().map(|g| (g[0].as_u64().unwrap(), g[1].as_str().unwrap().to_string())).collect();
+        assert_eq!(&got, want, "camera {cam}: its own recording's grids, as a node of one camera writes them");
+    }
+    assert!(!out.exists());
+    // A name that is no ROS 2 namespace, and one camera twice, are refused by name.
+    for (args, says) in [(vec!["--camera", "2a=recordings/default.mcap"], "camera name \"2a\""), (vec!["--camera", "a", "--camera", "a"], "cameras.name")] {
+        let mut all: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"run", &"--no-model"];
+        all.extend(args.iter().map(|a| a as &dyn AsRef<std::ffi::OsStr>));
+        let o = evox(&all);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains(says), "{}", stderr(&o));
+    }
 }
 
 #[test]

@@ -44,7 +44,7 @@ pub struct Hop {
 }
 
 /// Times `n` grids over `kind` into a listener child, each after `before`.
-pub fn transport_hop(kind: Transport, reconstructor: &mut Reconstructor, scans: &[Scan], before: Before, n: usize) -> Result<Hop, BenchError> {
+pub fn transport_hop(kind: Transport, reconstructor: &Reconstructor, scans: &[Scan], before: Before, n: usize) -> Result<Hop, BenchError> {
     let dir = tempfile::tempdir().map_err(|source| BenchError::Io { what: "a temporary directory".into(), source })?;
     let cfg = peer_config(BENCH_DOMAIN, &format!("evox-bench/{}/voxels", std::process::id()));
     let listener = Listener::spawn(kind, &write_config(&cfg, dir.path())?, &["--busy-poll", "--timeout", "60"])?;

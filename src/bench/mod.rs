@@ -3,6 +3,7 @@
 //! subscriber in another process ([`hop`]) and the soak ([`soak`]). [`Figures`] prints as
 //! markdown tables.
 
+pub mod cameras;
 pub mod hop;
 pub mod listener;
 pub mod process;
@@ -92,16 +93,16 @@ pub fn measure(req: &BenchRequest) -> Result<Figures, BenchError> {
     let dir = tempfile::tempdir().map_err(|source| BenchError::Io { what: "a temporary directory".into(), source })?;
     let out = dir.path().join("bench.mcap");
     let (node, wall_per_run) = time_node(req, &spec, req.scans.div_ceil(scans.len()).max(1), &out)?;
-    let rss_mib = run_peak_rss(req, &out)?;
+    let rss_mib = run_peak_rss(&["--input".into(), req.input.clone().into(), "--model".into(), req.model.clone().into(), "--output".into(), out.clone().into()])?;
     let mut hops = Vec::new();
     if req.transport_grids > 0 {
-        let mut reconstructor = Reconstructor::new(Model::load(&req.model, req.backend)?, None, req.model_threads)?;
+        let reconstructor = Reconstructor::new(Model::load(&req.model, req.backend)?, req.model_threads)?;
         for (kind, before, name) in [
             (Transport::Shm, Before::Reconstruction, "iceoryx2 `evox/voxels` (VoxelFrame32, 163,896 B; busy-polling subscriber), right after the model, on its thread"),
             (Transport::Shm, Before::Idle, "the same after 10 ms idle"),
             (Transport::Ros2, Before::Reconstruction, "ROS 2 loopback `/evox/voxels` (VoxelGrid, reliable; then PointCloud2), right after the model, through the sink thread"),
         ] {
-            hops.push((name, transport_hop(kind, &mut reconstructor, &scans, before, req.transport_grids)?));
+            hops.push((name, transport_hop(kind, &reconstructor, &scans, before, req.transport_grids)?));
         }
     }
     Ok(Figures {
@@ -145,7 +146,7 @@ fn time_node(req: &BenchRequest, spec: &InputSpec, runs: usize, out: &Path) -> R
         let sink = TimedSink { inner: Box::new(McapSink::create(out, &Default::default())?), latencies: latencies.clone() };
         let t = Instant::now();
         let source = Box::new(McapSource::new(cfg.source.inputs.clone(), None, 0.0));
-        let report = crate::pipeline::run(&cfg, source, Some(Reconstructor::new(m, None, req.model_threads)?), sink, &AtomicBool::new(false), &|| {});
+        let report = crate::pipeline::run(&cfg, source, Some(Reconstructor::new(m, req.model_threads)?), sink, &AtomicBool::new(false), &|| {});
         wall += t.elapsed();
         if !report.clean() {
             return Err(BenchError::Failed(format!("bench run failed:\n{report}")));
@@ -155,22 +156,13 @@ fn time_node(req: &BenchRequest, spec: &InputSpec, runs: usize, out: &Path) -> R
     Ok((node, wall / runs as u32))
 }
 
-/// Peak RSS of a child `evox run` on the recording, MiB.
-fn run_peak_rss(req: &BenchRequest, out: &Path) -> Result<f64, BenchError> {
+/// Peak RSS of a child `evox run ARGS`, MiB.
+pub(crate) fn run_peak_rss(args: &[std::ffi::OsString]) -> Result<f64, BenchError> {
     fn io(what: &'static str) -> impl Fn(std::io::Error) -> BenchError {
         move |source| BenchError::Io { what: what.into(), source }
     }
     let exe = std::env::current_exe().map_err(io("this program's path"))?;
-    let status = std::process::Command::new(exe)
-        .args(["run", "--log", "warn", "--input"])
-        .arg(&req.input)
-        .arg("--model")
-        .arg(&req.model)
-        .arg("--output")
-        .arg(out)
-        .stderr(std::process::Stdio::null())
-        .status()
-        .map_err(io("running evox run"))?;
+    let status = std::process::Command::new(exe).args(["run", "--log", "warn"]).args(args).stderr(std::process::Stdio::null()).status().map_err(io("running evox run"))?;
     if !status.success() {
         return Err(BenchError::Failed(format!("evox run failed: {status}")));
     }

@@ -133,7 +133,7 @@ pub fn soak(req: SoakRequest, stop: &AtomicBool, minute: &(dyn Fn(&MinuteRow) + 
         Box::new(McapSource::new(inputs.clone(), None, 1.0)) as Box<dyn EventSource>
     });
     let sinks = crate::publish::Sinks { queued: Box::new(TimedSink { inner: sinks.queued, latencies: counters.latencies.clone() }), ..sinks };
-    let reconstructor = Reconstructor::new(req.model, None, req.model_threads)?;
+    let reconstructor = Reconstructor::new(req.model, req.model_threads)?;
     let done = AtomicBool::new(false);
     let (report, rows) = std::thread::scope(|s| {
         let monitor = s.spawn(|| monitor(started, &counters, &done, stop, minute));

@@ -242,12 +242,18 @@ impl Ros2Config {
 /// participant on the wire, as an rclcpp process is.
 pub struct Participant {
     cfg: Ros2Config,
-    ctx: std::sync::OnceLock<Context>,
+    ctx: std::sync::Arc<std::sync::OnceLock<Context>>,
 }
 
 impl Participant {
     pub fn new(cfg: &Ros2Config) -> Self {
-        Self { cfg: cfg.clone(), ctx: std::sync::OnceLock::new() }
+        Self { cfg: cfg.clone(), ctx: Default::default() }
+    }
+
+    /// The same participant under another camera's names (`cfg`'s namespace and topics; the
+    /// domain and network settings stay this one's).
+    pub fn with_config(&self, cfg: &Ros2Config) -> Self {
+        Self { cfg: cfg.clone(), ctx: self.ctx.clone() }
     }
 
     pub fn config(&self) -> &Ros2Config {
