@@ -124,6 +124,7 @@ impl std::fmt::Display for CamerasFigures {
         }
         writeln!(f)?;
         writeln!(f, "| figure | value |\n|---|---:|")?;
-        writeln!(f, "| peak RSS of `evox run` with {} cameras | {:.0} MiB |", self.rows.len(), self.rss_mib)
+        let n = self.rows.len();
+        writeln!(f, "| peak RSS of `evox run` with {n} camera{} | {:.0} MiB |", if n == 1 { "" } else { "s" }, self.rss_mib)
     }
 }
