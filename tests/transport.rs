@@ -407,16 +407,21 @@ enum Nodes {
     OneForBoth,
 }
 
+/// Each camera's recording reconstructed offline on its own, in a folder of the camera's name.
+fn offline_grids_per_camera(dir: &std::path::Path, cams: &[(&str, &str)]) -> Vec<Vec<(u64, String)>> {
+    cams.iter().map(|(cam, rec)| {
+        let d = dir.join(cam);
+        std::fs::create_dir_all(&d).unwrap();
+        offline_grids_of(&d, rec)
+    }).collect()
+}
+
 /// Two cameras' drivers (rclpy publishers in /cam1 and /cam2) into evox, and an rclpy subscriber
 /// of both cameras' outputs: each camera's grids are its own recording's, as offline.
 fn cameras_between_real_ros2_nodes(domain: u32, nodes: Nodes) {
     let dir = tmp();
     let cams = [("cam1", "recordings/default.mcap"), ("cam2", "recordings/car.mcap")];
-    let want: Vec<Vec<(u64, String)>> = cams.iter().map(|(cam, rec)| {
-        let d = dir.path().join(cam);
-        std::fs::create_dir_all(&d).unwrap();
-        offline_grids_of(&d, rec)
-    }).collect();
+    let want = offline_grids_per_camera(dir.path(), &cams);
     assert_ne!(want[0], want[1], "the two recordings must reconstruct differently for the test to mean anything");
     let (ready, matched) = (dir.path().join("ready"), dir.path().join("matched"));
     let sub = spawn_rclpy("rclpy_sub.py", domain, &[&"--expect", &format!("/cam1={}", want[0].len()), &"--expect", &format!("/cam2={}", want[1].len()), &"--timeout", &"150", &"--ready", &ready, &"--matched", &matched]);
@@ -559,11 +564,7 @@ fn bench_runs_each_camera_through_its_own_stages_and_one_model() {
 fn one_node_of_two_recorded_cameras_writes_each_cameras_grids_to_its_own_file() {
     let dir = tmp();
     let cams = [("a", "recordings/default.mcap"), ("b", "recordings/car.mcap")];
-    let want: Vec<Vec<(u64, String)>> = cams.iter().map(|(cam, rec)| {
-        let d = dir.path().join(cam);
-        std::fs::create_dir_all(&d).unwrap();
-        offline_grids_of(&d, rec)
-    }).collect();
+    let want = offline_grids_per_camera(dir.path(), &cams);
     let out = dir.path().join("out.mcap");
     let o = evox(&[&"run", &"--camera", &"a=recordings/default.mcap", &"--camera", &"b=recordings/car.mcap", &"--output", &out]);
     let log = stderr(&o);
