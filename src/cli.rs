@@ -192,6 +192,10 @@ pub struct SimulateArgs {
     /// Only this split of the dataset.
     #[arg(long, value_enum)]
     pub split: Option<crate::dataset::Split>,
+    /// With --preset: keep the objects a stopped run of the same command finished and write the
+    /// rest (a sample's files appear under their names only once whole).
+    #[arg(long, requires = "preset")]
+    pub resume: bool,
     /// Per-sample files of a dataset. `mcap` (EVT3, ~3 bytes an event) is the default because a
     /// 512x512 scan has millions of events: as SynthEVox3D's float64 events.npz that is ~30 bytes each.
     #[arg(long, value_enum, default_value = "mcap")]

@@ -42,6 +42,36 @@ fn a_second_request_adds_its_rows_and_its_line_to_the_dataset_description() {
     assert_eq!(made, [(7, "test".to_string(), 13), (8, "val".to_string(), 13)]);
 }
 
+/// A stopped generation resumed: finished samples are kept as they are, a missing one and one left
+/// half written (a `.partial` file) are written again, byte-identical to an uninterrupted run, and
+/// the description lists the request once.
+#[test]
+fn a_resumed_generation_keeps_finished_samples_and_writes_the_rest_as_an_uninterrupted_run_would() {
+    let dir = tmp();
+    let (whole, resumed) = (dir.path().join("whole"), dir.path().join("resumed"));
+    simulate_set(&whole);
+    simulate_set(&resumed);
+    let sample = |root: &Path, synset: &str| root.join(synset).join("evox7_0009");
+    // One sample gone, one stopped half way through its events file.
+    std::fs::remove_dir_all(sample(&resumed, "02691156")).unwrap();
+    let cut = sample(&resumed, "03001627");
+    std::fs::rename(cut.join("events.npz"), cut.join("events.npz.partial")).unwrap();
+    // A finished one, marked: kept means not rewritten.
+    let kept = sample(&resumed, "04379243").join("model_normalized.npz");
+    let marked: Vec<u8> = std::fs::read(&kept).unwrap();
+    std::fs::write(&kept, b"kept").unwrap();
+    let o = evox(&[&"simulate", &"--preset", &"tiny", &"--per-category", &"10", &"--split", &"test", &"--size", &"32", &"--format", &"both", &"--seed", &"7", &"--resume", &"--out", &resumed]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("11 kept from the earlier run"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&kept).unwrap(), b"kept");
+    std::fs::write(&kept, marked).unwrap();
+    assert!(!cut.join("events.npz.partial").exists(), "the half-written file was written again");
+    assert_eq!(files(&whole), files(&resumed));
+    for f in files(&whole) {
+        assert_eq!(std::fs::read(whole.join(&f)).unwrap(), std::fs::read(resumed.join(&f)).unwrap(), "{} differs", f.display());
+    }
+}
+
 #[test]
 fn same_seed_gives_byte_identical_files_and_the_loader_reads_them_back() {
     let dir = tmp();

@@ -86,7 +86,7 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>, 
         return Err(CommandError::Usage("--per-category must be > 0 (or --composites, for a set of composites only)".into()));
     }
     let threads = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let req = DatasetRequest { out: &a.out, seed: a.seed, per_category, composites: a.composites, split: a.split, format: a.format, base: cfg, appearance, threads };
+    let req = DatasetRequest { out: &a.out, seed: a.seed, per_category, composites: a.composites, split: a.split, format: a.format, base: cfg, appearance, threads, resume: a.resume };
     let pb = progress_bar(Some(req.jobs().len() as u64), "objects");
     let summary = match generate_dataset(&req, &|| pb.inc(1)) {
         Ok(s) => s,
@@ -95,12 +95,13 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>, 
     };
     pb.finish_and_clear();
     eprintln!(
-        "{}: {} objects ({} categories x {per_category}, {} composites{}) in {:.1} s on {threads} threads, {} events, {}",
+        "{}: {} objects ({} categories x {per_category}, {} composites{}){} in {:.1} s on {threads} threads, {} events, {}",
         a.out.display(),
         summary.objects,
         Category::ALL.len(),
         a.composites,
         a.split.map_or(String::new(), |s| format!(", split {}", s.as_str())),
+        if a.resume { format!(", {} kept from the earlier run", summary.kept) } else { String::new() },
         summary.seconds,
         summary.events,
         if appearance.is_some() { "appearance and sensor drawn per sample".to_string() } else { format!("{}x{}", cfg.width, cfg.height) }

@@ -162,9 +162,34 @@ pub fn write_mcap(path: &Path, job: &Job, base: &SimConfig, appearance: Option<&
 pub fn write_synthevox(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<u64> {
     let mut events = Vec::new();
     let sim = run_job(prepare(job, base, appearance), |e| events.extend_from_slice(e));
-    dataset::write_events(&dir.join("events.npz"), &events)?;
-    dataset::write_voxels(&dir.join("model_normalized.npz"), &sim.occupancy, GRID)?;
+    let (ev, vox) = (dir.join("events.npz"), dir.join("model_normalized.npz"));
+    dataset::write_events(&partial_path(&ev), &events)?;
+    dataset::write_voxels(&partial_path(&vox), &sim.occupancy, GRID)?;
+    commit_partial(&ev)?;
+    commit_partial(&vox)?;
     Ok(events.len() as u64)
+}
+
+/// Where a sample's .npz file is written until it is whole (as [`McapWriter`] does with its
+/// files), so a run stopped half way never leaves a file that looks finished.
+fn partial_path(path: &Path) -> std::path::PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(".partial");
+    name.into()
+}
+
+fn commit_partial(path: &Path) -> Result<()> {
+    std::fs::rename(partial_path(path), path).map_err(|source| GenerateError::Io { path: path.into(), source })
+}
+
+/// Whether a sample's files are all there: each appears under its name only once whole.
+fn sample_complete(dir: &Path, format: DataFormat) -> bool {
+    let files: &[&str] = match format {
+        DataFormat::Mcap => &["scan.mcap"],
+        DataFormat::Synthevox => &["events.npz", "model_normalized.npz"],
+        DataFormat::Both => &["scan.mcap", "events.npz", "model_normalized.npz"],
+    };
+    files.iter().all(|f| dir.join(f).is_file())
 }
 
 /// One `evox simulate` into a dataset root.
@@ -222,6 +247,9 @@ pub struct DatasetRequest<'a> {
     pub base: &'a SimConfig,
     pub appearance: Option<&'a Appearance>,
     pub threads: usize,
+    /// Keep the objects whose files a stopped run finished (they are the same objects: each is
+    /// drawn from its own seeded stream) and write only the rest.
+    pub resume: bool,
 }
 
 impl DatasetRequest<'_> {
@@ -242,6 +270,8 @@ pub struct DatasetSummary {
     pub objects: usize,
     pub events: u64,
     pub seconds: f64,
+    /// Objects kept from an earlier run (`resume`).
+    pub kept: usize,
     /// The first object written (for previews).
     pub first: Job,
 }
@@ -261,7 +291,11 @@ pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Resul
     dataset::write_split(req.out, "tiny", &entries)?;
     let info_path = req.out.join("evox_dataset.toml");
     let mut requests = earlier_requests(&info_path);
-    requests.push(Request { seed: req.seed, per_category: req.per_category, split: req.split.map(|s| s.as_str().to_string()), objects: jobs.len() });
+    let request = Request { seed: req.seed, per_category: req.per_category, split: req.split.map(|s| s.as_str().to_string()), objects: jobs.len() };
+    // A resumed request is the one recorded already.
+    if !(req.resume && requests.contains(&request)) {
+        requests.push(request);
+    }
     let info = DatasetInfo {
         generator: format!("evox {} simulate", env!("CARGO_PKG_VERSION")),
         seed: req.seed,
@@ -278,6 +312,7 @@ pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Resul
     std::fs::write(&info_path, text).map_err(|source| GenerateError::Io { path: info_path.clone(), source })?;
     let next = AtomicUsize::new(0);
     let events = AtomicUsize::new(0);
+    let kept = AtomicUsize::new(0);
     let started = std::time::Instant::now();
     let failures: Vec<String> = std::thread::scope(|s| {
         let workers: Vec<_> = (0..req.threads.max(1))
@@ -288,6 +323,11 @@ pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Resul
                         let k = next.fetch_add(1, Ordering::Relaxed);
                         let Some(job) = jobs.get(k) else { break };
                         let dir = req.out.join(job.category.synset()).join(&job.model_id);
+                        if req.resume && sample_complete(&dir, req.format) {
+                            kept.fetch_add(1, Ordering::Relaxed);
+                            tick();
+                            continue;
+                        }
                         let r = std::fs::create_dir_all(&dir).map_err(|source| GenerateError::Io { path: dir.clone(), source }).and_then(|()| {
                             let mut n = 0;
                             if matches!(req.format, DataFormat::Synthevox | DataFormat::Both) {
@@ -315,5 +355,5 @@ pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Resul
     if !failures.is_empty() {
         return Err(GenerateError::Failed { total: jobs.len(), failures });
     }
-    Ok(DatasetSummary { objects: jobs.len(), events: events.load(Ordering::Relaxed) as u64, seconds: started.elapsed().as_secs_f64(), first: first.clone() })
+    Ok(DatasetSummary { objects: jobs.len(), events: events.load(Ordering::Relaxed) as u64, seconds: started.elapsed().as_secs_f64(), kept: kept.into_inner(), first: first.clone() })
 }
