@@ -16,11 +16,18 @@ pub struct FusionConfig {
     pub scans: usize,
     /// A scan whose grid overlaps the fused one less than this (IoU) starts a new fusion.
     pub min_agreement: f64,
+    /// The network sees each scan as started `seq mod 4` quarter turns later and its grid is turned
+    /// back (`Model::scan_probabilities`), so every grid stays in one object frame while the scans
+    /// fused are up to four different looks by the network rather than one look repeated: the
+    /// revolutions of a turntable differ by little more than sensor noise, and the network's errors
+    /// for one start are the same every revolution. Only with `scans` > 1 and a model whose network
+    /// frames are a multiple of 4.
+    pub turn_views: bool,
 }
 
 impl Default for FusionConfig {
     fn default() -> Self {
-        Self { scans: 4, min_agreement: 0.35 }
+        Self { scans: 4, min_agreement: 0.35, turn_views: true }
     }
 }
 
@@ -116,6 +123,11 @@ impl Fusion {
         (Some(fused), reset)
     }
 
+    /// The quarter turns the network's view of scan `seq` is turned by ([`FusionConfig::turn_views`]).
+    pub fn quarter_turns(&self, seq: u64) -> usize {
+        if self.cfg.turn_views && self.cfg.scans > 1 { (seq % 4) as usize } else { 0 }
+    }
+
     /// Scans in the fused grid now.
     pub fn len(&self) -> usize {
         self.logits.len()
@@ -148,7 +160,7 @@ mod tests {
 
     #[test]
     fn the_fused_grid_is_the_log_odds_mean_of_the_last_scans() {
-        let mut f = Fusion::new(FusionConfig { scans: 2, min_agreement: 0.0 });
+        let mut f = Fusion::new(FusionConfig { scans: 2, min_agreement: 0.0, turn_views: false });
         let (a, _) = f.add(&scan(0, vec![0.9, 0.2, 0.6]));
         assert_eq!(a.unwrap().probability, vec![0.9, 0.2, 0.6].iter().map(|&p: &f32| 1.0 / (1.0 + (-logit(p)).exp())).collect::<Vec<_>>());
         let (b, reset) = f.add(&scan(1, vec![0.5, 0.8, 0.2]));
@@ -166,7 +178,7 @@ mod tests {
 
     #[test]
     fn a_gap_or_a_changed_object_starts_again_and_zero_scans_turns_fusion_off() {
-        let mut f = Fusion::new(FusionConfig { scans: 4, min_agreement: 0.5 });
+        let mut f = Fusion::new(FusionConfig { scans: 4, min_agreement: 0.5, turn_views: false });
         f.add(&scan(0, vec![0.9, 0.9, 0.1, 0.1]));
         assert_eq!(f.add(&scan(1, vec![0.9, 0.8, 0.1, 0.1])).1, None);
         assert_eq!(f.add(&scan(3, vec![0.9, 0.8, 0.1, 0.1])).1, Some(Reset::Gap));

@@ -111,11 +111,12 @@ impl Reconstructor {
         self.pool.current_num_threads()
     }
 
-    /// The scan's grid, binarised at the model's p* (no IoU: that is the stream's).
-    pub fn reconstruct(&self, scan: &Scan) -> Result<Reconstruction, ModelError> {
+    /// The scan's grid, binarised at the model's p* (no IoU: that is the stream's); the network's
+    /// view turned by `quarter_turns` (`Model::scan_probabilities`).
+    pub fn reconstruct(&self, scan: &Scan, quarter_turns: usize) -> Result<Reconstruction, ModelError> {
         let scan_complete = Instant::now();
         let model = &self.model;
-        let probability = self.pool.install(|| model.scan_probabilities(scan))?;
+        let probability = self.pool.install(|| model.scan_probabilities(scan, quarter_turns))?;
         let inference = scan_complete.elapsed();
         let threshold = self.model.manifest.threshold.miou;
         let occupancy: Vec<u8> = probability.iter().map(|&p| u8::from(p >= threshold)).collect();
@@ -158,7 +159,7 @@ impl StreamState {
             out.push(item.into());
             return;
         };
-        match model.reconstruct(&scan) {
+        match model.reconstruct(&scan, self.fusion.quarter_turns(scan.seq)) {
             Ok(mut r) => {
                 r.iou = self.ground_truth.as_ref().map(|g| Confusion::of(&r.probability, g, r.threshold).iou());
                 self.report.reconstructed += 1;
@@ -230,7 +231,7 @@ mod tests {
             let model = Model { manifest: model.manifest.clone(), net: model.net.clone(), device: model.device.clone(), dir: model.dir.clone() };
             let r = Reconstructor::new(model, threads).unwrap();
             assert_eq!(r.threads(), threads);
-            let grid = r.reconstruct(&scan).unwrap();
+            let grid = r.reconstruct(&scan, 0).unwrap();
             assert_eq!(grid.scan_seq, 4);
             let worst = grid.probability.iter().zip(&on_every_cpu).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
             assert!(worst <= 1e-6, "{threads} workers: probabilities differ by up to {worst}");

@@ -217,4 +217,28 @@ fn the_node_fuses_the_last_revolutions_into_one_grid() {
         assert!(f.crop_width > 0 && f.crop_height > 0, "the crop box travels with the grid");
     }
     assert!(log.contains("mean IoU") && log.contains(", fused "), "{log}");
+    // Each scan k is the network's look from k quarter turns on, turned back: the same object in
+    // the same place (a car: a quarter turn off would put its length across), not the same grid.
+    let plain = dir.path().join("plain.mcap");
+    let cfg = dir.path().join("plain.toml");
+    std::fs::write(&cfg, "[fusion]\nturn_views = false\n").unwrap();
+    let o = evox(&[&"run", &"--config", &cfg, &"--input", &rec, &"--output", &plain]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let unturned = grids(&plain, "/evox/voxels");
+    let iou = |a: &[u8], b: &[u8]| {
+        let inter = a.iter().zip(b).filter(|(x, y)| **x == 1 && **y == 1).count();
+        let union = a.iter().zip(b).filter(|(x, y)| **x == 1 || **y == 1).count();
+        inter as f64 / union as f64
+    };
+    assert_eq!(scans[0].occupancy, unturned[0].occupancy, "scan 0 is not turned");
+    for k in 1..4 {
+        assert_ne!(scans[k].probability, unturned[k].probability, "scan {k} is another look");
+        let by_turn: Vec<f64> = (0..4).map(|j| iou(&evox::sim::mesh::turn_grid_about_y(&scans[k].occupancy, 32, j), &unturned[k].occupancy)).collect();
+        assert!(by_turn[0] > 0.75, "scan {k}: the turned look overlaps the plain one by {:.3} only", by_turn[0]);
+        // Turned back the wrong way, scans 1 and 3 would be half a turn off: a car is nearly the
+        // same then (0.84-0.87 against 0.86-0.89 measured), so the margin is small but it is there.
+        if k != 2 {
+            assert!(by_turn[0] > by_turn[2] + 0.01, "scan {k}: turned back the wrong way? {by_turn:?}");
+        }
+    }
 }

@@ -58,7 +58,7 @@ pub fn transport_hop(kind: Transport, reconstructor: &Reconstructor, scans: &[Sc
     std::thread::scope(|s| {
         let mut delivery = Delivery::start(s, sinks, 1, &stop);
         let mut deliver = |r: crate::payload::Reconstruction| delivery.deliver(NodeOutput::Voxels(r)).map_err(|_| BenchError::Failed(format!("{kind:?}: the sink failed")));
-        let mut r = reconstructor.reconstruct(&scans[0])?;
+        let mut r = reconstructor.reconstruct(&scans[0], 0)?;
         // A volatile ROS 2 topic delivers nothing to a reader it has not matched yet: probe first.
         let t = Instant::now();
         r.scan_seq = PROBE_SEQ;
@@ -77,7 +77,7 @@ pub fn transport_hop(kind: Transport, reconstructor: &Reconstructor, scans: &[Sc
         let mut sent = vec![0u64; n];
         for (i, t0) in sent.iter_mut().enumerate() {
             let mut next = match before {
-                Before::Reconstruction => reconstructor.reconstruct(&scans[i % scans.len()])?,
+                Before::Reconstruction => reconstructor.reconstruct(&scans[i % scans.len()], 0)?,
                 Before::Idle => r.clone(),
             };
             next.scan_seq = i as u64;

@@ -29,9 +29,19 @@ impl Model {
         probabilities(&self.net, &self.manifest.model.input, inputs, &self.device)
     }
 
-    /// A scan's 32^3 probabilities.
-    pub fn scan_probabilities(&self, scan: &Scan) -> Result<Vec<f32>, ModelError> {
-        Ok(self.probabilities(&scan_input(scan, &self.manifest.model.input)?))
+    /// A scan's 32^3 probabilities. With `quarter_turns` (mod 4) not 0 and a spec whose quarter
+    /// turn is whole frames, the network sees the scan as if it had started that many quarter turns
+    /// later and its grid is turned back: the same object in the same frame, another look by the
+    /// network (fusion over revolutions gives each scan its own, see `crate::fusion`).
+    pub fn scan_probabilities(&self, scan: &Scan, quarter_turns: usize) -> Result<Vec<f32>, ModelError> {
+        let spec = &self.manifest.model.input;
+        let input = scan_input(scan, spec)?;
+        let k = quarter_turns % 4;
+        if k == 0 || !spec.quarter_turns_divide() {
+            return Ok(self.probabilities(&input));
+        }
+        let turned = self.probabilities(&turn_input(&input, spec, k));
+        Ok(crate::sim::mesh::turn_grid_about_y(&turned, super::GRID, k as i32))
     }
 
     /// "name (config, p*)" for messages and VoxelGrid.model.
@@ -62,6 +72,23 @@ pub fn predict(net: &VoxelNet, spec: &InputSpec, inputs: &[&[f32]], batch: usize
     let mut out = Vec::with_capacity(inputs.len());
     for chunk in inputs.chunks(batch.max(1)) {
         out.extend(probabilities(net, spec, &chunk.concat(), device).chunks(VOXELS).map(<[f32]>::to_vec));
+    }
+    out
+}
+
+/// The network's input as the scan started `k` quarter turns later: its network frames shifted
+/// circularly by k quarters. On a turntable (the camera orbits towards +azimuth, lights turn with
+/// it) that is exactly the object turned by -k x 90 degrees about y, seen from the original start.
+/// Exact when [`InputSpec::quarter_turns_divide`].
+pub fn turn_input(input: &[f32], spec: &InputSpec, k: usize) -> Vec<f32> {
+    let (c, t, plane) = (spec.channels(), spec.depth(), spec.size * spec.size);
+    let shift = k % 4 * t / 4;
+    let mut out = vec![0f32; input.len()];
+    for ch in 0..c {
+        for f in 0..t {
+            let src = &input[(ch * t + (f + shift) % t) * plane..][..plane];
+            out[(ch * t + f) * plane..][..plane].copy_from_slice(src);
+        }
     }
     out
 }

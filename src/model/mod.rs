@@ -15,7 +15,7 @@ pub mod metrics;
 pub mod resnet;
 pub mod store;
 
-pub use infer::{Model, predict, probabilities, scan_input};
+pub use infer::{Model, predict, probabilities, scan_input, turn_input};
 pub use store::{MANIFEST, Manifest, Thresholds, WEIGHTS, load_weights, save_weights};
 
 use crate::frame::{Fit, FrameMode, Representation};
@@ -84,6 +84,11 @@ impl InputSpec {
     /// Network frames (depth of the input tensor).
     pub fn depth(&self) -> usize {
         self.frames / self.time_pool
+    }
+    /// Whether a quarter turn is a whole number of network frames (then it is a whole number of
+    /// frames too: the frames are a multiple of the time pool), so [`turn_input`] is exact.
+    pub fn quarter_turns_divide(&self) -> bool {
+        self.depth().is_multiple_of(4)
     }
     /// Values per sample: C x T' x H x W.
     pub fn len(&self) -> usize {

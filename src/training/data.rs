@@ -225,26 +225,9 @@ fn read_cache(path: &Path, entries: &[&Entry], spec: &InputSpec) -> std::io::Res
     Ok(samples)
 }
 
-/// The exact augmentation of a one-revolution scan: starting the scan `k` quarter turns later is
-/// the same as seeing the object turned by -k x 90 degrees about y from the original start (the
-/// camera orbits towards +azimuth, lights turn with it). So the input's network frames shift
-/// circularly by k quarters and the label turns by -k quarter turns. Needs `spec.depth()` to be a
-/// multiple of 4 ([`quarter_turns_divide`]).
+/// The exact augmentation of a one-revolution scan: the input as the scan started `k` quarter
+/// turns later ([`crate::model::turn_input`]) and the label turned by -k quarter turns to match.
+/// Needs `spec.depth()` to be a multiple of 4 ([`InputSpec::quarter_turns_divide`]).
 pub fn turn_sample(input: &[f32], target: &[u8], spec: &InputSpec, k: usize) -> (Vec<f32>, Vec<u8>) {
-    let (c, t, plane) = (spec.channels(), spec.depth(), spec.size * spec.size);
-    let shift = k % 4 * t / 4;
-    let mut out = vec![0f32; input.len()];
-    for ch in 0..c {
-        for f in 0..t {
-            let src = &input[(ch * t + (f + shift) % t) * plane..][..plane];
-            out[(ch * t + f) * plane..][..plane].copy_from_slice(src);
-        }
-    }
-    (out, crate::sim::mesh::turn_grid_about_y(target, GRID, -((k % 4) as i32)))
-}
-
-/// Whether a quarter turn is a whole number of network frames (then it is a whole number of
-/// frames too: the spec's frames are a multiple of its time pool).
-pub fn quarter_turns_divide(spec: &InputSpec) -> bool {
-    spec.depth().is_multiple_of(4)
+    (crate::model::turn_input(input, spec, k), crate::sim::mesh::turn_grid_about_y(target, GRID, -((k % 4) as i32)))
 }

@@ -14,7 +14,7 @@ pub mod loss;
 use crate::model::infer::{input_tensor, probabilities_of};
 use crate::model::metrics::{SweepPoint, best, sweep, sweep_thresholds};
 use crate::model::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, WEIGHTS, load_weights, predict, save_weights};
-use data::{Sample, SplitLoad, quarter_turns_divide, turn_sample};
+use data::{Sample, SplitLoad, turn_sample};
 use loss::FocalLoss;
 use crate::dataset::{Dataset, Split};
 use crate::frame::{FrameMode, Representation};
@@ -121,7 +121,7 @@ impl TrainConfig {
         if self.epochs == 0 || self.batch == 0 || self.replicas == 0 || !(self.lr > 0.0) || !(self.lr_min >= 0.0 && self.lr_min <= self.lr) {
             return Err(ModelError::Config("epochs, batch, replicas and lr must be positive, and 0 <= lr_min <= lr".into()));
         }
-        if self.augment_quarter_turns && !quarter_turns_divide(&m.input) {
+        if self.augment_quarter_turns && !m.input.quarter_turns_divide() {
             return Err(ModelError::Config(format!(
                 "augment_quarter_turns needs a quarter turn to be whole network frames: input.frames = {} / time_pool = {} gives {} frames, not a multiple of 4",
                 m.input.frames,

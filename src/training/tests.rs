@@ -55,7 +55,7 @@ fn a_tiny_net_overfits_a_few_samples() {
 fn a_quarter_turn_shifts_the_frames_and_turns_the_label() {
     let _turn = one_at_a_time();
     let spec = crate::model::InputSpec { mode: crate::frame::FrameMode::Sep, representation: crate::frame::Representation::Sobel, size: 2, frames: 8, time_pool: 1, window_us: 5_000, fit: crate::frame::Fit::Crop };
-    assert!(data::quarter_turns_divide(&spec));
+    assert!(spec.quarter_turns_divide());
     let input: Vec<f32> = (0..spec.len()).map(|v| v as f32).collect();
     let target: Vec<u8> = (0..VOXELS).map(|i| u8::from(i % 7 == 0 || i / 1024 < 3)).collect();
     let (a, t) = data::turn_sample(&input, &target, &spec, 1);
@@ -72,7 +72,7 @@ fn a_quarter_turn_shifts_the_frames_and_turns_the_label() {
     assert_eq!(x, (input.clone(), target.clone()));
     assert_eq!(data::turn_sample(&input, &target, &spec, 5), (a, t));
     let odd = crate::model::InputSpec { time_pool: 4, frames: 100, ..spec };
-    assert!(!data::quarter_turns_divide(&odd), "25 network frames: a quarter turn is 6.25 frames");
+    assert!(!odd.quarter_turns_divide(), "25 network frames: a quarter turn is 6.25 frames");
 }
 
 #[test]
