@@ -20,9 +20,33 @@ fn files(root: &Path) -> Vec<std::path::PathBuf> {
     out
 }
 
-fn simulate_set(out: &Path) {
-    let o = evox(&[&"simulate", &"--preset", &"tiny", &"--per-category", &"10", &"--split", &"test", &"--size", &"32", &"--format", &"both", &"--seed", &"7", &"--out", &out]);
+/// The test split of seed 7 at 32x32 in both formats; `--resume` when `resume`. Returns the log.
+fn simulate_set(out: &Path, resume: bool) -> String {
+    let resumed: &[&dyn AsRef<std::ffi::OsStr>] = if resume { &[&"--resume"] } else { &[] };
+    let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"simulate", &"--preset", &"tiny", &"--per-category", &"10", &"--split", &"test", &"--size", &"32", &"--format", &"both", &"--seed", &"7", &"--out", &out];
+    args.extend_from_slice(resumed);
+    let o = evox(&args);
     assert!(o.status.success(), "{}", stderr(&o));
+    stderr(&o)
+}
+
+/// Two roots of the same set, written one after the other (the directory holding them first).
+fn twin_sets() -> (tempfile::TempDir, std::path::PathBuf, std::path::PathBuf) {
+    let dir = tmp();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    simulate_set(&a, false);
+    simulate_set(&b, false);
+    (dir, a, b)
+}
+
+/// Both roots hold the same files, byte for byte; returns their names.
+fn assert_same_files(a: &Path, b: &Path) -> Vec<std::path::PathBuf> {
+    let names = files(a);
+    assert_eq!(names, files(b));
+    for f in &names {
+        assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{} differs", f.display());
+    }
+    names
 }
 
 /// A set grown in two steps keeps both requests' rows and says how it was made.
@@ -30,7 +54,7 @@ fn simulate_set(out: &Path) {
 fn a_second_request_adds_its_rows_and_its_line_to_the_dataset_description() {
     let dir = tmp();
     let root = dir.path().join("set");
-    simulate_set(&root);
+    simulate_set(&root, false);
     let o = evox(&[&"simulate", &"--preset", &"tiny", &"--per-category", &"10", &"--split", &"val", &"--size", &"32", &"--seed", &"8", &"--out", &root]);
     assert!(o.status.success(), "{}", stderr(&o));
     let ds = Dataset::open(&root).unwrap();
@@ -47,10 +71,7 @@ fn a_second_request_adds_its_rows_and_its_line_to_the_dataset_description() {
 /// the description lists the request once.
 #[test]
 fn a_resumed_generation_keeps_finished_samples_and_writes_the_rest_as_an_uninterrupted_run_would() {
-    let dir = tmp();
-    let (whole, resumed) = (dir.path().join("whole"), dir.path().join("resumed"));
-    simulate_set(&whole);
-    simulate_set(&resumed);
+    let (_dir, whole, resumed) = twin_sets();
     let sample = |root: &Path, synset: &str| root.join(synset).join("evox7_0009");
     // One sample gone, one stopped half way through its events file.
     std::fs::remove_dir_all(sample(&resumed, "02691156")).unwrap();
@@ -60,32 +81,23 @@ fn a_resumed_generation_keeps_finished_samples_and_writes_the_rest_as_an_uninter
     let kept = sample(&resumed, "04379243").join("model_normalized.npz");
     let marked: Vec<u8> = std::fs::read(&kept).unwrap();
     std::fs::write(&kept, b"kept").unwrap();
-    let o = evox(&[&"simulate", &"--preset", &"tiny", &"--per-category", &"10", &"--split", &"test", &"--size", &"32", &"--format", &"both", &"--seed", &"7", &"--resume", &"--out", &resumed]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("11 kept from the earlier run"), "{}", stderr(&o));
+    let log = simulate_set(&resumed, true);
+    assert!(log.contains("11 kept from the earlier run"), "{log}");
     assert_eq!(std::fs::read(&kept).unwrap(), b"kept");
     std::fs::write(&kept, marked).unwrap();
     assert!(!cut.join("events.npz.partial").exists(), "the half-written file was written again");
-    assert_eq!(files(&whole), files(&resumed));
-    for f in files(&whole) {
-        assert_eq!(std::fs::read(whole.join(&f)).unwrap(), std::fs::read(resumed.join(&f)).unwrap(), "{} differs", f.display());
-    }
+    assert_same_files(&whole, &resumed);
+    let info = std::fs::read_to_string(resumed.join("evox_dataset.toml")).unwrap();
+    assert_eq!(info.matches("[[requests]]").count(), 1, "{info}");
 }
 
 #[test]
 fn same_seed_gives_byte_identical_files_and_the_loader_reads_them_back() {
-    let dir = tmp();
-    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    simulate_set(&a);
-    simulate_set(&b);
-    let fa = files(&a);
-    assert_eq!(fa, files(&b));
+    let (_dir, a, b) = twin_sets();
+    let fa = assert_same_files(&a, &b);
     // 13 test samples x (events.npz, model_normalized.npz, scan.mcap) + the split file + the
     // dataset's description (evox_dataset.toml).
     assert_eq!(fa.len(), 13 * 3 + 2, "{fa:?}");
-    for f in &fa {
-        assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{} differs", f.display());
-    }
 
     let ds = Dataset::open(&a).unwrap();
     // Only the rows of the objects written (the test split of 10 per category).
