@@ -230,7 +230,7 @@ pub struct SimulateArgs {
     /// Surface checker texture contrast (0 = plain surfaces); with `--appearance fixed`.
     #[arg(long, default_value_t = 0.0)]
     pub texture: f64,
-    /// A textured, event-firing background instead of a constant one; with `--appearance fixed`.
+    /// A textured (checker) background instead of a constant one; with `--appearance fixed`.
     #[arg(long)]
     pub textured_background: bool,
     /// Per-sample appearance and sensor: `random` (the training ranges, README "Simulator"),

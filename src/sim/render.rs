@@ -7,8 +7,9 @@
 //! it, an optional roll about the view axis, pixel centres sampled. Light: directional and fixed to the camera, as on a turntable where the object turns
 //! under fixed lights (which is what makes a quarter-turn shift of a scan the same as the object
 //! turned by 90 degrees): I = albedo * texture * (ambient + (1 - ambient) * intensity * max(0, n.l)).
-//! Background: a constant level (fires no events), or a world-fixed checker on the view sphere,
-//! which moves with the orbit and fires events.
+//! Background: a constant level, or a checker fixed to the camera: on a turntable the camera and the
+//! scene behind the object stand still, so neither fires events of its own (the object passing over
+//! the checker does). The orbiting camera is how the object's turn is rendered, not a moving camera.
 
 use super::mesh::{Mesh, V3, cross, dot, norm, sub};
 use std::collections::HashMap;
@@ -59,7 +60,7 @@ pub struct Shading {
     pub texture: f64,
     /// Level of a plain background, or the mean of a textured one.
     pub background: f64,
-    /// World-fixed checker background (fires events) instead of a constant one.
+    /// A checker background fixed to the camera instead of a constant one.
     pub textured_background: bool,
     /// Draw back faces too (with flipped normals): meshes whose winding is inconsistent render
     /// whole. Closed, outward-wound meshes look the same either way.
@@ -185,7 +186,7 @@ impl Renderer {
         }
         let (w, h) = (self.width as usize, self.height as usize);
         let (cx, cy) = (w as f64 / 2.0 + self.offset.0, h as f64 / 2.0 + self.offset.1);
-        self.background(cam, img, &map, (cx, cy));
+        self.background(img, &map, (cx, cy));
         self.depth.clear();
         self.depth.resize(w * h, f32::INFINITY);
         let l = sh.light;
@@ -234,16 +235,16 @@ impl Renderer {
     }
 
     /// The background: flat, or a checkerboard fixed in the world (so it moves against the camera).
-    fn background(&self, cam: &Camera, img: &mut [f32], map: &impl Fn(f64) -> f32, (cx, cy): (f64, f64)) {
+    fn background(&self, img: &mut [f32], map: &impl Fn(f64) -> f32, (cx, cy): (f64, f64)) {
         let sh = self.shading;
         let (w, h) = (self.width as usize, self.height as usize);
         let bg = [map((sh.background * 1.4).min(1.0)), map(sh.background * 0.6)];
         if sh.textured_background {
             for y in 0..h {
                 for x in 0..w {
+                    // The view ray in the camera's frame: the same for every pose of the orbit.
                     let (dx, dy) = ((x as f64 + 0.5 - cx) / self.focal, (cy - y as f64 - 0.5) / self.focal);
-                    let d = norm([cam.fwd[0] + dx * cam.right[0] + dy * cam.up[0], cam.fwd[1] + dx * cam.right[1] + dy * cam.up[1], cam.fwd[2] + dx * cam.right[2] + dy * cam.up[2]]);
-                    img[y * w + x] = if checker(d, 6.0) > 0.0 { bg[0] } else { bg[1] };
+                    img[y * w + x] = if checker(norm([dx, dy, 1.0]), 6.0) > 0.0 { bg[0] } else { bg[1] };
                 }
             }
         } else {
