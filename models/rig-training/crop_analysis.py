@@ -30,18 +30,15 @@ def windows(ev, rev_s, t0=None):
     win = rev_s / 100
     k = np.floor((t - t0) / win).astype(int)
     return [ev[k == i] for i in range(100)]
-def cell_counts(wins, w, h, supported=True):
+def cell_counts(wins, w, h):
     cell = max(min(w, h) // 64, 2); cols, rows = -(-w // cell), -(-h // cell)
     counts = np.zeros(rows * cols)
     for e in wins:
         if len(e) == 0: continue
         x, y = e[:, 1].astype(int), e[:, 2].astype(int)
         m = np.zeros((h + 2, w + 2), bool); m[y + 1, x + 1] = True
-        if supported:
-            nb = sum(np.roll(np.roll(m, dy, 0), dx, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dx, dy) != (0, 0))
-            keep = m & (nb > 0)
-        else:
-            keep = m
+        nb = sum(np.roll(np.roll(m, dy, 0), dx, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dx, dy) != (0, 0))
+        keep = m & (nb > 0)  # supported: a neighbour fired in the same window
         yy, xx = np.nonzero(keep[1:-1, 1:-1])
         np.add.at(counts, (yy // cell) * cols + xx // cell, 1)
     return counts.reshape(rows, cols), cell
@@ -49,29 +46,10 @@ def span(hist, tail=0.01):
     c = np.cumsum(hist); tot = c[-1]
     lo = np.searchsorted(c, tot * tail, side="right"); hi = np.searchsorted(c, math.ceil(tot * (1 - tail)))
     return lo, hi + 1
-def label(mask, reach=1):
-    """8-connected components of mask, cells up to `reach` apart joined."""
-    R, C = mask.shape; lab = np.zeros((R, C), int); n = 0
-    for r0, c0 in np.argwhere(mask):
-        if lab[r0, c0]: continue
-        n += 1; stack = [(r0, c0)]; lab[r0, c0] = n
-        while stack:
-            r, c = stack.pop()
-            for dr in range(-reach, reach + 1):
-                for dc in range(-reach, reach + 1):
-                    rr, cc = r + dr, c + dc
-                    if 0 <= rr < R and 0 <= cc < C and mask[rr, cc] and not lab[rr, cc]:
-                        lab[rr, cc] = n; stack.append((rr, cc))
-    return lab
-def evox_crop(counts, cell, w, h, margin=0.12, q=0.1, times=4.0, component=False):
+def evox_crop(counts, cell, w, h, margin=0.12, q=0.1, times=4.0):
+    """frame::object's crop: (centre x, centre y, side), or None where it falls back."""
     flat = np.sort(counts.ravel()); floor = flat[int((len(flat) - 1) * q)]
     obj = counts > times * floor + 2
-    if component:
-        lab = label(obj, reach=2)
-        n = lab.max()
-        if n > 1:
-            mass = [counts[lab == i].sum() for i in range(1, n + 1)]
-            obj &= lab == (1 + int(np.argmax(mass)))
     rows, cols = counts.shape
     colh = np.zeros(w); rowh = np.zeros(h)
     for (cy, cx) in np.argwhere(obj):
@@ -84,7 +62,7 @@ def evox_crop(counts, cell, w, h, margin=0.12, q=0.1, times=4.0, component=False
     side = max(bw, bh, 16)
     return (x0 + x1) / 2, (y0 + y1) / 2, side
 rows = [l.strip().split(",") for l in open(os.path.join(root, "data_split/tiny_data_split.csv"))][1:]
-print("cat tex shot rev | true side | crop side ratio centre-err | comp side ratio")
+print("category textured shot_hz leak_hz revolution_s sensor | true side | crop side, side / true, centre error / true side")
 for syn, mid, split in rows:
     d = os.path.join(root, syn, mid)
     meta, occ = meta_gt(os.path.join(d, "scan.mcap"))
@@ -93,9 +71,6 @@ for syn, mid, split in rows:
     ev = np.load(os.path.join(d, "events.npz")); ev = ev[ev.files[0]]
     wins = windows(ev, float(meta["revolution_s"]))
     counts, cell = cell_counts(wins, w, h)
-    out = []
-    for comp in (False, True):
-        c = evox_crop(counts, cell, w, h, component=comp)
-        out.append(c)
+    c = evox_crop(counts, cell, w, h)
     fmt = lambda c: "  none" if c is None else f"{c[2]:6.0f} {c[2]/tside:5.2f} {math.hypot(c[0]-tcx,c[1]-tcy)/tside:5.2f}"
-    print(f"{meta['category']:10s} {meta['textured_background'][0]} {float(meta['shot_noise_hz']):.1f} {float(meta['leak_hz']):.2f} {float(meta['revolution_s']):.2f} {w}x{h} | {tside:6.0f} | " + " | ".join(fmt(c) for c in out), flush=True)
+    print(f"{meta['category']:10s} {meta['textured_background'][0]} {float(meta['shot_noise_hz']):.1f} {float(meta['leak_hz']):.2f} {float(meta['revolution_s']):.2f} {w}x{h} | {tside:6.0f} | " + fmt(c), flush=True)
