@@ -16,8 +16,8 @@ pub struct FusionConfig {
     pub scans: usize,
     /// A scan whose grid overlaps the fused one less than this (IoU) starts a new fusion.
     pub min_agreement: f64,
-    /// The network sees each scan as started `seq mod 4` quarter turns later and its grid is turned
-    /// back (`Model::scan_probabilities`), so every grid stays in one object frame while the scans
+    /// The network sees each scan as started n mod 4 quarter turns later, n its place in the
+    /// unbroken run of scans, and its grid is turned back (`Model::scan_probabilities`), so every grid stays in one object frame while the scans
     /// fused are up to four different looks by the network rather than one look repeated: the
     /// revolutions of a turntable differ by little more than sensor noise, and the network's errors
     /// for one start are the same every revolution. Only with `scans` > 1 and a model whose network
@@ -51,6 +51,8 @@ pub struct Fusion {
     sum: Vec<f32>,
     /// The scan the fused grid last took in: its sequence number and end.
     last: Option<(u64, u64)>,
+    /// Scans since the last gap, the last one included.
+    unbroken: u64,
     first_start_ns: VecDeque<u64>,
     pub resets: u64,
 }
@@ -80,7 +82,8 @@ impl Fusion {
         if self.cfg.scans == 0 {
             return (None, None);
         }
-        let follows = self.last.is_some_and(|(seq, end_ns)| r.scan_seq == seq + 1 && r.start_ns == end_ns);
+        let follows = self.follows(r.scan_seq, r.start_ns);
+        self.unbroken = if follows { self.unbroken + 1 } else { 1 };
         let mut reset = None;
         if self.last.is_some() && !follows {
             reset = Some(Reset::Gap);
@@ -123,9 +126,19 @@ impl Fusion {
         (Some(fused), reset)
     }
 
-    /// The quarter turns the network's view of scan `seq` is turned by ([`FusionConfig::turn_views`]).
-    pub fn quarter_turns(&self, seq: u64) -> usize {
-        if self.cfg.turn_views && self.cfg.scans > 1 { (seq % 4) as usize } else { 0 }
+    /// Whether scan `seq` starting at `start_ns` follows the last one taken in, with no gap.
+    fn follows(&self, seq: u64, start_ns: u64) -> bool {
+        self.last.is_some_and(|(last_seq, end_ns)| seq == last_seq + 1 && start_ns == end_ns)
+    }
+
+    /// The quarter turns the network's view of scan `seq` (starting at `start_ns`) is turned by
+    /// ([`FusionConfig::turn_views`]): its place in the unbroken run of scans, mod 4, so the first
+    /// scan after a gap (a restart, a sensor change) is seen as an offline run would see it.
+    pub fn quarter_turns(&self, seq: u64, start_ns: u64) -> usize {
+        if !(self.cfg.turn_views && self.cfg.scans > 1) || !self.follows(seq, start_ns) {
+            return 0;
+        }
+        (self.unbroken % 4) as usize
     }
 
     /// Scans in the fused grid now.
@@ -187,5 +200,20 @@ mod tests {
         assert_eq!((reset, f.len(), f.resets), (Some(Reset::Disagrees), 1, 2));
         assert_eq!(g.unwrap().occupancy, vec![0, 0, 1, 1]);
         assert!(matches!(Fusion::new(FusionConfig { scans: 0, ..FusionConfig::default() }).add(&scan(0, vec![0.9])), (None, None)));
+    }
+
+    #[test]
+    fn views_turn_by_the_place_in_the_unbroken_run_and_start_again_after_a_gap() {
+        let mut f = Fusion::new(FusionConfig::default());
+        let mut turns = Vec::new();
+        for seq in [0, 1, 2, 3, 4, 5, 9, 10] {
+            let r = scan(seq, vec![0.9, 0.1]);
+            turns.push(f.quarter_turns(r.scan_seq, r.start_ns));
+            f.add(&r);
+        }
+        assert_eq!(turns, [0, 1, 2, 3, 0, 1, 0, 1]);
+        let off = Fusion::new(FusionConfig { turn_views: false, ..FusionConfig::default() });
+        let single = Fusion::new(FusionConfig { scans: 1, ..FusionConfig::default() });
+        assert_eq!((off.quarter_turns(0, 0), single.quarter_turns(0, 0)), (0, 0));
     }
 }

@@ -159,7 +159,7 @@ impl StreamState {
             out.push(item.into());
             return;
         };
-        match model.reconstruct(&scan, self.fusion.quarter_turns(scan.seq)) {
+        match model.reconstruct(&scan, self.fusion.quarter_turns(scan.seq, scan.start_ns)) {
             Ok(mut r) => {
                 r.iou = self.ground_truth.as_ref().map(|g| Confusion::of(&r.probability, g, r.threshold).iou());
                 self.report.reconstructed += 1;
