@@ -114,7 +114,7 @@ impl PyModel {
         };
         let data = frames.as_slice().map_err(|_| value_error("frames must be a C-contiguous float32 array"))?.to_vec();
         let scan = Scan { seq: 0, start_ns: 0, end_ns: 0, frames: t, channels: c, height: h, width: w, events: 0, padded: 0, data, stamp_ns: 0, crop: Default::default() };
-        py.detach(|| self.model.scan_probabilities(&scan)).map_err(value_error)
+        py.detach(|| self.model.scan_probabilities(&scan, 0)).map_err(value_error)
     }
 }
 
