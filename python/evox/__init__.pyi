@@ -44,10 +44,12 @@ class Model:
     """A trained model directory (model.toml + model.bpk), loaded once."""
 
     def __init__(self, path: _Path = "models/evox-tiny", backend: str = "flex") -> None: ...
-    def probabilities(self, frames: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        """Sigmoid probabilities of one scan's frames ([T, H, W] or [T, C, H, W]): float32 [32, 32, 32]."""
-    def reconstruct(self, frames: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
-        """The occupancy of one scan's frames at the model's p*: bool [32, 32, 32]."""
+    def probabilities(self, frames: npt.NDArray[np.float32], quarter_turns: int = 0) -> npt.NDArray[np.float32]:
+        """Sigmoid probabilities of one scan's frames ([T, H, W] or [T, C, H, W]): float32 [32, 32, 32].
+        quarter_turns: the network's look from that many quarter turns on, turned back (the node's
+        n-th scan of an unbroken run is seen with n mod 4, `fusion.turn_views`)."""
+    def reconstruct(self, frames: npt.NDArray[np.float32], quarter_turns: int = 0) -> npt.NDArray[np.bool_]:
+        """The occupancy of one scan's frames at the model's p*: bool [32, 32, 32]; quarter_turns as for probabilities."""
     @property
     def threshold(self) -> float: ...
     @property

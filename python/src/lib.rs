@@ -104,8 +104,9 @@ struct PyModel {
 }
 
 impl PyModel {
-    /// A scan of `frames` ([T, H, W] or [T, C, H, W] float32) through the model.
-    fn run(&self, py: Python<'_>, frames: PyReadonlyArrayDyn<'_, f32>) -> PyResult<Vec<f32>> {
+    /// A scan of `frames` ([T, H, W] or [T, C, H, W] float32) through the model, its view turned by
+    /// `quarter_turns` (the node's `fusion.turn_views`).
+    fn run(&self, py: Python<'_>, frames: PyReadonlyArrayDyn<'_, f32>, quarter_turns: usize) -> PyResult<Vec<f32>> {
         let dims = frames.shape().to_vec();
         let (t, c, h, w) = match dims[..] {
             [t, h, w] => (t, 1, h, w),
@@ -114,7 +115,7 @@ impl PyModel {
         };
         let data = frames.as_slice().map_err(|_| value_error("frames must be a C-contiguous float32 array"))?.to_vec();
         let scan = Scan { seq: 0, start_ns: 0, end_ns: 0, frames: t, channels: c, height: h, width: w, events: 0, padded: 0, data, stamp_ns: 0, crop: Default::default() };
-        py.detach(|| self.model.scan_probabilities(&scan, 0)).map_err(value_error)
+        py.detach(|| self.model.scan_probabilities(&scan, quarter_turns)).map_err(value_error)
     }
 }
 
@@ -128,15 +129,20 @@ impl PyModel {
         Ok(Self { model })
     }
 
-    /// Sigmoid probabilities of one scan's frames, float32 [32, 32, 32].
-    fn probabilities<'py>(&self, py: Python<'py>, frames: PyReadonlyArrayDyn<'py, f32>) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
-        self.run(py, frames)?.into_pyarray(py).reshape(vec![GRID, GRID, GRID])
+    /// Sigmoid probabilities of one scan's frames, float32 [32, 32, 32]; with `quarter_turns`, the
+    /// network's look from that many quarter turns on, turned back (as the node's n-th scan of an
+    /// unbroken run is seen, n mod 4, with `fusion.turn_views`).
+    #[pyo3(signature = (frames, quarter_turns=0))]
+    fn probabilities<'py>(&self, py: Python<'py>, frames: PyReadonlyArrayDyn<'py, f32>, quarter_turns: usize) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+        self.run(py, frames, quarter_turns)?.into_pyarray(py).reshape(vec![GRID, GRID, GRID])
     }
 
-    /// The occupancy of one scan's frames at the model's p*, bool [32, 32, 32].
-    fn reconstruct<'py>(&self, py: Python<'py>, frames: PyReadonlyArrayDyn<'py, f32>) -> PyResult<Bound<'py, PyArrayDyn<bool>>> {
+    /// The occupancy of one scan's frames at the model's p*, bool [32, 32, 32]; `quarter_turns` as
+    /// for `probabilities`.
+    #[pyo3(signature = (frames, quarter_turns=0))]
+    fn reconstruct<'py>(&self, py: Python<'py>, frames: PyReadonlyArrayDyn<'py, f32>, quarter_turns: usize) -> PyResult<Bound<'py, PyArrayDyn<bool>>> {
         let p = self.model.manifest.threshold.miou;
-        let occupied: Vec<bool> = self.run(py, frames)?.into_iter().map(|v| v >= p).collect();
+        let occupied: Vec<bool> = self.run(py, frames, quarter_turns)?.into_iter().map(|v| v >= p).collect();
         occupied.into_pyarray(py).reshape(vec![GRID, GRID, GRID])
     }
 

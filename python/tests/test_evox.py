@@ -90,9 +90,11 @@ def test_the_models_reconstruction_equals_the_nodes_voxel_grid(tmp_path):
     frames = evox.frames(events, size, **model.input_spec)
     assert frames.shape == (200, 64, 64)
     for k in range(2):
+        # The node sees the k-th scan of its run from k quarter turns on (fusion.turn_views).
         scan = frames[100 * k:100 * (k + 1)]
-        assert np.array_equal(model.reconstruct(scan), node["occupancy"][k])
-        assert np.abs(model.probabilities(scan) - node["probability"][k]).max() <= 1e-6
+        assert np.array_equal(model.reconstruct(scan, quarter_turns=k), node["occupancy"][k])
+        assert np.abs(model.probabilities(scan, quarter_turns=k) - node["probability"][k]).max() <= 1e-6
+    assert not np.array_equal(model.probabilities(frames[100:200]), node["probability"][1]), "scan 1 is another look"
     assert node["occupancy"][0].sum() > 1000
 
 
