@@ -17,11 +17,11 @@ pub struct FusionConfig {
     /// A scan whose grid overlaps the fused one less than this (IoU) starts a new fusion.
     pub min_agreement: f64,
     /// The network sees each scan as started n mod 4 quarter turns later, n its place in the
-    /// unbroken run of scans, and its grid is turned back (`Model::scan_probabilities`), so every grid stays in one object frame while the scans
-    /// fused are up to four different looks by the network rather than one look repeated: the
-    /// revolutions of a turntable differ by little more than sensor noise, and the network's errors
-    /// for one start are the same every revolution. Only with `scans` > 1 and a model whose network
-    /// frames are a multiple of 4.
+    /// unbroken run of scans, and its grid is turned back (`Model::scan_probabilities`), so every
+    /// grid stays in one object frame while the scans fused are up to four different looks by the
+    /// network rather than one look repeated: the revolutions of a turntable differ by little more
+    /// than sensor noise, and the network's errors for one start are the same every revolution.
+    /// Only with `scans` > 1 and a model whose network frames are a multiple of 4.
     pub turn_views: bool,
 }
 

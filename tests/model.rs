@@ -225,15 +225,11 @@ fn the_node_fuses_the_last_revolutions_into_one_grid() {
     let o = evox(&[&"run", &"--config", &cfg, &"--input", &rec, &"--output", &plain]);
     assert!(o.status.success(), "{}", stderr(&o));
     let unturned = grids(&plain, "/evox/voxels");
-    let iou = |a: &[u8], b: &[u8]| {
-        let inter = a.iter().zip(b).filter(|(x, y)| **x == 1 && **y == 1).count();
-        let union = a.iter().zip(b).filter(|(x, y)| **x == 1 || **y == 1).count();
-        inter as f64 / union as f64
-    };
     assert_eq!(scans[0].occupancy, unturned[0].occupancy, "scan 0 is not turned");
     for k in 1..4 {
         assert_ne!(scans[k].probability, unturned[k].probability, "scan {k} is another look");
-        let by_turn: Vec<f64> = (0..4).map(|j| iou(&evox::sim::mesh::turn_grid_about_y(&scans[k].occupancy, 32, j), &unturned[k].occupancy)).collect();
+        let turned = |j| evox::sim::mesh::turn_grid_about_y(&scans[k].probability, 32, j);
+        let by_turn: Vec<f64> = (0..4).map(|j| evox::model::metrics::Confusion::of(&turned(j), &unturned[k].occupancy, scans[k].threshold).iou()).collect();
         assert!(by_turn[0] > 0.75, "scan {k}: the turned look overlaps the plain one by {:.3} only", by_turn[0]);
         // Turned back the wrong way, scans 1 and 3 would be half a turn off: a car is nearly the
         // same then (0.84-0.87 against 0.86-0.89 measured), so the margin is small but it is there.

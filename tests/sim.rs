@@ -22,9 +22,10 @@ fn files(root: &Path) -> Vec<std::path::PathBuf> {
 
 /// The test split of seed 7 at 32x32 in both formats; `--resume` when `resume`. Returns the log.
 fn simulate_set(out: &Path, resume: bool) -> String {
-    let resumed: &[&dyn AsRef<std::ffi::OsStr>] = if resume { &[&"--resume"] } else { &[] };
     let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"simulate", &"--preset", &"tiny", &"--per-category", &"10", &"--split", &"test", &"--size", &"32", &"--format", &"both", &"--seed", &"7", &"--out", &out];
-    args.extend_from_slice(resumed);
+    if resume {
+        args.push(&"--resume");
+    }
     let o = evox(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     stderr(&o)

@@ -9,7 +9,7 @@ use super::{self as dataset, DatasetError, Entry, GRID, Split};
 use crate::msgs::VoxelGrid;
 use crate::recording::sink::EventPacketRecorder;
 use crate::publish::SinkError;
-use crate::recording::McapWriter;
+use crate::recording::{McapWriter, partial_path};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -170,14 +170,8 @@ pub fn write_synthevox(dir: &Path, job: &Job, base: &SimConfig, appearance: Opti
     Ok(events.len() as u64)
 }
 
-/// Where a sample's .npz file is written until it is whole (as [`McapWriter`] does with its
-/// files), so a run stopped half way never leaves a file that looks finished.
-fn partial_path(path: &Path) -> std::path::PathBuf {
-    let mut name = path.as_os_str().to_owned();
-    name.push(".partial");
-    name.into()
-}
-
+/// Renames a sample file written under [`crate::recording::partial_path`] (as [`McapWriter`]
+/// writes its files) to its name, now that it is whole.
 fn commit_partial(path: &Path) -> Result<()> {
     std::fs::rename(partial_path(path), path).map_err(|source| GenerateError::Io { path: path.into(), source })
 }

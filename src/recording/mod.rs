@@ -15,7 +15,7 @@ pub mod recover;
 
 pub use bag::{Bag, BagStorage};
 pub use events::{FileEvents, read_events, read_voxel_grids};
-pub use sink::{McapSink, McapWriter};
+pub use sink::{McapSink, McapWriter, partial_path};
 pub use source::McapSource;
 
 pub use inspect::{McapInfo, TopicInfo, inspect};

@@ -10,6 +10,14 @@ use std::collections::BTreeMap;
 use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 
+/// Where a file is written until it is whole: `NAME.partial` beside `NAME`, renamed once finished,
+/// so a reader (or a resumed run) never takes half a file for a finished one.
+pub fn partial_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".partial");
+    path.with_file_name(name)
+}
+
 /// Writes ROS 2 messages into an MCAP file (profile `ros2`, zstd chunks), the way rosbag2 does.
 ///
 /// A regular file is written under `NAME.partial` beside it and renamed to its name when finished,
@@ -35,13 +43,7 @@ pub struct McapWriter {
 impl McapWriter {
     pub fn create(path: &Path) -> Result<Self, SinkError> {
         let in_place = std::fs::metadata(path).is_ok_and(|m| !m.is_file());
-        let partial = if in_place {
-            path.to_path_buf()
-        } else {
-            let mut name = path.file_name().unwrap_or_default().to_os_string();
-            name.push(".partial");
-            path.with_file_name(name)
-        };
+        let partial = if in_place { path.to_path_buf() } else { partial_path(path) };
         let io = |source| SinkError::Io { path: partial.clone(), source };
         let file = if in_place { std::fs::OpenOptions::new().write(true).open(&partial) } else { std::fs::File::create(&partial) }.map_err(io)?;
         let handle = file.try_clone().map_err(io)?;

@@ -234,7 +234,7 @@ impl Renderer {
         }
     }
 
-    /// The background: flat, or a checkerboard fixed in the world (so it moves against the camera).
+    /// The background: flat, or a checkerboard fixed to the camera (the same image at every pose).
     fn background(&self, img: &mut [f32], map: &impl Fn(f64) -> f32, (cx, cy): (f64, f64)) {
         let sh = self.shading;
         let (w, h) = (self.width as usize, self.height as usize);
