@@ -8,21 +8,25 @@
 #   4. objects of no category (composites) of a seed never trained on;
 #   5. real meshes (tests/setup.sh fetches them) through `evox simulate --mesh`.
 # p* is the model's stored one (none of these sets has a val split); nothing here is tuned on.
-# Sets go to data/eval/, reports to MODEL/generalisation/, the table to stdout.
+# Sets go to $EVAL_DATA (data/eval/), reports to $REPORTS (MODEL/generalisation/), the table to stdout.
+# PER_CATEGORY (30) objects per category and COMPOSITES (400) make smaller sets (use another
+# EVAL_DATA for them: a set already there is not written again).
 #   bash models/generalisation.sh [MODEL]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MODEL=${1:-models/evox-tiny}
 EVOX=${EVOX:-target/release/evox}
 SEED=918273
-OUT=$MODEL/generalisation
-mkdir -p "$OUT" data/eval
+DATA=${EVAL_DATA:-data/eval}
+PER=${PER_CATEGORY:-30}
+OUT=${REPORTS:-$MODEL/generalisation}
+mkdir -p "$OUT" "$DATA"
 set_of() {   # name, extra simulate flags...
     local name=$1; shift
-    if [ ! -f "data/eval/$name/data_split/tiny_data_split.csv" ]; then
-        "$EVOX" simulate --preset tiny --per-category 30 --split test --seed $SEED --jobs 2 --out "data/eval/$name" "$@"
+    if [ ! -f "$DATA/$name/data_split/tiny_data_split.csv" ]; then
+        "$EVOX" simulate --preset tiny --per-category "$PER" --split test --seed $SEED --jobs 2 --out "$DATA/$name" "$@"
     fi
-    "$EVOX" eval --model "$MODEL" --data "data/eval/$name" --report "$OUT/$name.json" > /dev/null
+    "$EVOX" eval --model "$MODEL" --data "$DATA/$name" --report "$OUT/$name.json" > /dev/null
 }
 set_of fresh-seed
 set_of size-256 --size 256
@@ -31,18 +35,18 @@ set_of size-1280x720 --appearance config/appearance/sensor-1280x720.toml
 for h in config/appearance/rig-*.toml config/appearance/heldout-*.toml; do
     set_of "$(basename "$h" .toml)" --appearance "$h"
 done
-if [ ! -f "data/eval/composites/data_split/tiny_data_split.csv" ]; then
-    "$EVOX" simulate --preset tiny --per-category 0 --composites 400 --split test --seed $SEED --jobs 2 --out data/eval/composites
+if [ ! -f "$DATA/composites/data_split/tiny_data_split.csv" ]; then
+    "$EVOX" simulate --preset tiny --per-category 0 --composites "${COMPOSITES:-400}" --split test --seed $SEED --jobs 2 --out "$DATA/composites"
 fi
-"$EVOX" eval --model "$MODEL" --data data/eval/composites --report "$OUT/composites.json" > /dev/null
+"$EVOX" eval --model "$MODEL" --data "$DATA/composites" --report "$OUT/composites.json" > /dev/null
 if [ -d target/testdata/meshes ]; then
-    mkdir -p data/eval/meshes
+    mkdir -p "$DATA/meshes"
     for spec in airplane.obj:y:airplane cow.obj:y:chair airplane.ply:z:airplane; do
         IFS=: read -r file up cat <<<"$spec"
-        out="data/eval/meshes/${file/./_}.mcap"
+        out="$DATA/meshes/${file/./_}.mcap"
         [ -f "$out" ] || "$EVOX" simulate --mesh "target/testdata/meshes/$file" --up "$up" --category "$cat" --size 256 --out "$out"
     done
-    "$EVOX" eval --model "$MODEL" --data data/eval/meshes --report "$OUT/meshes.json" > /dev/null
+    "$EVOX" eval --model "$MODEL" --data "$DATA/meshes" --report "$OUT/meshes.json" > /dev/null
 fi
 echo "| set | samples | mIoU | F-Score |"
 echo "|---|---:|---:|---:|"

@@ -13,6 +13,10 @@ pub struct Cli {
     /// Log filter (tracing EnvFilter syntax), e.g. `info`, `evox=debug`. Also RUST_LOG.
     #[arg(long, global = true, default_value = "info")]
     pub log: String,
+    /// Where stderr is not a terminal (a log file, a pipe), log each progress bar's position,
+    /// rate and ETA every this many seconds instead of drawing it; 0: never.
+    #[arg(long, global = true, default_value = "30", value_name = "SECONDS", value_parser = parse_seconds)]
+    pub progress_every: std::time::Duration,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -434,6 +438,12 @@ fn parse_frame_size(s: &str) -> Result<[u32; 2], String> {
         return Ok([0, 0]);
     }
     parse_size(s).map(|(w, h)| [w, h]).map_err(|e| format!("{e} (or `native`)"))
+}
+
+/// Non-negative seconds, fractions allowed.
+fn parse_seconds(s: &str) -> Result<std::time::Duration, String> {
+    let secs: f64 = s.parse().map_err(|_| format!("{s:?} is not a number of seconds"))?;
+    std::time::Duration::try_from_secs_f64(secs).map_err(|e| format!("{s:?}: {e}"))
 }
 
 /// `WxH`, both in 1..=32767: every WxH on the command line.

@@ -11,5 +11,6 @@ static ALLOCATOR: evox::memory::Jemalloc = evox::memory::Jemalloc;
 fn main() -> std::process::ExitCode {
     let cli = evox::cli::Cli::parse();
     evox::commands::init_logging(&cli.log);
+    evox::commands::log_progress_every(cli.progress_every);
     evox::commands::dispatch(cli.command)
 }

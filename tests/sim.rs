@@ -157,6 +157,33 @@ fn simulated_recording_reads_with_python_mcap_ros2_and_previews_are_written() {
     assert!(info.metadata.iter().any(|(n, kv)| n == "evox.simulation" && kv["category"] == "lamp" && kv["synset"] == "03636649"));
 }
 
+/// With stderr a pipe (as in a log file) a progress bar cannot draw: it logs its position, total
+/// and rate instead, as often as `--progress-every` says, and not at all with 0.
+#[test]
+fn progress_is_logged_where_stderr_is_not_a_terminal() {
+    let dir = tmp();
+    let out = dir.path().join("lamp.mcap");
+    let run = |every: &str| {
+        let o = evox(&[&"simulate", &"--out", &out, &"--category", &"lamp", &"--size", &"64", &"--progress-every", &every]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        stderr(&o).lines().filter(|l| l.contains("render steps: ")).map(str::to_string).collect::<Vec<_>>()
+    };
+    let logged = run("0.005");
+    assert!(!logged.is_empty(), "no progress line");
+    for line in &logged {
+        let rest = line.split("render steps: ").nth(1).unwrap();
+        let (done, total) = rest.split(',').next().unwrap().split_once('/').unwrap_or_else(|| panic!("{line}"));
+        let (done, total): (u64, u64) = (done.parse().unwrap(), total.parse().unwrap());
+        assert!(done <= total, "{line}");
+        assert!(line.contains("/s, eta "), "{line}");
+    }
+    assert!(logged.iter().any(|l| !l.contains(" 0/0,")), "no line once the total was known: {logged:?}");
+    assert_eq!(run("0"), Vec::<String>::new());
+    let o = evox(&[&"simulate", &"--out", &out, &"--progress-every=-1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--progress-every"), "{}", stderr(&o));
+}
+
 /// A unit cube as OBJ, OFF, ASCII STL and ASCII PLY text.
 fn cube_files(dir: &Path) -> Vec<std::path::PathBuf> {
     let v: [[f64; 3]; 8] = [[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.], [0., 0., 1.], [1., 0., 1.], [1., 1., 1.], [0., 1., 1.]];

@@ -98,7 +98,9 @@ pub fn init_logging(filter: &str) {
     // Once a DDS entity closes, RustDDS reports the expected parts of closing as errors (see
     // `ros2::closing`); a clean shutdown prints no ERROR line.
     let closing = tracing_subscriber::filter::filter_fn(|meta| !(meta.target().starts_with("rustdds") && crate::ros2::closing()));
-    let layer = tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_target(false).with_filter(levels).with_filter(closing);
+    // Colour only on a terminal: a log file gets plain lines.
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let layer = tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_ansi(ansi).with_target(false).with_filter(levels).with_filter(closing);
     let _ = tracing_subscriber::registry().with(layer).try_init();
 }
 
@@ -142,7 +144,17 @@ pub(crate) fn print_stdout(text: &impl std::fmt::Display) -> Result<(), CommandE
     }
 }
 
-/// A progress bar on stderr (hidden when stderr is not a terminal).
+/// How often a progress bar that cannot draw (stderr is a log file or a pipe) logs its state
+/// instead, so a run in the background shows its progress too; zero: never. `--progress-every`.
+static PROGRESS_LOG_EVERY: std::sync::OnceLock<std::time::Duration> = std::sync::OnceLock::new();
+
+/// Sets the progress log's interval (once, from the command line; the default is 30 s).
+pub fn log_progress_every(every: std::time::Duration) {
+    let _ = PROGRESS_LOG_EVERY.set(every);
+}
+
+/// A progress bar on stderr; where stderr is not a terminal, a log line every
+/// [`log_progress_every`] until the bar is finished or dropped.
 pub(crate) fn progress_bar(len: Option<u64>, what: &str) -> indicatif::ProgressBar {
     let pb = match len {
         Some(n) => indicatif::ProgressBar::new(n),
@@ -155,5 +167,30 @@ pub(crate) fn progress_bar(len: Option<u64>, what: &str) -> indicatif::ProgressB
     };
     pb.set_style(style.expect("static template").progress_chars("=> "));
     pb.set_prefix(what.to_string());
+    let every = *PROGRESS_LOG_EVERY.get_or_init(|| std::time::Duration::from_secs(30));
+    if pb.is_hidden() && !every.is_zero() {
+        log_progress(&pb, every);
+    }
     pb
+}
+
+/// Logs `pb`'s position, rate, ETA and message `every` so often from a thread of its own, which
+/// ends once the bar is finished or gone.
+fn log_progress(pb: &indicatif::ProgressBar, every: std::time::Duration) {
+    let weak = pb.downgrade();
+    let spawned = std::thread::Builder::new().name("evox-progress".into()).spawn(move || {
+        loop {
+            std::thread::sleep(every);
+            let Some(pb) = weak.upgrade().filter(|pb| !pb.is_finished()) else { return };
+            let (done, msg) = (pb.position(), pb.message());
+            let msg = if msg.is_empty() { String::new() } else { format!(", {msg}") };
+            match pb.length() {
+                Some(n) => tracing::info!("{}: {done}/{n}, {:.2}/s, eta {}{msg}", pb.prefix(), pb.per_sec(), indicatif::HumanDuration(pb.eta())),
+                None => tracing::info!("{}: {done}, {:.2}/s{msg}", pb.prefix(), pb.per_sec()),
+            }
+        }
+    });
+    if let Err(e) = spawned {
+        tracing::debug!("no progress log: {e}");
+    }
 }
