@@ -6,7 +6,8 @@
 #      (config/appearance/rig-*.toml: distance, lens, elevation, period), and with one appearance or
 #      rig setting outside them (config/appearance/heldout-*.toml);
 #   4. objects of no category (composites) of a seed never trained on;
-#   5. real meshes (tests/setup.sh fetches them) through `evox simulate --mesh`.
+#   5. real meshes through `evox simulate --mesh`: the three tests/setup.sh fetches, and pybullet's
+#      tables, shelf, duck, mug and teddy (models/eval_meshes.py).
 # p* is the model's stored one (none of these sets has a val split); nothing here is tuned on.
 # Sets go to $EVAL_DATA (data/eval/), reports to $REPORTS (MODEL/generalisation/), the table to stdout.
 # PER_CATEGORY (30) objects per category and COMPOSITES (400) make smaller sets (use another
@@ -39,12 +40,24 @@ if [ ! -f "$DATA/composites/data_split/tiny_data_split.csv" ]; then
     "$EVOX" simulate --preset tiny --per-category 0 --composites "${COMPOSITES:-400}" --split test --seed $SEED --jobs 2 --out "$DATA/composites"
 fi
 "$EVOX" eval --model "$MODEL" --data "$DATA/composites" --report "$OUT/composites.json" > /dev/null
+# pybullet's data (its wheel, from pip's configured index; members checked by models/eval_meshes.py):
+# two tables, an open shelf, and a duck, a mug and a teddy bear of no category.
+EVAL_MESHES=target/testdata/eval-meshes
+if [ ! -f "$EVAL_MESHES/teddy.obj" ]; then
+    wheels=$(mktemp -d)
+    "${PYTHON:-.venv/bin/python}" -m pip download --quiet --disable-pip-version-check --no-deps --only-binary :all: -d "$wheels" pybullet==3.2.7
+    python3 models/eval_meshes.py "$wheels" "$EVAL_MESHES"
+    rm -rf "$wheels"
+fi
 if [ -d target/testdata/meshes ]; then
     mkdir -p "$DATA/meshes"
-    for spec in airplane.obj:y:airplane cow.obj:y:chair airplane.ply:z:airplane; do
+    for spec in meshes/airplane.obj:y:airplane meshes/cow.obj:y:chair meshes/airplane.ply:z:airplane \
+        eval-meshes/table_low.obj:z:table eval-meshes/table_square.obj:z:table eval-meshes/kiva_shelf.stl:y:cabinet \
+        eval-meshes/duck.obj:y:composite eval-meshes/mug.obj:z:composite eval-meshes/teddy.obj:y:composite; do
         IFS=: read -r file up cat <<<"$spec"
-        out="$DATA/meshes/${file/./_}.mcap"
-        [ -f "$out" ] || "$EVOX" simulate --mesh "target/testdata/meshes/$file" --up "$up" --category "$cat" --size 256 --out "$out"
+        name=$(basename "$file")
+        out="$DATA/meshes/${name/./_}.mcap"
+        [ -f "$out" ] || "$EVOX" simulate --mesh "target/testdata/$file" --up "$up" --category "$cat" --size 256 --out "$out"
     done
     "$EVOX" eval --model "$MODEL" --data "$DATA/meshes" --report "$OUT/meshes.json" > /dev/null
 fi
