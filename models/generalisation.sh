@@ -40,16 +40,17 @@ if [ ! -f "$DATA/composites/data_split/tiny_data_split.csv" ]; then
     "$EVOX" simulate --preset tiny --per-category 0 --composites "${COMPOSITES:-400}" --split test --seed $SEED --jobs 2 --out "$DATA/composites"
 fi
 "$EVOX" eval --model "$MODEL" --data "$DATA/composites" --report "$OUT/composites.json" > /dev/null
-# pybullet's data (its wheel, from pip's configured index; members checked by models/eval_meshes.py):
-# two tables, an open shelf, and a duck, a mug and a teddy bear of no category.
-EVAL_MESHES=target/testdata/eval-meshes
-if [ ! -f "$EVAL_MESHES/teddy.obj" ]; then
-    wheels=$(mktemp -d)
-    "${PYTHON:-.venv/bin/python}" -m pip download --quiet --disable-pip-version-check --no-deps --only-binary :all: -d "$wheels" pybullet==3.2.7
-    python3 models/eval_meshes.py "$wheels" "$EVAL_MESHES"
-    rm -rf "$wheels"
-fi
+# Real meshes: the three tests/setup.sh fetches, and from pybullet's data (its wheel, from pip's
+# configured index; members checked by models/eval_meshes.py) two tables, an open shelf, and a duck,
+# a mug and a teddy bear of no category.
 if [ -d target/testdata/meshes ]; then
+    EVAL_MESHES=target/testdata/eval-meshes
+    if [ ! -f "$EVAL_MESHES/teddy.obj" ]; then
+        wheels=$(mktemp -d)
+        "${PYTHON:-.venv/bin/python}" -m pip download --quiet --disable-pip-version-check --no-deps --only-binary :all: -d "$wheels" pybullet==3.2.7
+        python3 models/eval_meshes.py "$wheels" "$EVAL_MESHES"
+        rm -rf "$wheels"
+    fi
     mkdir -p "$DATA/meshes"
     for spec in meshes/airplane.obj:y:airplane meshes/cow.obj:y:chair meshes/airplane.ply:z:airplane \
         eval-meshes/table_low.obj:z:table eval-meshes/table_square.obj:z:table eval-meshes/kiva_shelf.stl:y:cabinet \

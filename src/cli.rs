@@ -14,9 +14,9 @@ pub struct Cli {
     #[arg(long, global = true, default_value = "info")]
     pub log: String,
     /// Where stderr is not a terminal (a log file, a pipe), log each progress bar's position,
-    /// rate and ETA every this many seconds instead of drawing it; 0: never.
-    #[arg(long, global = true, default_value = "30", value_name = "SECONDS", value_parser = parse_seconds)]
-    pub progress_every: std::time::Duration,
+    /// rate and ETA every this many seconds instead of drawing it (default 30); 0: never.
+    #[arg(long, global = true, value_name = "SECONDS", value_parser = parse_seconds)]
+    pub progress_every: Option<std::time::Duration>,
     #[command(subcommand)]
     pub command: Command,
 }

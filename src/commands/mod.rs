@@ -148,9 +148,12 @@ pub(crate) fn print_stdout(text: &impl std::fmt::Display) -> Result<(), CommandE
 /// instead, so a run in the background shows its progress too; zero: never. `--progress-every`.
 static PROGRESS_LOG_EVERY: std::sync::OnceLock<std::time::Duration> = std::sync::OnceLock::new();
 
-/// Sets the progress log's interval (once, from the command line; the default is 30 s).
-pub fn log_progress_every(every: std::time::Duration) {
-    let _ = PROGRESS_LOG_EVERY.set(every);
+/// The progress log's interval where none is given.
+const PROGRESS_LOG_DEFAULT: std::time::Duration = std::time::Duration::from_secs(30);
+
+/// Sets the progress log's interval (once, from the command line; `None`: the default, 30 s).
+pub fn log_progress_every(every: Option<std::time::Duration>) {
+    let _ = PROGRESS_LOG_EVERY.set(every.unwrap_or(PROGRESS_LOG_DEFAULT));
 }
 
 /// A progress bar on stderr; where stderr is not a terminal, a log line every
@@ -167,7 +170,7 @@ pub(crate) fn progress_bar(len: Option<u64>, what: &str) -> indicatif::ProgressB
     };
     pb.set_style(style.expect("static template").progress_chars("=> "));
     pb.set_prefix(what.to_string());
-    let every = *PROGRESS_LOG_EVERY.get_or_init(|| std::time::Duration::from_secs(30));
+    let every = *PROGRESS_LOG_EVERY.get_or_init(|| PROGRESS_LOG_DEFAULT);
     if pb.is_hidden() && !every.is_zero() {
         log_progress(&pb, every);
     }
