@@ -3,15 +3,24 @@
 //!   valgrind --tool=cachegrind --cache-sim=yes --branch-sim=yes \
 //!     target/release/examples/cachegrind {read-only|evox-portable|evox-avx2|evt3-crate|accumulate-portable|accumulate-avx2}
 //! The setup only reads the file: subtract the `read-only` run's totals.
+//!
+//! `reconstruct N [OUT]` runs the shipped model N times on one scan-sized input and prints each
+//! pass's wall time: with `perf stat -e cycles:u` its cycles per scan, which the host's noise
+//! (steal, the neighbours' bursts) moves less than criterion's wall-clock figure. OUT, if given,
+//! receives the probabilities (32^3 little-endian f32), to compare two builds of a kernel.
 
 use evox::codec::evt3::DecodePath;
 use evox::codec::{EventVec, Evt3Decoder};
 use evox::frame::WindowAccumulator;
+use evox::model::{BackendKind, Model};
 use evox_bench::WINDOW_NS;
 use std::hint::black_box;
 
 fn main() {
     let what = std::env::args().nth(1).unwrap_or_default();
+    if what == "reconstruct" {
+        return reconstruct(std::env::args().nth(2).map_or(1, |n| n.parse().expect("reconstruct N: N passes")), std::env::args().nth(3));
+    }
     let (width, height, bytes) = evox_bench::real_words().expect("target/testdata/evt3.raw missing: run tests/setup.sh");
     let path = |name: &str| DecodePath::available().into_iter().find(|p| p.name() == name).unwrap_or_else(|| panic!("no {name} path on this CPU"));
     let n = match what.split_once('-') {
@@ -39,7 +48,30 @@ fn main() {
             acc.finish();
             windows + acc.out.len()
         }
-        _ => panic!("usage: cachegrind read-only|evox-portable|evox-avx2|evt3-crate|accumulate-portable|accumulate-avx2"),
+        _ => panic!("usage: cachegrind read-only|evox-portable|evox-avx2|evt3-crate|accumulate-portable|accumulate-avx2|reconstruct N [OUT]"),
     };
     println!("{what}: {}", black_box(n));
+}
+
+/// N passes of models/evox-tiny over one input (a fixed pattern in [0, 1]: the convolutions are
+/// dense, so their cost does not depend on the values); prints each pass's milliseconds and the
+/// median.
+fn reconstruct(passes: usize, out: Option<String>) {
+    let dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/evox-tiny"));
+    let model = Model::load(dir, BackendKind::Flex).expect("models/evox-tiny");
+    let input: Vec<f32> = (0..model.manifest.model.input.len()).map(|i| (i * 7919 % 1000) as f32 / 1000.0).collect();
+    let mut probabilities = Vec::new();
+    let mut ms: Vec<f64> = (0..passes.max(1))
+        .map(|_| {
+            let t = std::time::Instant::now();
+            probabilities = black_box(model.probabilities(&input));
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    if let Some(out) = out {
+        std::fs::write(&out, probabilities.iter().flat_map(|p| p.to_le_bytes()).collect::<Vec<u8>>()).unwrap_or_else(|e| panic!("{out}: {e}"));
+    }
+    println!("passes (ms): {}", ms.iter().map(|m| format!("{m:.1}")).collect::<Vec<_>>().join(" "));
+    ms.sort_by(f64::total_cmp);
+    println!("reconstruct: {} passes, median {:.2} ms, min {:.2} ms", ms.len(), ms[ms.len() / 2], ms[0]);
 }
