@@ -7,6 +7,10 @@
 //! is an im2col (or its adjoint, col2im) of contiguous rows in NCDHW layout plus one gemm per block
 //! of output depth planes, the blocks spread over rayon's pool. Other backends, and convolutions
 //! this does not cover (groups, dilation), keep burn's own convolution.
+//!
+//! At inference a convolution and the batch norm after it are one step, [`conv3d_bn`]: the norm's
+//! scale folded into the weight, its shift (and the ReLU that follows) applied to each block of
+//! outputs as the gemm leaves it, instead of passes of their own over the whole tensor.
 
 use burn::backend::autodiff::Autodiff;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
@@ -15,9 +19,9 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Dispatch, Flex, backend_extension};
-use burn::nn::PaddingConfig3d;
 use burn::nn::conv::Conv3d;
-use burn::tensor::{DType, Device, Tensor, TensorData};
+use burn::nn::{BatchNorm, PaddingConfig3d};
+use burn::tensor::{DType, Device, Tensor, TensorData, activation::relu};
 use gemm::{Parallelism, gemm};
 use rayon::prelude::*;
 use std::ops::Range;
@@ -35,6 +39,25 @@ pub fn conv3d(conv: &Conv3d, x: Tensor<5>) -> Tensor<5> {
         }
         None => y,
     }
+}
+
+/// `bn.forward(conv.forward(x))`, then the ReLU where `relu`. At inference on evox's kernels in one
+/// pass: the weight scaled by the norm's gamma / sqrt(var + eps), the shift and the ReLU applied
+/// to each block of outputs straight after its gemm. In training (the norm then uses the batch's
+/// statistics) and on other backends, the three steps as written.
+pub fn conv3d_bn(conv: &Conv3d, bn: &BatchNorm, x: Tensor<5>, relu_after: bool) -> Tensor<5> {
+    let Some(padding) = evox_padding(conv, &x).filter(|_| !x.device().is_autodiff()) else {
+        let y = bn.forward(conv3d(conv, x));
+        return if relu_after { relu(y) } else { y };
+    };
+    let co = conv.weight.dims()[0];
+    let scale = bn.gamma.val() / (bn.running_var.value() + bn.epsilon).sqrt();
+    let mut shift = bn.beta.val() - bn.running_mean.value() * scale.clone();
+    if let Some(bias) = &conv.bias {
+        shift = shift + bias.val() * scale.clone();
+    }
+    let weight = conv.weight.val() * scale.reshape([co, 1, 1, 1, 1]);
+    Tensor::from_dispatch(<Dispatch as EvoxConvBn>::evox_conv3d_bn(x.into_dispatch(), weight.into_dispatch(), shift.into_dispatch(), relu_after, conv.stride, padding))
 }
 
 /// The padding to run `conv` on `x` with evox's kernels, or `None` where burn's own must run.
@@ -57,8 +80,31 @@ pub trait EvoxConv: burn::backend::Backend {
 impl EvoxConv for Flex {
     fn evox_conv3d(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: [usize; 3], padding: [usize; 3]) -> FloatTensor<Self> {
         let (x, weight, g) = Geometry::of(x, weight, stride, padding);
-        flex_tensor(forward(x.storage(), weight.storage(), &g), g.output_dims())
+        flex_tensor(forward(x.storage(), weight.storage(), None, &g), g.output_dims())
     }
+}
+
+/// The inference-only extension: [`EvoxConv`]'s convolution plus a per-channel shift and an
+/// optional ReLU on its output. No gradient: [`conv3d_bn`] calls it off autodiff devices only.
+#[backend_extension(Flex)]
+pub trait EvoxConvBn: burn::backend::Backend {
+    fn evox_conv3d_bn(x: FloatTensor<Self>, weight: FloatTensor<Self>, shift: FloatTensor<Self>, relu: bool, stride: [usize; 3], padding: [usize; 3]) -> FloatTensor<Self>;
+}
+
+impl EvoxConvBn for Flex {
+    fn evox_conv3d_bn(x: FloatTensor<Self>, weight: FloatTensor<Self>, shift: FloatTensor<Self>, relu: bool, stride: [usize; 3], padding: [usize; 3]) -> FloatTensor<Self> {
+        let (x, weight, g) = Geometry::of(x, weight, stride, padding);
+        let shift = shift.to_contiguous();
+        flex_tensor(forward(x.storage(), weight.storage(), Some(Epilogue { shift: shift.storage(), relu }), &g), g.output_dims())
+    }
+}
+
+/// What [`forward`] applies to each block of outputs after its gemm: `y + shift[co]`, then the
+/// ReLU where `relu`.
+#[derive(Clone, Copy)]
+struct Epilogue<'a> {
+    shift: &'a [f32],
+    relu: bool,
 }
 
 impl<C: CheckpointStrategy> EvoxConv for Autodiff<Flex, C> {
@@ -294,16 +340,28 @@ unsafe fn matmul(m: usize, n: usize, k: usize, dst: *mut f32, dst_rs: usize, acc
     }
 }
 
-/// y[b, co, s] = sum over k of weight[co, k] * im2col(x[b])[k, s].
-fn forward(x: &[f32], weight: &[f32], g: &Geometry) -> Vec<f32> {
+/// y[b, co, s] = sum over k of weight[co, k] * im2col(x[b])[k, s], then the epilogue if any.
+fn forward(x: &[f32], weight: &[f32], epilogue: Option<Epilogue>, g: &Geometry) -> Vec<f32> {
     let (k, s, plane) = (g.k(), g.outputs(), g.plane());
     let mut y = vec![0.0f32; g.b * g.co * s];
     let out = Shared(y.as_mut_ptr());
     g.tasks().into_par_iter().for_each_init(Vec::new, |col, (b, ods)| {
         let n = ods.len() * plane;
         let (rhs, rhs_rs) = g.columns(x, b, ods.clone(), col);
+        let first = b * g.co * s + ods.start * plane;
         // SAFETY: task (b, ods) writes columns ods of batch item b only; `rhs` holds k rows of n.
-        unsafe { matmul(g.co, n, k, out.at(b * g.co * s + ods.start * plane), s, false, weight.as_ptr(), [k, 1], rhs, [rhs_rs, 1]) };
+        unsafe { matmul(g.co, n, k, out.at(first), s, false, weight.as_ptr(), [k, 1], rhs, [rhs_rs, 1]) };
+        if let Some(Epilogue { shift, relu }) = epilogue {
+            for (c, &shift) in shift.iter().enumerate() {
+                // SAFETY: the same columns of output channel c, which this task has just written.
+                let row = unsafe { std::slice::from_raw_parts_mut(out.at(first + c * s), n) };
+                if relu {
+                    row.iter_mut().for_each(|v| *v = (*v + shift).max(0.0));
+                } else {
+                    row.iter_mut().for_each(|v| *v += shift);
+                }
+            }
+        }
     });
     y
 }
@@ -394,6 +452,40 @@ mod tests {
             let g_theirs = (theirs * w).sum().backward();
             close(x.grad(&g_ours).unwrap(), x.grad(&g_theirs).unwrap(), "input gradient");
             close(conv.weight.val().grad(&g_ours).unwrap(), conv.weight.val().grad(&g_theirs).unwrap(), "weight gradient");
+        }
+    }
+
+    /// The fused inference step against the batch norm (with its running statistics) and the ReLU
+    /// after burn's convolution, with and without a convolution bias and a ReLU.
+    #[test]
+    fn conv_and_batch_norm_in_one_step_match_the_three_steps() {
+        use burn::module::{Param, RunningState};
+        use burn::nn::BatchNormConfig;
+        let device = Device::flex();
+        let cases: [([usize; 5], usize, [usize; 3], [usize; 3], PaddingConfig3d, bool, bool); 4] = [
+            ([2, 3, 5, 7, 6], 4, [3, 3, 3], [1, 1, 1], PaddingConfig3d::Explicit(1, 1, 1), false, true),
+            ([2, 3, 5, 7, 6], 4, [3, 3, 3], [2, 2, 2], PaddingConfig3d::Explicit(1, 1, 1), false, false),
+            ([2, 1, 4, 9, 9], 3, [3, 5, 5], [1, 2, 2], PaddingConfig3d::Explicit(1, 2, 2), true, true),
+            ([2, 3, 5, 7, 6], 5, [1, 1, 1], [2, 2, 2], PaddingConfig3d::Valid, true, false),
+        ];
+        for (x_dims, co, kernel, stride, padding, bias, relu_after) in cases {
+            let conv = Conv3dConfig::new([x_dims[1], co], kernel).with_stride(stride).with_padding(padding).with_bias(bias).init(&device);
+            let mut bn = BatchNormConfig::new(co).init(&device);
+            let random = |lo: f64, hi: f64| Tensor::<1>::random([co], Distribution::Uniform(lo, hi), &device);
+            bn.gamma = Param::from_tensor(random(0.5, 2.0));
+            bn.beta = Param::from_tensor(random(-1.0, 1.0));
+            bn.running_mean = RunningState::new(random(-0.5, 0.5));
+            bn.running_var = RunningState::new(random(0.1, 3.0));
+            let x = Tensor::<5>::random(x_dims, Distribution::Uniform(-1.0, 1.0), &device);
+            let three = bn.forward(conv.forward(x.clone()));
+            let three = if relu_after { relu(three) } else { three };
+            let (ours, theirs) = (conv3d_bn(&conv, &bn, x, relu_after).into_data().to_vec::<f32>().unwrap(), three.into_data().to_vec::<f32>().unwrap());
+            assert_eq!(ours.len(), theirs.len());
+            let worst = ours.iter().zip(&theirs).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-4, "{x_dims:?} k{kernel:?} s{stride:?} bias {bias} relu {relu_after}: differs by {worst}");
+            if relu_after {
+                assert!(ours.iter().any(|&v| v == 0.0) && ours.iter().all(|&v| v >= 0.0), "the ReLU must clamp some outputs");
+            }
         }
     }
 

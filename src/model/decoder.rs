@@ -6,7 +6,7 @@
 //! then a learned linear map from (frames x columns) to (x, z), both shared by every channel.
 //! Nothing about the camera's path is assumed; the maps are learned.
 
-use super::conv::conv3d;
+use super::conv::{conv3d, conv3d_bn};
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv3d, Conv3dConfig, ConvTranspose3d, ConvTranspose3dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig3d};
@@ -58,7 +58,7 @@ impl ViewToVoxel {
     }
 
     pub fn forward(&self, x: Tensor<5>) -> Tensor<5> {
-        let x = relu(self.bn.forward(conv3d(&self.project, x)));
+        let x = conv3d_bn(&self.project, &self.bn, x, true);
         let [b, d, t, _, w] = x.dims();
         let g = self.grid;
         let x = match &self.rows {
@@ -99,7 +99,7 @@ impl UpBlock {
 
     fn forward(&self, x: Tensor<5>, skip: Tensor<5>) -> Tensor<5> {
         let x = relu(self.up_bn.forward(self.up.forward(x)));
-        relu(self.fuse_bn.forward(conv3d(&self.fuse, Tensor::cat(vec![x, skip], 1))))
+        conv3d_bn(&self.fuse, &self.fuse_bn, Tensor::cat(vec![x, skip], 1), true)
     }
 }
 

@@ -2,7 +2,7 @@
 //! residual block, applied to the residual branch before the addition as in the ECA-Net reference.
 //! Frames are the depth axis: input [B, C, T, H, W].
 
-use super::conv::conv3d;
+use super::conv::conv3d_bn;
 use super::eca::Eca;
 use burn::module::Module;
 use burn::nn::conv::{Conv3d, Conv3dConfig};
@@ -47,7 +47,7 @@ pub struct Shortcut {
 
 impl Shortcut {
     fn forward(&self, x: Tensor<5>) -> Tensor<5> {
-        self.bn.forward(conv3d(&self.conv, x))
+        conv3d_bn(&self.conv, &self.bn, x, false)
     }
 }
 
@@ -81,10 +81,7 @@ impl Block {
         let last = self.convs.len() - 1;
         let mut y = x;
         for (i, (c, b)) in self.convs.iter().zip(&self.bns).enumerate() {
-            y = b.forward(conv3d(c, y));
-            if i < last {
-                y = relu(y);
-            }
+            y = conv3d_bn(c, b, y, i < last);
         }
         if let Some(eca) = &self.eca {
             y = eca.forward(y);
@@ -142,7 +139,7 @@ impl Encoder {
     }
 
     pub fn forward(&self, x: Tensor<5>) -> Vec<Tensor<5>> {
-        let mut y = relu(self.stem_bn.forward(conv3d(&self.stem, x)));
+        let mut y = conv3d_bn(&self.stem, &self.stem_bn, x, true);
         let mut outs = Vec::with_capacity(4);
         for stage in &self.stages {
             for b in stage {
