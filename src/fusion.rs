@@ -135,7 +135,7 @@ impl Fusion {
     /// ([`FusionConfig::turn_views`]): its place in the unbroken run of scans, mod 4, so the first
     /// scan after a gap (a restart, a sensor change) is seen as an offline run would see it.
     pub fn quarter_turns(&self, seq: u64, start_ns: u64) -> usize {
-        if !(self.cfg.turn_views && self.cfg.scans > 1) || !self.follows(seq, start_ns) {
+        if !(self.cfg.turn_views && self.cfg.scans > 1 && self.follows(seq, start_ns)) {
             return 0;
         }
         (self.unbroken % 4) as usize

@@ -332,7 +332,7 @@ fn run_sink(sink: &mut dyn Sink, rx: Receiver<NodeOutput>, stop: &AtomicBool) ->
         // it uses, however long it runs.
         if matches!(item, NodeOutput::Voxels(_)) {
             grids += 1;
-            if grids % crate::memory::RELEASE_EVERY_SCANS == 0 {
+            if grids.is_multiple_of(crate::memory::RELEASE_EVERY_SCANS) {
                 crate::memory::release_free_pages();
             }
         }

@@ -64,7 +64,7 @@ impl Warnings {
     }
 
     fn flush_lines(&mut self) -> Vec<String> {
-        self.reasons.iter_mut().filter(|r| r.held > 0).map(|r| Self::summary(r)).collect()
+        self.reasons.iter_mut().filter(|r| r.held > 0).map(Self::summary).collect()
     }
 
     fn summary(r: &mut Reason) -> String {

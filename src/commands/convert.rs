@@ -57,7 +57,7 @@ fn create(a: &ConvertArgs, format: &str, (width, height): (u32, u32), extra: &[(
 /// EVT 3.0: the words as they are, cut before the time word that starts each period.
 fn evt3(a: &ConvertArgs, raw: &RawFile) -> anyhow::Result<u64> {
     let data = raw.data();
-    if data.len() % 2 != 0 {
+    if !data.len().is_multiple_of(2) {
         tracing::warn!("{}: payload has an odd byte count; the last byte is not a whole EVT3 word and is dropped", a.input.display());
     }
     let packets = split_by_time(&data[..data.len() & !1], a.period_us);
@@ -72,7 +72,7 @@ fn evt3(a: &ConvertArgs, raw: &RawFile) -> anyhow::Result<u64> {
     w.finish().context("finishing output")?;
     pb.finish_and_clear();
     eprintln!("{} -> {}: {} packets, {}x{}, {} bytes of EVT3", a.input.display(), a.output.display(), packets.len(), raw.width, raw.height, data.len());
-    Ok(u64::from(data.len() % 2 != 0))
+    Ok(u64::from(!data.len().is_multiple_of(2)))
 }
 
 /// EVT 2.0 / 2.1: decoded a chunk at a time into `mono` packets.

@@ -266,7 +266,7 @@ impl Dataset {
         }
         let mut entries = Vec::new();
         for f in files {
-            let text = crate::text::read(&f, crate::text::Syntax::Flat).map_err(|e| format(&f, &e.to_string()))?;
+            let text = crate::text::read(&f, crate::text::Syntax::Flat).map_err(|e| format(&f, e.to_string()))?;
             for (n, line) in text.lines().enumerate() {
                 let cols: Vec<&str> = line.split(',').map(str::trim).collect();
                 if line.trim().is_empty() || (n == 0 && cols.first() == Some(&"synset")) {

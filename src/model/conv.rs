@@ -479,7 +479,7 @@ mod tests {
             let x = Tensor::<5>::random(x_dims, Distribution::Uniform(-1.0, 1.0), &device);
             let three = bn.forward(conv.forward(x.clone()));
             let three = if relu_after { relu(three) } else { three };
-            let (ours, theirs) = (conv3d_bn(&conv, &bn, x, relu_after).into_data().to_vec::<f32>().unwrap(), three.into_data().to_vec::<f32>().unwrap());
+            let (ours, theirs) = (conv3d_bn(&conv, &bn, x, relu_after).into_data().try_to_vec::<f32>().unwrap(), three.into_data().try_to_vec::<f32>().unwrap());
             assert_eq!(ours.len(), theirs.len());
             let worst = ours.iter().zip(&theirs).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
             assert!(worst < 1e-4, "{x_dims:?} k{kernel:?} s{stride:?} bias {bias} relu {relu_after}: differs by {worst}");

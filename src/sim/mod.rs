@@ -210,7 +210,7 @@ impl Appearance {
                 return Err(format!("{name} = {p}: must be in [0, 1]"));
             }
         }
-        if self.sensors.is_empty() || self.sensors.iter().any(|&(w, h, p)| w == 0 || h == 0 || w > 2048 || h > 2048 || !(p > 0.0)) {
+        if self.sensors.is_empty() || self.sensors.iter().any(|&(w, h, p)| w == 0 || h == 0 || w > 2048 || h > 2048 || p.is_nan() || p <= 0.0) {
             return Err("sensors: need at least one (width, height, weight) with sizes in 1..=2048 and weight > 0".into());
         }
         Ok(())

@@ -118,7 +118,7 @@ impl TrainConfig {
     /// Checks the schedule and the model; call again after overriding fields.
     pub fn validate(&self) -> Result<(), ModelError> {
         let m = self.model_config()?;
-        if self.epochs == 0 || self.batch == 0 || self.replicas == 0 || !(self.lr > 0.0) || !(self.lr_min >= 0.0 && self.lr_min <= self.lr) {
+        if self.epochs == 0 || self.batch == 0 || self.replicas == 0 || self.lr.is_nan() || self.lr <= 0.0 || !(self.lr_min >= 0.0 && self.lr_min <= self.lr) {
             return Err(ModelError::Config("epochs, batch, replicas and lr must be positive, and 0 <= lr_min <= lr".into()));
         }
         if self.augment_quarter_turns && !m.input.quarter_turns_divide() {
@@ -317,6 +317,9 @@ struct Checkpoint {
     metrics: PathBuf,
 }
 
+/// A saved run as [`Checkpoint::resume`] reads it back: weights, optimiser, progress and metrics.
+type Resumed = (VoxelNet, ModuleOptimizer, State, Vec<EpochMetrics>);
+
 impl Checkpoint {
     fn create(out: &Path) -> crate::model::Result<Self> {
         let dir = out.join("checkpoint");
@@ -325,7 +328,7 @@ impl Checkpoint {
     }
 
     /// The saved run, if there is one: weights, optimiser, progress and metrics so far.
-    fn resume(&self, net: VoxelNet, optim: ModuleOptimizer) -> crate::model::Result<Option<(VoxelNet, ModuleOptimizer, State, Vec<EpochMetrics>)>> {
+    fn resume(&self, net: VoxelNet, optim: ModuleOptimizer) -> crate::model::Result<Option<Resumed>> {
         if !self.state.exists() {
             tracing::warn!("{}: no checkpoint; starting from scratch", self.state.display());
             return Ok(None);
