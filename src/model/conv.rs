@@ -41,7 +41,7 @@ pub fn conv3d(conv: &Conv3d, x: Tensor<5>) -> Tensor<5> {
     }
 }
 
-/// `bn.forward(conv.forward(x))`, then the ReLU where `relu`. At inference on evox's kernels in one
+/// `bn.forward(conv.forward(x))`, then the ReLU where `relu_after`. At inference on evox's kernels in one
 /// pass: the weight scaled by the norm's gamma / sqrt(var + eps), the shift and the ReLU applied
 /// to each block of outputs straight after its gemm. In training (the norm then uses the batch's
 /// statistics) and on other backends, the three steps as written.
