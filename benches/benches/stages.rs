@@ -11,12 +11,11 @@
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use evox::codec::Evt3Decoder;
 use evox::frame::{FrameRenderer, WindowAccumulator};
-use evox::model::{BackendKind, InputSpec, Model, scan_input};
+use evox::model::{InputSpec, scan_input};
 use evox::payload::{EventFrame, EventWindow};
 use evox::scan::{PartialScan, ScanAssembler};
 use evox_bench::{Stream, WINDOW_NS, streams};
 use std::hint::black_box;
-use std::path::Path;
 
 /// The stream's 5 ms windows.
 fn windows(s: &Stream) -> Vec<EventWindow> {
@@ -34,8 +33,7 @@ fn renderer(spec: &InputSpec) -> FrameRenderer {
 }
 
 fn bench(c: &mut Criterion) {
-    let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/evox-tiny"));
-    let model = Model::load(dir, BackendKind::Flex).expect("models/evox-tiny");
+    let model = evox_bench::shipped_model();
     let spec = model.manifest.model.input.clone();
     let mut frames_for_scan: Vec<EventFrame> = Vec::new();
     let mut g = c.benchmark_group(format!("sobel_frame_{}", spec.size));

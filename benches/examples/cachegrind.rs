@@ -12,7 +12,6 @@
 use evox::codec::evt3::DecodePath;
 use evox::codec::{EventVec, Evt3Decoder};
 use evox::frame::WindowAccumulator;
-use evox::model::{BackendKind, Model};
 use evox_bench::WINDOW_NS;
 use std::hint::black_box;
 
@@ -57,8 +56,7 @@ fn main() {
 /// dense, so their cost does not depend on the values); prints each pass's milliseconds and the
 /// median.
 fn reconstruct(passes: usize, out: Option<String>) {
-    let dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/evox-tiny"));
-    let model = Model::load(dir, BackendKind::Flex).expect("models/evox-tiny");
+    let model = evox_bench::shipped_model();
     let input: Vec<f32> = (0..model.manifest.model.input.len()).map(|i| (i * 7919 % 1000) as f32 / 1000.0).collect();
     let mut probabilities = Vec::new();
     let mut ms: Vec<f64> = (0..passes.max(1))

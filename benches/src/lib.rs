@@ -1,4 +1,5 @@
-//! What the criterion benches share: the two event streams they measure on.
+//! What the criterion benches and the example share: the two event streams they measure on, and
+//! the shipped model.
 
 /// The benches run on the allocator the `evox` binary installs, so their figures are the node's.
 #[global_allocator]
@@ -9,6 +10,12 @@ use evox::codec::{Event, Evt3Encoder};
 use std::path::PathBuf;
 
 pub const WINDOW_NS: u64 = 5_000_000;
+
+/// The shipped model (`models/evox-tiny`) on burn-flex, the node's default.
+pub fn shipped_model() -> evox::model::Model {
+    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).join(evox::config::DEFAULT_MODEL);
+    evox::model::Model::load(&dir, evox::model::BackendKind::Flex).unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+}
 
 pub struct Stream {
     pub name: &'static str,
