@@ -17,6 +17,9 @@ use std::hint::black_box;
 
 fn main() {
     let what = std::env::args().nth(1).unwrap_or_default();
+    if what == "cdr" {
+        return cdr(std::env::args().nth(2).map_or(100, |n| n.parse().expect("cdr N: N round trips")));
+    }
     if what == "reconstruct" {
         return reconstruct(std::env::args().nth(2).map_or(1, |n| n.parse().expect("reconstruct N: N passes")), std::env::args().nth(3));
     }
@@ -47,7 +50,7 @@ fn main() {
             acc.finish();
             windows + acc.out.len()
         }
-        _ => panic!("usage: cachegrind read-only|evox-portable|evox-avx2|evt3-crate|accumulate-portable|accumulate-avx2|reconstruct N [OUT]"),
+        _ => panic!("usage: cachegrind read-only|evox-portable|evox-avx2|evt3-crate|accumulate-portable|accumulate-avx2|reconstruct N [OUT]|cdr N"),
     };
     println!("{what}: {}", black_box(n));
 }
@@ -72,4 +75,38 @@ fn reconstruct(passes: usize, out: Option<String>) {
     println!("passes (ms): {}", ms.iter().map(|m| format!("{m:.1}")).collect::<Vec<_>>().join(" "));
     ms.sort_by(f64::total_cmp);
     println!("reconstruct: {} passes, median {:.2} ms, min {:.2} ms", ms.len(), ms[ms.len() / 2], ms[0]);
+}
+
+/// N round trips of a full VoxelGrid (32^3 occupancy and probabilities) through ROS 2 CDR, as the
+/// ROS 2 sink writes it and a subscriber reads it; prints the median microseconds of each way.
+fn cdr(n: usize) {
+    use evox::msgs::{VOXELS, VoxelGrid, from_cdr, to_cdr};
+    let occupancy = (0..VOXELS).map(|i| (i % 7 == 0) as u8).collect();
+    let probability = (0..VOXELS).map(|i| (i % 1000) as f32 / 1000.0).collect();
+    let grid = VoxelGrid::cube("evox_grid", 0, (0, 500_000_000), evox::msgs::GRID, 0.36, occupancy, probability, "evox/evox-tiny");
+    let (mut write, mut read, mut derived) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..n.max(1) {
+        let t = std::time::Instant::now();
+        black_box((grid.points(), grid.markers()));
+        derived.push(t.elapsed().as_secs_f64() * 1e6);
+        let t = std::time::Instant::now();
+        let bytes = black_box(to_cdr(&grid));
+        write.push(t.elapsed().as_secs_f64() * 1e6);
+        let t = std::time::Instant::now();
+        let back: VoxelGrid = black_box(from_cdr(&bytes).expect("own CDR reads back"));
+        read.push(t.elapsed().as_secs_f64() * 1e6);
+        assert_eq!(back.probability.len(), VOXELS);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    println!(
+        "cdr: {} bytes, {} round trips; serialise median {:.1} us, deserialise median {:.1} us; PointCloud2 + MarkerArray median {:.1} us",
+        to_cdr(&grid).len(),
+        write.len(),
+        median(&mut write),
+        median(&mut read),
+        median(&mut derived)
+    );
 }

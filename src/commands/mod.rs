@@ -98,6 +98,12 @@ pub fn init_logging(filter: &str) {
     // Once a DDS entity closes, RustDDS reports the expected parts of closing as errors (see
     // `ros2::closing`); a clean shutdown prints no ERROR line.
     let closing = tracing_subscriber::filter::filter_fn(|meta| !(meta.target().starts_with("rustdds") && crate::ros2::closing()));
+    // A filter without a hint makes the `log` crate's max level TRACE, and then every debug! in
+    // RustDDS' event loop goes through the filters: 10-15% of its CPU time (docs/transport-hop.md).
+    let closing = match levels.max_level_hint() {
+        Some(hint) => closing.with_max_level_hint(hint),
+        None => closing,
+    };
     // Colour only on a terminal: a log file gets plain lines.
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let layer = tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_ansi(ansi).with_target(false).with_filter(levels).with_filter(closing);
@@ -195,5 +201,19 @@ fn log_progress(pb: &indicatif::ProgressBar, every: std::time::Duration) {
     });
     if let Err(e) = spawned {
         tracing::debug!("no progress log: {e}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// RustDDS logs through the `log` crate, which skips a record at its call site only below its
+    /// max level; left at TRACE, every debug! in the DDS event loop went through the filters.
+    #[test]
+    fn the_log_crates_max_level_follows_the_filter() {
+        if std::env::var_os("RUST_LOG").is_some() {
+            return; // RUST_LOG replaces the filter given here.
+        }
+        super::init_logging("warn");
+        assert_eq!(log::max_level(), log::LevelFilter::Warn);
     }
 }

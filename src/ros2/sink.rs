@@ -7,10 +7,21 @@ use crate::payload::Reconstruction;
 use crate::msgs::{MarkerArray, PointCloud2, RosMessage, TfMessage, VoxelGrid};
 use crate::ros2::{OwnedEventPacket, Participant, Ros2Config, Ros2Error, publisher};
 use ros2_client::{Node, Publisher};
+use std::sync::Arc;
+
+/// A message that stays readable after its publish consumed it: the grid goes out first, and
+/// its points and markers are made from it afterwards, without a copy.
+struct Shared<M>(Arc<M>);
+
+impl<M: serde::Serialize> serde::Serialize for Shared<M> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.0.serialize(s)
+    }
+}
 
 pub struct Ros2Sink {
     /// Each publisher with its resolved topic name.
-    voxels: (Publisher<VoxelGrid>, String),
+    voxels: (Publisher<Shared<VoxelGrid>>, String),
     points: (Publisher<PointCloud2>, String),
     markers: (Publisher<MarkerArray>, String),
     fused: Option<(Publisher<VoxelGrid>, String)>,
@@ -62,11 +73,12 @@ fn publish<M: serde::Serialize>((p, topic): &(Publisher<M>, String), m: M, dropp
 
 impl Sink for Ros2Sink {
     fn voxels(&mut self, r: &Reconstruction) -> Result<(), SinkError> {
-        let grid = voxel_grid(r, &self.frame_id);
-        let (points, markers) = (grid.points(), grid.markers());
-        publish(&self.voxels, grid, &mut self.dropped)?;
-        publish(&self.points, points, &mut self.dropped)?;
-        publish(&self.markers, markers, &mut self.dropped)?;
+        // The grid's subscribers do not wait for the points and markers (about 150 µs for a
+        // few thousand occupied voxels): docs/transport-hop.md.
+        let grid = Arc::new(voxel_grid(r, &self.frame_id));
+        publish(&self.voxels, Shared(Arc::clone(&grid)), &mut self.dropped)?;
+        publish(&self.points, grid.points(), &mut self.dropped)?;
+        publish(&self.markers, grid.markers(), &mut self.dropped)?;
         self.published += 1;
         Ok(())
     }
