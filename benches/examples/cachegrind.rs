@@ -8,6 +8,9 @@
 //! pass's wall time: with `perf stat -e cycles:u` its cycles per scan, which the host's noise
 //! (steal, the neighbours' bursts) moves less than criterion's wall-clock figure. OUT, if given,
 //! receives the probabilities (32^3 little-endian f32), to compare two builds of a kernel.
+//!
+//! `cdr N` times N round trips of a full VoxelGrid through ROS 2 CDR and the PointCloud2 and
+//! MarkerArray the ROS 2 sink makes from it (the parts of the ROS 2 hop that are evox's own).
 
 use evox::codec::evt3::DecodePath;
 use evox::codec::{EventVec, Evt3Decoder};
