@@ -360,6 +360,38 @@ fn object_centred_inputs_match_across_distance_field_of_view_and_offset() {
     assert!(failed.is_empty(), "{failed:#?}");
 }
 
+/// Training's mirror augmentation (`augment_mirror`): a scan's input in the opposite polarity, its
+/// frames flipped left-right and in reverse order (`model::mirror_input`), is the input of the
+/// mirrored object on the same turntable (lit from the mirrored side), whose label is the mirrored
+/// grid. Not exact where a pixel fires both polarities in one window (a frame keeps its last
+/// event, which played backwards is the first), so it must be nearer to the simulated input than
+/// the same object seen from 5 degrees further round (training's start jitter is 3), and far
+/// nearer than the mirror without the time reversal or without the polarity swap.
+#[test]
+fn a_mirrored_scan_is_the_scan_of_the_mirrored_object() {
+    use evox::sim::SimConfig;
+    let mesh = evox::sim::Category::Composite.generate(&mut evox::sim::Rng::new(12));
+    let mirrored = mesh.mirrored_x();
+    // The centre crop is its own mirror image; the object crop of a mirrored scan may move by a
+    // pixel (its cells' rounding), which says nothing about the augmentation.
+    let spec = evox::model::InputSpec { fit: evox::frame::Fit::Crop, ..evox::model::ModelConfig::cpu().input };
+    let partner = spec.mirror_partner().expect("Pos has a partner");
+    let base = rig(256, 256);
+    let light = base.shading.light;
+    let lit_mirrored = SimConfig { shading: evox::sim::render::Shading { light: [-light[0], light[1], light[2]], ..base.shading }, ..base.clone() };
+    let truth = &rig_inputs(&mirrored, &lit_mirrored, &spec)[0];
+    let input = &rig_inputs(&mesh, &base, &spec)[0];
+    let d = |x: &[f32]| relative_l1(x, truth);
+    let mirror = d(&evox::model::mirror_input(&rig_inputs(&mesh, &base, &partner)[0], &spec));
+    let turned = relative_l1(&rig_inputs(&mesh, &SimConfig { azimuth_deg: 5.0, ..base.clone() }, &spec)[0], input);
+    let same_polarity = d(&evox::model::mirror_input(input, &spec));
+    let not_reversed = d(&input.chunks_exact(spec.size).flat_map(|row| row.iter().rev().copied()).collect::<Vec<f32>>());
+    eprintln!("relative L1 to the mirrored object's input: mirror {mirror:.3}, turned 5 degrees {turned:.3}, same polarity {same_polarity:.3}, not reversed {not_reversed:.3}");
+    assert!(mirror < turned, "mirrored input {mirror:.3} off the mirrored object's, more than 5 degrees of turn ({turned:.3})");
+    assert!(4.0 * mirror < same_polarity.min(not_reversed), "mirror {mirror:.3} against same polarity {same_polarity:.3} / not reversed {not_reversed:.3}");
+    assert_eq!(mirrored.voxelize(32), mesh::mirror_grid_x(&mesh.voxelize(32), 32));
+}
+
 /// How far ([`layout_distance`]) object-centred inputs of one object may move when one rig
 /// setting does.
 const RIG_TOLERANCE: f64 = 0.5;

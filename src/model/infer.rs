@@ -76,6 +76,28 @@ pub fn predict(net: &VoxelNet, spec: &InputSpec, inputs: &[&[f32]], batch: usize
     out
 }
 
+/// The input of the object's mirror image on the same turntable, from `partner`, this scan's input
+/// as [`InputSpec::mirror_partner`] frames it: every frame flipped left-right, the frames in
+/// reverse order (Sep's channels swapped). Played backwards the turntable turns back, mirrored it
+/// turns forward again: the mirror (x -> -x) of an object seen from start azimuth `a` is then seen
+/// from `-a`, and its label is [`crate::sim::mesh::mirror_grid_x`] of the label. Exact up to the
+/// windows where a pixel fired both polarities (test `a_mirrored_scan_is_the_scan_of_the_mirrored_object`).
+pub fn mirror_input(partner: &[f32], spec: &InputSpec) -> Vec<f32> {
+    let (c, t, side) = (spec.channels(), spec.depth(), spec.size);
+    let plane = side * side;
+    let mut out = vec![0f32; partner.len()];
+    for ch in 0..c {
+        for f in 0..t {
+            let src = &partner[((c - 1 - ch) * t + (t - 1 - f)) * plane..][..plane];
+            let dst = &mut out[(ch * t + f) * plane..][..plane];
+            for (d, s) in dst.chunks_exact_mut(side).zip(src.chunks_exact(side)) {
+                d.iter_mut().zip(s.iter().rev()).for_each(|(d, s)| *d = *s);
+            }
+        }
+    }
+    out
+}
+
 /// The network's input as the scan started `k` quarter turns later: its network frames shifted
 /// circularly by k quarters. On a turntable (the camera orbits towards +azimuth, lights turn with
 /// it) that is exactly the object turned by -k x 90 degrees about y, seen from the original start.

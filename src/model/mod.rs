@@ -15,7 +15,7 @@ pub mod metrics;
 pub mod resnet;
 pub mod store;
 
-pub use infer::{Model, predict, probabilities, scan_input, turn_input};
+pub use infer::{Model, mirror_input, predict, probabilities, scan_input, turn_input};
 pub use store::{MANIFEST, Manifest, Thresholds, WEIGHTS, load_weights, save_weights};
 
 use crate::frame::{Fit, FrameMode, Representation};
@@ -89,6 +89,19 @@ impl InputSpec {
     /// frames too: the frames are a multiple of the time pool), so [`turn_input`] is exact.
     pub fn quarter_turns_divide(&self) -> bool {
         self.depth().is_multiple_of(4)
+    }
+    /// The input whose frames, each flipped left-right and in reverse order, are this input's
+    /// frames of the mirrored object ([`mirror_input`]): played backwards an ON edge is an OFF edge,
+    /// so Pos and Neg trade places, Sep's two channels swap and Any stays itself. None for Last,
+    /// whose last event becomes the window's first.
+    pub fn mirror_partner(&self) -> Option<InputSpec> {
+        let mode = match self.mode {
+            FrameMode::Pos => FrameMode::Neg,
+            FrameMode::Neg => FrameMode::Pos,
+            FrameMode::Any | FrameMode::Sep => self.mode,
+            FrameMode::Last => return None,
+        };
+        Some(InputSpec { mode, ..self.clone() })
     }
     /// Values per sample: C x T' x H x W.
     pub fn len(&self) -> usize {

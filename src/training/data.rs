@@ -225,6 +225,12 @@ fn read_cache(path: &Path, entries: &[&Entry], spec: &InputSpec) -> std::io::Res
     Ok(samples)
 }
 
+/// The mirror augmentation of a scan ([`crate::model::mirror_input`]), from its input in the
+/// opposite polarity (`partner`): the mirrored object's input, and the label mirrored to match.
+pub fn mirror_sample(partner: &[f32], target: &[u8], spec: &InputSpec) -> (Vec<f32>, Vec<u8>) {
+    (crate::model::mirror_input(partner, spec), crate::sim::mesh::mirror_grid_x(target, GRID))
+}
+
 /// The exact augmentation of a one-revolution scan: the input as the scan started `k` quarter
 /// turns later ([`crate::model::turn_input`]) and the label turned by -k quarter turns to match.
 /// Needs `spec.depth()` to be a multiple of 4 ([`InputSpec::quarter_turns_divide`]).

@@ -3,9 +3,11 @@
 //! (`--resume` continues from it, across sessions), the best-validation weights kept, a metrics
 //! CSV row per epoch, and p* chosen on the validation split at the end.
 //!
-//! Augmentation is exact only: a quarter-turn shift of the scan with the label turned to match
-//! ([`data::turn_sample`]). Nothing else is label-consistent without camera geometry (a
-//! horizontal flip plus time reversal mirrors the object but swaps event polarity).
+//! Augmentation keeps the label consistent without camera geometry: a quarter-turn shift of the
+//! scan with the label turned to match ([`data::turn_sample`], exact), and the mirror image
+//! ([`data::mirror_sample`]): a horizontal flip plus time reversal mirrors the object and swaps
+//! event polarity, so it is made from the scan's input in the opposite polarity, loaded beside it
+//! (close, not exact: test `a_mirrored_scan_is_the_scan_of_the_mirrored_object`).
 
 pub mod data;
 pub mod eval;
@@ -14,7 +16,7 @@ pub mod loss;
 use crate::model::infer::{input_tensor, probabilities_of};
 use crate::model::metrics::{SweepPoint, best, sweep, sweep_thresholds};
 use crate::model::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, WEIGHTS, load_weights, predict, save_weights};
-use data::{Sample, SplitLoad, turn_sample};
+use data::{Sample, SplitLoad, mirror_sample, turn_sample};
 use loss::FocalLoss;
 use crate::dataset::{Dataset, Split};
 use crate::frame::{FrameMode, Representation};
@@ -51,6 +53,9 @@ pub struct TrainConfig {
     pub lr_min: f64,
     /// Shift each training scan by a random number of quarter turns, label turned to match.
     pub augment_quarter_turns: bool,
+    /// Show half the training scans as the scan of the mirrored object ([`crate::model::mirror_input`],
+    /// from the scan's input in the opposite polarity, which is loaded too), label mirrored to match.
+    pub augment_mirror: bool,
     pub beta_1: f32,
     pub beta_2: f32,
     pub seed: u64,
@@ -85,6 +90,7 @@ impl Default for TrainConfig {
             schedule: Schedule::Cosine,
             lr_min: 2e-5,
             augment_quarter_turns: true,
+            augment_mirror: false,
             beta_1: 0.9,
             beta_2: 0.999,
             seed: 1,
@@ -120,6 +126,9 @@ impl TrainConfig {
         let m = self.model_config()?;
         if self.epochs == 0 || self.batch == 0 || self.replicas == 0 || self.lr.is_nan() || self.lr <= 0.0 || !(self.lr_min >= 0.0 && self.lr_min <= self.lr) {
             return Err(ModelError::Config("epochs, batch, replicas and lr must be positive, and 0 <= lr_min <= lr".into()));
+        }
+        if self.augment_mirror && m.input.mirror_partner().is_none() {
+            return Err(ModelError::Config(format!("augment_mirror needs a frame mode whose mirror image has a partner (pos, neg, any, sep), not {:?}", m.input.mode)));
         }
         if self.augment_quarter_turns && !m.input.quarter_turns_divide() {
             return Err(ModelError::Config(format!(
@@ -369,13 +378,15 @@ struct Run<'a> {
     cfg: &'a TrainConfig,
     model_cfg: &'a ModelConfig,
     train_set: &'a [Sample],
+    /// With `augment_mirror`: each training sample's input in the opposite polarity, in the same order.
+    mirror_partners: &'a [Sample],
     device: &'a Device,
     report: &'a (dyn Fn(TrainEvent) + Sync),
 }
 
 impl Run<'_> {
-    /// One epoch: the training set in a fresh order, each sample turned by a random quarter turn
-    /// when augmenting, one optimiser step per batch.
+    /// One epoch: the training set in a fresh order, each sample mirrored with probability 1/2 and
+    /// turned by a random quarter turn when augmenting, one optimiser step per batch.
     fn epoch(&self, epoch: usize, mut net: VoxelNet, optim: &mut ModuleOptimizer) -> (VoxelNet, EpochPass) {
         let (cfg, n) = (self.cfg, self.train_set.len());
         let started = Instant::now();
@@ -391,8 +402,11 @@ impl Run<'_> {
                 .iter()
                 .map(|&i| {
                     let s = &self.train_set[i];
+                    let spec = &self.model_cfg.input;
+                    let mirrored = cfg.augment_mirror && rng.next_u64() % 2 == 1;
                     let k = if cfg.augment_quarter_turns { (rng.next_u64() % 4) as usize } else { 0 };
-                    if k == 0 { (s.input.clone(), s.target.clone()) } else { turn_sample(&s.input, &s.target, &self.model_cfg.input, k) }
+                    let (input, target) = if mirrored { mirror_sample(&self.mirror_partners[i].input, &s.target, spec) } else { (s.input.clone(), s.target.clone()) };
+                    if k == 0 { (input, target) } else { turn_sample(&input, &target, spec, k) }
                 })
                 .collect();
             let pairs: Vec<(&[f32], &[u8])> = turned.iter().map(|(i, t)| (i.as_slice(), t.as_slice())).collect();
@@ -413,12 +427,17 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
     cfg.validate()?;
     let model_cfg = cfg.model_config()?;
     let ds = Dataset::open(&cfg.data)?;
-    let load = |split| {
+    let partner = model_cfg.input.mirror_partner().filter(|_| cfg.augment_mirror);
+    let load = |split, spec| {
         report(TrainEvent::Loading { split, total: ds.split(split).take(cfg.limit().unwrap_or(usize::MAX)).count() });
-        SplitLoad { ds: &ds, split, spec: &model_cfg.input, limit: cfg.limit(), workers: cfg.workers }.all(&|| report(TrainEvent::Loaded))
+        SplitLoad { ds: &ds, split, spec, limit: cfg.limit(), workers: cfg.workers }.all(&|| report(TrainEvent::Loaded))
     };
-    let train_set = load(Split::Train)?;
-    let val_set = load(Split::Val)?;
+    let train_set = load(Split::Train, &model_cfg.input)?;
+    let mirror_partners = match &partner {
+        Some(spec) => load(Split::Train, spec)?,
+        None => Vec::new(),
+    };
+    let val_set = load(Split::Val, &model_cfg.input)?;
 
     let ckpt = Checkpoint::create(&cfg.out)?;
     let device = cfg.backend.device().autodiff();
@@ -434,7 +453,7 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
         (net, optim, state, metrics) = saved;
     }
 
-    let run = Run { cfg, model_cfg: &model_cfg, train_set: &train_set, device: &device, report };
+    let run = Run { cfg, model_cfg: &model_cfg, train_set: &train_set, mirror_partners: &mirror_partners, device: &device, report };
     let plain = device.clone().without_autodiff();
     for epoch in state.epochs_done..cfg.epochs {
         let started = Instant::now();

@@ -76,6 +76,31 @@ fn a_quarter_turn_shifts_the_frames_and_turns_the_label() {
 }
 
 #[test]
+fn a_mirrored_sample_reverses_and_flips_the_partners_frames_and_mirrors_the_label() {
+    let _turn = one_at_a_time();
+    let spec = crate::model::InputSpec { mode: crate::frame::FrameMode::Sep, representation: crate::frame::Representation::Sobel, size: 3, frames: 4, time_pool: 1, window_us: 5_000, fit: crate::frame::Fit::Crop };
+    assert_eq!(spec.mirror_partner().map(|p| p.mode), Some(crate::frame::FrameMode::Sep));
+    let pos = crate::model::InputSpec { mode: crate::frame::FrameMode::Pos, ..spec.clone() };
+    assert_eq!(pos.mirror_partner().map(|p| p.mode), Some(crate::frame::FrameMode::Neg));
+    assert!(crate::model::InputSpec { mode: crate::frame::FrameMode::Last, ..spec.clone() }.mirror_partner().is_none());
+    let partner: Vec<f32> = (0..spec.len()).map(|v| v as f32).collect();
+    let target: Vec<u8> = (0..VOXELS).map(|i| u8::from(i % 5 == 0 || i / 1024 < 3)).collect();
+    let (a, t) = data::mirror_sample(&partner, &target, &spec);
+    // Channel 0, frame 0, row 1 is the partner's channel 1 (Sep swaps ON and OFF), last frame,
+    // row 1 right to left.
+    let (plane, at) = (9, |c: usize, f: usize, y: usize, x: usize| ((c * 4 + f) * 3 + y) * 3 + x);
+    assert_eq!(a[at(0, 0, 1, 0)..][..3], [partner[at(1, 3, 1, 2)], partner[at(1, 3, 1, 1)], partner[at(1, 3, 1, 0)]]);
+    assert_eq!(a[at(1, 2, 0, 0)], partner[at(0, 1, 0, 2)]);
+    assert_eq!(a.len(), 2 * 4 * plane);
+    // Voxel (x, y, z) of the label is voxel (31 - x, y, z) of the original.
+    assert_eq!(t[(4 * 32 + 7) * 32 + 9], target[(27 * 32 + 7) * 32 + 9]);
+    // Mirroring twice is the identity.
+    assert_eq!(data::mirror_sample(&a, &t, &spec), (partner, target));
+    let bad = TrainConfig { mode: Some(crate::frame::FrameMode::Last), augment_mirror: true, ..Default::default() };
+    assert!(matches!(bad.validate(), Err(ModelError::Config(m)) if m.contains("augment_mirror")));
+}
+
+#[test]
 fn cosine_schedule_runs_from_lr_to_lr_min() {
     let _turn = one_at_a_time();
     let cfg = TrainConfig { lr: 1e-3, lr_min: 1e-5, ..Default::default() };

@@ -218,6 +218,16 @@ impl Mesh {
         self.rotated(rotation(1, f64::from(quarter_turns) * std::f64::consts::FRAC_PI_2))
     }
 
+    /// The mirror image (x -> -x), its faces wound again so that they still face outward.
+    pub fn mirrored_x(&self) -> Self {
+        let mut m = self.clone();
+        let flip = |v: V3| [-v[0], v[1], v[2]];
+        for t in m.parts.iter_mut().flat_map(|p| p.triangles.iter_mut()) {
+            *t = [flip(t[0]), flip(t[2]), flip(t[1])];
+        }
+        m
+    }
+
     /// The mesh rotated by `r` about the origin.
     pub fn rotated(&self, r: Rot) -> Self {
         let mut m = self.clone();
@@ -226,6 +236,12 @@ impl Mesh {
         }
         m
     }
+}
+
+/// An n^3 grid (index (x * n + y) * n + z) mirrored in x (x -> n - 1 - x), as [`Mesh::mirrored_x`]
+/// mirrors the object: the label of a mirrored scan ([`crate::model::mirror_input`]).
+pub fn mirror_grid_x<T: Copy>(grid: &[T], n: usize) -> Vec<T> {
+    grid.chunks_exact(n * n).rev().flatten().copied().collect()
 }
 
 /// An n^3 grid (index (x * n + y) * n + z) turned by `quarter_turns` x 90 degrees about +y, the
@@ -1051,6 +1067,22 @@ mod tests {
             assert_eq!(m.turned_about_y(k).voxelize(32), turn_grid_about_y(&g, 32, k), "{k} quarter turns");
         }
         assert_ne!(turn_grid_about_y(&g, 32, 1), g);
+    }
+
+    #[test]
+    fn mirroring_the_mesh_mirrors_its_grid() {
+        let mut m = Mesh::default();
+        m.cuboid([0.21, -0.1, 0.05], [0.2, 0.15, 0.05], rotation(1, 0.4), 1.0);
+        m.ellipsoid([-0.2, 0.2, -0.25], [0.1, 0.2, 0.15], rotation(2, 0.2), 1.0);
+        let (g, mirrored) = (m.voxelize(32), m.mirrored_x());
+        assert_eq!(mirrored.voxelize(32), mirror_grid_x(&g, 32));
+        assert_ne!(mirror_grid_x(&g, 32), g);
+        // Still closed and wound outward: every face's normal points away from its part's centre.
+        for p in &mirrored.parts {
+            let c = p.triangles.iter().flatten().fold([0.0; 3], |a, v| [a[0] + v[0], a[1] + v[1], a[2] + v[2]]);
+            let c = c.map(|x| x / (3 * p.triangles.len()) as f64);
+            assert!(p.triangles.iter().all(|t| dot(cross(sub(t[1], t[0]), sub(t[2], t[0])), sub(t[0], c)) > -1e-12));
+        }
     }
 
     #[test]
