@@ -100,6 +100,10 @@ pub struct EvalArgs {
     /// At most this many samples per split.
     #[arg(long)]
     pub limit: Option<usize>,
+    /// Score the mirror images of the scans (made as training's `augment_mirror` makes them, labels
+    /// mirrored), val and test alike: near the plain scores when the augmentation is faithful.
+    #[arg(long)]
+    pub mirror: bool,
     /// Threads that load and frame samples.
     #[arg(long, default_value_t = 2)]
     pub workers: usize,

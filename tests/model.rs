@@ -29,7 +29,8 @@ fn train_resume_eval_serve_and_render() {
     let (data, model) = (dir.path().join("data"), dir.path().join("model"));
     small_dataset(&data);
     let cfg = dir.path().join("train.toml");
-    std::fs::write(&cfg, format!("preset = \"cpu\"\ndata = {:?}\nout = {:?}\nepochs = 1\nbatch = 4\n", data, model)).unwrap();
+    // augment_mirror: the training split is loaded in Neg mode too, beside the model's Pos.
+    std::fs::write(&cfg, format!("preset = \"cpu\"\ndata = {:?}\nout = {:?}\nepochs = 1\nbatch = 4\naugment_mirror = true\n", data, model)).unwrap();
 
     let o = evox(&[&"train", &"--config", &cfg]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -66,6 +67,15 @@ fn train_resume_eval_serve_and_render() {
     let first_best = sweep.iter().find(|p| p["miou"].as_f64().unwrap() == top).unwrap();
     assert_eq!(first_best["threshold"], r["threshold"], "p* is the first argmax of the val sweep");
     assert!(report.with_extension("md").exists() && report.with_extension("png").exists());
+    // The same split as mirror images: Neg inputs flipped and reversed, labels mirrored.
+    let mirrored = dir.path().join("m.json");
+    let o = evox(&[&"eval", &"--model", &model, &"--data", &data, &"--mirror", &"--report", &mirrored]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&mirrored).unwrap()).unwrap();
+    assert_eq!((m["samples"].clone(), m["threshold_source"].clone()), (r["samples"].clone(), r["threshold_source"].clone()));
+    // Training with augment_mirror cached the training split twice: Pos and Neg inputs.
+    let caches: Vec<String> = std::fs::read_dir(data.join(".evox-cache")).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with("train-")).collect();
+    assert_eq!(caches.len(), 2, "{caches:?}");
     // A val sample listed but missing: p* falls back to the model's stored one, with a message.
     let csv = data.join("data_split/tiny_data_split.csv");
     let listed = std::fs::read_to_string(&csv).unwrap();

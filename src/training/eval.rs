@@ -61,11 +61,25 @@ pub struct EvalRequest<'a> {
     pub workers: usize,
     pub limit: Option<usize>,
     pub batch: usize,
+    /// Every sample as its mirror image ([`super::data::mirror_sample`]).
+    pub mirror: bool,
     pub tick: &'a (dyn Fn() + Sync),
 }
 
 fn load(model: &Model, req: &EvalRequest, split: Split) -> crate::model::Result<Vec<Sample>> {
-    SplitLoad { ds: req.data, split, spec: &model.manifest.model.input, limit: req.limit, workers: req.workers }.all(req.tick)
+    let spec = &model.manifest.model.input;
+    if !req.mirror {
+        return SplitLoad { ds: req.data, split, spec, limit: req.limit, workers: req.workers }.all(req.tick);
+    }
+    let partner = spec.mirror_partner().ok_or_else(|| crate::model::ModelError::Config(format!("--mirror: {:?} frames have no mirror partner", spec.mode)))?;
+    let samples = SplitLoad { ds: req.data, split, spec: &partner, limit: req.limit, workers: req.workers }.all(req.tick)?;
+    Ok(samples
+        .into_iter()
+        .map(|s| {
+            let (input, target) = super::data::mirror_sample(&s.input, &s.target, spec);
+            Sample { input, target, ..s }
+        })
+        .collect())
 }
 
 pub fn evaluate(model: &Model, req: &EvalRequest) -> crate::model::Result<EvalReport> {
