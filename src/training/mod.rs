@@ -25,6 +25,7 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -405,8 +406,14 @@ impl Run<'_> {
                     let spec = &self.model_cfg.input;
                     let mirrored = cfg.augment_mirror && rng.next_u64() % 2 == 1;
                     let k = if cfg.augment_quarter_turns { (rng.next_u64() % 4) as usize } else { 0 };
-                    let (input, target) = if mirrored { mirror_sample(&self.mirror_partners[i].input, &s.target, spec) } else { (s.input.clone(), s.target.clone()) };
-                    if k == 0 { (input, target) } else { turn_sample(&input, &target, spec, k) }
+                    // Borrowed unless mirrored, so each sample is copied once, as without the mirror.
+                    let (input, target): (Cow<[f32]>, Cow<[u8]>) = if mirrored {
+                        let (input, target) = mirror_sample(&self.mirror_partners[i].input, &s.target, spec);
+                        (Cow::Owned(input), Cow::Owned(target))
+                    } else {
+                        (Cow::Borrowed(&s.input), Cow::Borrowed(&s.target))
+                    };
+                    if k == 0 { (input.into_owned(), target.into_owned()) } else { turn_sample(&input, &target, spec, k) }
                 })
                 .collect();
             let pairs: Vec<(&[f32], &[u8])> = turned.iter().map(|(i, t)| (i.as_slice(), t.as_slice())).collect();
