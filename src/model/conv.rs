@@ -471,11 +471,17 @@ mod tests {
         for (x_dims, co, kernel, stride, padding, bias, relu_after) in cases {
             let conv = Conv3dConfig::new([x_dims[1], co], kernel).with_stride(stride).with_padding(padding).with_bias(bias).init(&device);
             let mut bn = BatchNormConfig::new(co).init(&device);
-            let random = |lo: f64, hi: f64| Tensor::<1>::random([co], Distribution::Uniform(lo, hi), &device);
-            bn.gamma = Param::from_tensor(random(0.5, 2.0));
-            bn.beta = Param::from_tensor(random(-1.0, 1.0));
-            bn.running_mean = RunningState::new(random(-0.5, 0.5));
-            bn.running_var = RunningState::new(random(0.1, 3.0));
+            // Channel 0 is fixed at y = conv - 1, so that the ReLU clamps some of its outputs
+            // whatever the draw; the other channels are random.
+            let random = |lo: f64, hi: f64, first: f32| {
+                let mut v = Tensor::<1>::random([co], Distribution::Uniform(lo, hi), &device).into_data().try_to_vec::<f32>().unwrap();
+                v[0] = first;
+                Tensor::<1>::from_data(TensorData::new(v, [co]), &device)
+            };
+            bn.gamma = Param::from_tensor(random(0.5, 2.0, 1.0));
+            bn.beta = Param::from_tensor(random(-1.0, 1.0, -1.0));
+            bn.running_mean = RunningState::new(random(-0.5, 0.5, 0.0));
+            bn.running_var = RunningState::new(random(0.1, 3.0, 1.0));
             let x = Tensor::<5>::random(x_dims, Distribution::Uniform(-1.0, 1.0), &device);
             let three = bn.forward(conv.forward(x.clone()));
             let three = if relu_after { relu(three) } else { three };
