@@ -10,6 +10,9 @@ use std::collections::BTreeMap;
 use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 
+/// The MCAP writer over the file being written.
+type McapFile = mcap::Writer<BufWriter<std::fs::File>>;
+
 /// Where a file is written until it is whole: `NAME.partial` beside `NAME`, renamed once finished,
 /// so a reader (or a resumed run) never takes half a file for a finished one.
 pub fn partial_path(path: &Path) -> PathBuf {
@@ -30,7 +33,7 @@ pub struct McapWriter {
     /// Where the bytes go until `finish` renames it to `path` (== `path` when written in place).
     partial: PathBuf,
     /// None once finished or salvaged.
-    inner: Option<mcap::Writer<BufWriter<std::fs::File>>>,
+    inner: Option<McapFile>,
     /// A second handle on the file, for its length, sync and truncation.
     file: std::fs::File,
     /// File length at the last checkpoint: every byte before it is a complete record.
@@ -58,7 +61,7 @@ impl McapWriter {
     }
 
     /// The open writer, and how its errors name the file.
-    fn open(&mut self) -> Result<(&mut mcap::Writer<BufWriter<std::fs::File>>, impl Fn(mcap::McapError) -> SinkError + '_), SinkError> {
+    fn open(&mut self) -> Result<(&mut McapFile, impl Fn(mcap::McapError) -> SinkError + '_), SinkError> {
         let path = &self.path;
         let w = self.inner.as_mut().ok_or_else(|| SinkError::Closed { path: path.clone() })?;
         Ok((w, move |source| SinkError::Mcap { path: path.clone(), source }))

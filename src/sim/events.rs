@@ -88,8 +88,8 @@ impl EventModel {
         let dt_ns = (t1 - t0) as f64;
         let leaking = self.cfg.leak_hz > 0.0;
         let d1 = self.drift + (self.cfg.leak_hz * dt_ns * 1e-9) as f32;
-        for i in 0..frame.len() {
-            let (l0, l1) = (self.last_log[i], frame[i]);
+        for (i, &l1) in frame.iter().enumerate() {
+            let l0 = self.last_log[i];
             // Most pixels: unchanged and not due to leak.
             if l1 == l0 && d1 < self.next_leak[i] {
                 continue;

@@ -229,7 +229,7 @@ impl Renderer {
                     (false, false) => [map(shade.clamp(0.0, 1.0)), 0.0, 0.0],
                     (false, true) => [map(shade.clamp(0.0, 1.0)), map((shade * (1.0 + tex)).clamp(0.0, 1.0)), map((shade * (1.0 - tex)).clamp(0.0, 1.0))],
                 };
-                self.fill_triangle(&s, pixels, tri, area, Shades { vals, corner, gouraud, tex }, img, &map);
+                self.fill_triangle(Triangle { screen: &s, pixels, world: tri, area }, Shades { vals, corner, gouraud, tex }, img, &map);
             }
         }
     }
@@ -252,10 +252,10 @@ impl Renderer {
         }
     }
 
-    /// Rasterises one projected triangle (`s`: pixel x, y and 1/z per corner) into the depth
-    /// buffer and `img`.
-    fn fill_triangle(&mut self, s: &[[f64; 3]; 3], pixels: PixelBox, tri: &[V3; 3], area: f64, shades: Shades, img: &mut [f32], map: &impl Fn(f64) -> f32) {
+    /// Rasterises one projected triangle into the depth buffer and `img`.
+    fn fill_triangle(&mut self, triangle: Triangle, shades: Shades, img: &mut [f32], map: &impl Fn(f64) -> f32) {
         let w = self.width as usize;
+        let Triangle { screen: s, pixels, world: tri, area } = triangle;
         let Shades { vals, corner, gouraud, tex } = shades;
         let PixelBox { x0, x1, y0, y1 } = pixels;
         // Edge functions, normalised by the area: barycentric weight k = a*x + b*y + c, so
@@ -329,6 +329,15 @@ impl PixelBox {
 
 /// How one triangle's pixels are shaded: flat values (plain and the two checker phases), or the
 /// corners' intensities interpolated (Gouraud).
+/// A face as the rasteriser takes it: `screen` is pixel x, y and 1/z per corner, `pixels` the
+/// pixel centres it may cover, `world` its corners for the texture, `area` its signed screen area.
+struct Triangle<'a> {
+    screen: &'a [[f64; 3]; 3],
+    pixels: PixelBox,
+    world: &'a [V3; 3],
+    area: f64,
+}
+
 struct Shades {
     vals: [f32; 3],
     corner: [f64; 3],
