@@ -340,7 +340,7 @@ impl Checkpoint {
     /// The saved run, if there is one: weights, optimiser, progress and metrics so far.
     fn resume(&self, net: VoxelNet, optim: ModuleOptimizer) -> crate::model::Result<Option<Resumed>> {
         if !self.state.exists() {
-            tracing::warn!("{}: no checkpoint; starting from scratch", self.state.display());
+            tracing::warn!("{}: no checkpoint; starting at epoch 1 (from `init` where the config names one)", self.state.display());
             return Ok(None);
         }
         let text = crate::text::read(&self.state, crate::text::Syntax::Brackets)?;
