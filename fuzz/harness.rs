@@ -16,8 +16,11 @@ use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
+/// A target's name and its entry point.
+pub type Target = (&'static str, fn(&[u8]));
+
 /// Every target by name, for the corpus replay.
-pub const TARGETS: [(&str, fn(&[u8])); 8] = [("mcap", mcap), ("cdr", cdr), ("codec", codec), ("npz", npz), ("mesh", mesh), ("raw", raw), ("bag", bag), ("events", events)];
+pub const TARGETS: [Target; 8] = [("mcap", mcap), ("cdr", cdr), ("codec", codec), ("npz", npz), ("mesh", mesh), ("raw", raw), ("bag", bag), ("events", events)];
 
 /// Writes `bytes` to a file named `name` in this process's scratch directory: the readers under
 /// test map files, as they do in the node.

@@ -175,7 +175,7 @@ mod tests {
     fn the_fused_grid_is_the_log_odds_mean_of_the_last_scans() {
         let mut f = Fusion::new(FusionConfig { scans: 2, min_agreement: 0.0, turn_views: false });
         let (a, _) = f.add(&scan(0, vec![0.9, 0.2, 0.6]));
-        assert_eq!(a.unwrap().probability, vec![0.9, 0.2, 0.6].iter().map(|&p: &f32| 1.0 / (1.0 + (-logit(p)).exp())).collect::<Vec<_>>());
+        assert_eq!(a.unwrap().probability, [0.9f32, 0.2, 0.6].iter().map(|&p| 1.0 / (1.0 + (-logit(p)).exp())).collect::<Vec<_>>());
         let (b, reset) = f.add(&scan(1, vec![0.5, 0.8, 0.2]));
         let b = b.unwrap();
         assert_eq!(reset, None);

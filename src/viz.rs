@@ -163,23 +163,6 @@ pub fn contact_sheet(scan: &Scan) -> image::RgbImage {
     img
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_plot_has_both_curves_and_text() {
-        let points: Vec<SweepPoint> = crate::model::metrics::sweep_thresholds()
-            .into_iter()
-            .map(|t| SweepPoint { threshold: t, miou: f64::from(0.5 - (t - 0.3).abs()), fscore: f64::from(0.7 - (t - 0.25).abs()) })
-            .collect();
-        let img = threshold_plot(&points, (0.3, 0.25), "val split").unwrap();
-        let count = |c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
-        assert!(count([31, 119, 180]) > 200 && count([255, 127, 14]) > 200, "both curves drawn");
-        // Text (labels, ticks, legend) is anti-aliased grey and black pixels beyond the axes' lines.
-        assert!(img.pixels().filter(|p| p.0[0] == p.0[1] && p.0[1] == p.0[2] && p.0[0] < 200).count() > 2000);
-    }
-}
 
 /// Side of the preview's Sobel frames, pixels.
 const PREVIEW_FRAME: usize = 128;
@@ -216,4 +199,22 @@ pub fn sample_preview(dir: &std::path::Path, job: &Job, base: &SimConfig, appear
     }
     save(&voxel_image(GRID, |i| (occupancy[i] != 0).then_some([200, 200, 200])), format!("{stem}_voxels.png"))?;
     Ok(stem)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_plot_has_both_curves_and_text() {
+        let points: Vec<SweepPoint> = crate::model::metrics::sweep_thresholds()
+            .into_iter()
+            .map(|t| SweepPoint { threshold: t, miou: f64::from(0.5 - (t - 0.3).abs()), fscore: f64::from(0.7 - (t - 0.25).abs()) })
+            .collect();
+        let img = threshold_plot(&points, (0.3, 0.25), "val split").unwrap();
+        let count = |c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
+        assert!(count([31, 119, 180]) > 200 && count([255, 127, 14]) > 200, "both curves drawn");
+        // Text (labels, ticks, legend) is anti-aliased grey and black pixels beyond the axes' lines.
+        assert!(img.pixels().filter(|p| p.0[0] == p.0[1] && p.0[1] == p.0[2] && p.0[0] < 200).count() > 2000);
+    }
 }

@@ -27,8 +27,11 @@ fn faery(input: &Path, extra: &[&str], dir: &Path) -> Array2<i64> {
     ndarray_npy::read_npy(&npy).unwrap()
 }
 
+/// Events, sensor size, and each packet's (log time, encoding).
+type Replayed = (Vec<Event>, (u32, u32), Vec<(u64, String)>);
+
 /// The events `evox run` reads from an MCAP: each EventPacket through the stream decoder.
-fn replayed_events(mcap: &Path) -> (Vec<Event>, (u32, u32), Vec<(u64, String)>) {
+fn replayed_events(mcap: &Path) -> Replayed {
     let file = McapFile::open(mcap).unwrap();
     let (mut events, mut sensor, mut packets) = (EventVec::new(), (0, 0), Vec::new());
     let mut decoder: Option<StreamDecoder> = None;

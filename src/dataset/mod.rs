@@ -467,7 +467,7 @@ mod tests {
     /// An .npz holding one `arr_0.npy` with this header dict and `data` after it.
     fn npz_with_header(path: &Path, dict: &str, data: &[u8]) {
         let mut header = dict.to_string();
-        while (10 + header.len() + 1) % 64 != 0 {
+        while !(10 + header.len() + 1).is_multiple_of(64) {
             header.push(' ');
         }
         header.push('\n');
@@ -509,7 +509,7 @@ mod tests {
             let e = Dataset::open(dir.path()).unwrap_err().to_string();
             assert!(e.contains("line 3") && e.contains("not a name inside the dataset root"), "{bad}: {e}");
         }
-        write_split(dir.path(), "tiny", &[ok.clone()]).unwrap();
+        write_split(dir.path(), "tiny", std::slice::from_ref(&ok)).unwrap();
         assert_eq!(Dataset::open(dir.path()).unwrap().entries, vec![ok]);
     }
 

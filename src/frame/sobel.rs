@@ -281,7 +281,7 @@ mod tests {
                 let src: Vec<i8> = (0..w * h)
                     .map(|_| {
                         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                        ((seed >> 33) % density == 0) as i8
+                        (seed >> 33).is_multiple_of(density) as i8
                     })
                     .collect();
                 let mut whole = Vec::new();

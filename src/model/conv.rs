@@ -418,13 +418,18 @@ mod tests {
     use burn::nn::conv::Conv3dConfig;
     use burn::tensor::Distribution;
 
+    /// Input dims, output channels, kernel, stride, padding, bias.
+    type Case = ([usize; 5], usize, [usize; 3], [usize; 3], PaddingConfig3d, bool);
+    /// A [`Case`] and whether a ReLU follows.
+    type FusedCase = ([usize; 5], usize, [usize; 3], [usize; 3], PaddingConfig3d, bool, bool);
+
     /// Forward, input gradient and weight gradient against burn's own convolution, for the shapes
     /// the networks use: 3x3x3 stride 1 and 2, the stem's 3x5x5 with stride [1, 2, 2], 1x1x1 with
     /// stride 1 and 2, no padding, and a bias.
     #[test]
     fn matches_burns_convolution_and_its_gradients() {
         let device = Device::flex().autodiff();
-        let cases: [([usize; 5], usize, [usize; 3], [usize; 3], PaddingConfig3d, bool); 7] = [
+        let cases: [Case; 7] = [
             ([2, 3, 5, 7, 6], 4, [3, 3, 3], [1, 1, 1], PaddingConfig3d::Explicit(1, 1, 1), false),
             ([2, 3, 5, 7, 6], 4, [3, 3, 3], [2, 2, 2], PaddingConfig3d::Explicit(1, 1, 1), false),
             ([2, 1, 4, 9, 9], 3, [3, 5, 5], [1, 2, 2], PaddingConfig3d::Explicit(1, 2, 2), false),
@@ -462,7 +467,7 @@ mod tests {
         use burn::module::{Param, RunningState};
         use burn::nn::BatchNormConfig;
         let device = Device::flex();
-        let cases: [([usize; 5], usize, [usize; 3], [usize; 3], PaddingConfig3d, bool, bool); 4] = [
+        let cases: [FusedCase; 4] = [
             ([2, 3, 5, 7, 6], 4, [3, 3, 3], [1, 1, 1], PaddingConfig3d::Explicit(1, 1, 1), false, true),
             ([2, 3, 5, 7, 6], 4, [3, 3, 3], [2, 2, 2], PaddingConfig3d::Explicit(1, 1, 1), false, false),
             ([2, 1, 4, 9, 9], 3, [3, 5, 5], [1, 2, 2], PaddingConfig3d::Explicit(1, 2, 2), true, true),
@@ -490,7 +495,7 @@ mod tests {
             let worst = ours.iter().zip(&theirs).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
             assert!(worst < 1e-4, "{x_dims:?} k{kernel:?} s{stride:?} bias {bias} relu {relu_after}: differs by {worst}");
             if relu_after {
-                assert!(ours.iter().any(|&v| v == 0.0) && ours.iter().all(|&v| v >= 0.0), "the ReLU must clamp some outputs");
+                assert!(ours.contains(&0.0) && ours.iter().all(|&v| v >= 0.0), "the ReLU must clamp some outputs");
             }
         }
     }

@@ -61,7 +61,7 @@ fn a_quarter_turn_shifts_the_frames_and_turns_the_label() {
     let (a, t) = data::turn_sample(&input, &target, &spec, 1);
     // Channel 1, network frame 0 is the original frame 2 (a quarter of 8 frames later).
     let plane = 4;
-    assert_eq!(a[(8 + 0) * plane..][..plane], input[(8 + 2) * plane..][..plane]);
+    assert_eq!(a[8 * plane..][..plane], input[(8 + 2) * plane..][..plane]);
     assert_eq!(a[(8 + 7) * plane..][..plane], input[(8 + 1) * plane..][..plane]);
     assert_eq!(t, crate::sim::mesh::turn_grid_about_y(&target, GRID, -1));
     // Four quarter turns are the identity; k and k + 4 agree.
