@@ -163,7 +163,6 @@ pub fn contact_sheet(scan: &Scan) -> image::RgbImage {
     img
 }
 
-
 /// Side of the preview's Sobel frames, pixels.
 const PREVIEW_FRAME: usize = 128;
 

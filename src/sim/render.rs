@@ -327,8 +327,6 @@ impl PixelBox {
     }
 }
 
-/// How one triangle's pixels are shaded: flat values (plain and the two checker phases), or the
-/// corners' intensities interpolated (Gouraud).
 /// A face as the rasteriser takes it: `screen` is pixel x, y and 1/z per corner, `pixels` the
 /// pixel centres it may cover, `world` its corners for the texture, `area` its signed screen area.
 struct Triangle<'a> {
@@ -338,6 +336,8 @@ struct Triangle<'a> {
     area: f64,
 }
 
+/// How one triangle's pixels are shaded: flat values (plain and the two checker phases), or the
+/// corners' intensities interpolated (Gouraud).
 struct Shades {
     vals: [f32; 3],
     corner: [f64; 3],
