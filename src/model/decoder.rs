@@ -7,6 +7,7 @@
 //! Nothing about the camera's path is assumed; the maps are learned.
 
 use super::conv::{conv3d, conv3d_bn};
+use super::widen;
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv3d, Conv3dConfig, ConvTranspose3d, ConvTranspose3dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig3d};
@@ -73,6 +74,16 @@ impl ViewToVoxel {
         let x = self.map.forward(x).reshape([b, d, g, g, g]); // [B, D, y, x, z]
         x.permute([0, 1, 3, 2, 4]) // [B, D, x, y, z]
     }
+
+    fn widened(self, narrow: &Self) -> Self {
+        Self {
+            project: widen::conv3d(self.project, &narrow.project),
+            bn: widen::batch_norm(self.bn, &narrow.bn),
+            rows: self.rows.zip(narrow.rows.as_ref()).map(|(r, n)| widen::linear(r, n)),
+            map: widen::linear(self.map, &narrow.map),
+            ..self
+        }
+    }
 }
 
 /// Upsample x2 (transposed conv), join the stage's skip, fuse with a 3x3x3 conv.
@@ -100,6 +111,20 @@ impl UpBlock {
     fn forward(&self, x: Tensor<5>, skip: Tensor<5>) -> Tensor<5> {
         let x = relu(self.up_bn.forward(self.up.forward(x)));
         conv3d_bn(&self.fuse, &self.fuse_bn, Tensor::cat(vec![x, skip], 1), true)
+    }
+
+    /// The fuse reads [upsampled | skip]: each half of its inputs is widened on its own.
+    fn widened(self, narrow: &Self) -> Self {
+        let (wide_fuse, narrow_fuse) = (self.fuse.weight.val().chunk(2, 1), narrow.fuse.weight.val().chunk(2, 1));
+        let halves = wide_fuse.into_iter().zip(narrow_fuse).map(|(w, n)| widen::embed(w, n, Some(1))).collect();
+        let mut fuse = self.fuse;
+        fuse.weight = fuse.weight.map(|_| Tensor::cat(halves, 1));
+        Self {
+            up: widen::conv_transpose3d(self.up, &narrow.up),
+            up_bn: widen::batch_norm(self.up_bn, &narrow.up_bn),
+            fuse,
+            fuse_bn: widen::batch_norm(self.fuse_bn, &narrow.fuse_bn),
+        }
     }
 }
 
@@ -136,5 +161,15 @@ impl Decoder {
             x = up.forward(x, skips.pop().expect("four stages"));
         }
         conv3d(&self.head, self.dropout.forward(x))
+    }
+
+    /// This fresh decoder of a wider config carrying `narrow`'s weights ([`super::widen`]).
+    pub fn widened(self, narrow: &Self) -> Self {
+        Self {
+            skips: self.skips.into_iter().zip(&narrow.skips).map(|(s, n)| s.widened(n)).collect(),
+            ups: self.ups.into_iter().zip(&narrow.ups).map(|(u, n)| u.widened(n)).collect(),
+            head: widen::conv3d(self.head, &narrow.head),
+            ..self
+        }
     }
 }

@@ -14,6 +14,7 @@ pub mod infer;
 pub mod metrics;
 pub mod resnet;
 pub mod store;
+pub mod widen;
 
 pub use infer::{Model, mirror_input, predict, probabilities, scan_input, turn_input};
 pub use store::{MANIFEST, Manifest, Thresholds, WEIGHTS, load_weights, save_weights};
@@ -277,6 +278,33 @@ impl ModelConfig {
         Ok(())
     }
 
+    /// Whether a network of this config can start as a widened `narrow` ([`widen`]): the same
+    /// network with a stem, stages and decoder at least as wide, no ECA, and a first stage that
+    /// has a shortcut in both or in neither.
+    pub fn check_widens(&self, narrow: &ModelConfig) -> Result<(), ModelError> {
+        let bad = |m: String| Err(ModelError::Config(format!("widening {} into {}: {m}", narrow.describe_widths(), self.describe_widths())));
+        let rest = ModelConfig { name: narrow.name.clone(), stem_width: narrow.stem_width, widths: narrow.widths, decoder: narrow.decoder, dropout: narrow.dropout, ..self.clone() };
+        if rest != *narrow {
+            return bad("the two networks differ in more than their widths (input, depth, kernels, strides, ECA or row map)".into());
+        }
+        let narrower = |a: &[usize], b: &[usize]| a.iter().zip(b).any(|(w, n)| w < n);
+        if self.stem_width < narrow.stem_width || narrower(&self.widths, &narrow.widths) || narrower(&self.decoder, &narrow.decoder) {
+            return bad("every width must be at least the narrow network's".into());
+        }
+        if self.eca {
+            return bad("ECA's gates mix neighbouring channels, so new channels would change the old ones' gates".into());
+        }
+        let first_shortcut = |m: &ModelConfig| m.first_stride != 1 || m.stem_width != m.widths[0] * resnet::expansion(m.depth);
+        if first_shortcut(self) != first_shortcut(narrow) {
+            return bad("the first stage would gain or lose its shortcut (keep stem_width = widths[0] in both, or different in both)".into());
+        }
+        Ok(())
+    }
+
+    fn describe_widths(&self) -> String {
+        format!("stem {} / stages {:?} / decoder {:?}", self.stem_width, self.widths, self.decoder)
+    }
+
     /// A freshly initialised network.
     pub fn init(&self, device: &Device) -> Result<VoxelNet, ModelError> {
         self.validate()?;
@@ -297,6 +325,12 @@ pub struct VoxelNet {
 impl VoxelNet {
     pub fn forward(&self, x: Tensor<5>) -> Tensor<5> {
         self.decoder.forward(self.encoder.forward(x))
+    }
+
+    /// This fresh network of a wider config carrying `narrow`'s weights, so that it computes what
+    /// `narrow` computes; `ModelConfig::check_widens` must have passed for the two configs.
+    pub fn widened(self, narrow: &VoxelNet) -> Self {
+        Self { encoder: self.encoder.widened(&narrow.encoder), decoder: self.decoder.widened(&narrow.decoder) }
     }
 }
 

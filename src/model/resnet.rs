@@ -4,6 +4,7 @@
 
 use super::conv::conv3d_bn;
 use super::eca::Eca;
+use super::widen;
 use burn::module::Module;
 use burn::nn::conv::{Conv3d, Conv3dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig3d};
@@ -49,6 +50,10 @@ impl Shortcut {
     fn forward(&self, x: Tensor<5>) -> Tensor<5> {
         conv3d_bn(&self.conv, &self.bn, x, false)
     }
+
+    fn widened(self, narrow: &Self) -> Self {
+        Self { conv: widen::conv3d(self.conv, &narrow.conv), bn: widen::batch_norm(self.bn, &narrow.bn) }
+    }
 }
 
 /// One residual block: basic (two 3x3x3) or bottleneck (1x1x1, 3x3x3, 1x1x1), then the ECA gate.
@@ -87,6 +92,20 @@ impl Block {
             y = eca.forward(y);
         }
         relu(y + identity)
+    }
+
+    /// ECA is not widened ([`super::ModelConfig::check_widens`] refuses it): its gate mixes
+    /// neighbouring channels, so new ones would change the old ones' gates.
+    fn widened(self, narrow: &Self) -> Self {
+        Self {
+            convs: self.convs.into_iter().zip(&narrow.convs).map(|(c, n)| widen::conv3d(c, n)).collect(),
+            bns: self.bns.into_iter().zip(&narrow.bns).map(|(b, n)| widen::batch_norm(b, n)).collect(),
+            eca: self.eca,
+            shortcut: match (self.shortcut, &narrow.shortcut) {
+                (Some(s), Some(n)) => Some(s.widened(n)),
+                (s, _) => s,
+            },
+        }
     }
 }
 
@@ -148,6 +167,15 @@ impl Encoder {
             outs.push(y.clone());
         }
         outs
+    }
+
+    /// This fresh encoder of a wider config carrying `narrow`'s weights ([`super::widen`]).
+    pub fn widened(self, narrow: &Self) -> Self {
+        Self {
+            stem: widen::conv3d(self.stem, &narrow.stem),
+            stem_bn: widen::batch_norm(self.stem_bn, &narrow.stem_bn),
+            stages: self.stages.into_iter().zip(&narrow.stages).map(|(s, n)| s.into_iter().zip(n).map(|(b, n)| b.widened(n)).collect()).collect(),
+        }
     }
 
     /// ECA kernel sizes of every block, in order (empty for the E2V baseline).

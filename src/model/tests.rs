@@ -141,3 +141,49 @@ fn saved_and_loaded_weights_give_identical_logits() {
     assert!(e.contains(WEIGHTS), "{e}");
 }
 
+
+/// Every float of a network scaled by a random factor in [0.5, 1.5) and shifted by up to ±0.1, so
+/// that norms and biases are not at their fresh values (variances stay positive).
+struct Jitter(crate::sim::Rng);
+
+impl burn::module::ModuleMapper for Jitter {
+    fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
+        let rng = &mut self.0;
+        param.map(|t| {
+            let (shape, device) = (t.dims(), t.device());
+            let n = shape.iter().product();
+            let mut draw = |scale: f32, offset: f32| Tensor::<D>::from_data(TensorData::new((0..n).map(|_| offset + scale * rng.uniform() as f32).collect::<Vec<f32>>(), shape), &device);
+            t * draw(1.0, 0.5) + draw(0.2, -0.1)
+        })
+    }
+}
+
+#[test]
+fn a_widened_network_computes_what_the_narrow_one_did() {
+    use burn::module::Module;
+    let _turn = one_at_a_time();
+    let device = Device::flex();
+    for depth in [10, 50] {
+        let narrow_cfg = ModelConfig { eca: false, ..tiny(depth) };
+        let wide_cfg = ModelConfig { stem_width: 6, widths: [3, 4, 6, 8], decoder: [3, 4, 5, 8], ..narrow_cfg.clone() };
+        wide_cfg.check_widens(&narrow_cfg).unwrap();
+        let narrow = narrow_cfg.init(&device).unwrap().valid().map(&mut Jitter(crate::sim::Rng::new(depth as u64)));
+        let wide = wide_cfg.init(&device).unwrap().valid().widened(&narrow);
+        let x = input(&narrow_cfg, 2, 9);
+        let (a, b) = (probabilities(&narrow, &narrow_cfg.input, &x, &device), probabilities(&wide, &wide_cfg.input, &x, &device));
+        let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-5, "depth {depth}: widened probabilities differ by up to {worst}");
+        // Not a copy of a fresh network: the narrow one's outputs are its own.
+        assert_ne!(probabilities(&wide_cfg.init(&device).unwrap().valid(), &wide_cfg.input, &x, &device), a);
+    }
+    // What cannot be widened is refused, saying why.
+    let narrow = ModelConfig { eca: false, ..tiny(10) };
+    let refused = |wide: ModelConfig, narrow: &ModelConfig, why: &str| {
+        let e = wide.check_widens(narrow).unwrap_err().to_string();
+        assert!(e.contains(why), "{e}");
+    };
+    refused(ModelConfig { widths: [1, 2, 4, 4], ..narrow.clone() }, &narrow, "at least");
+    refused(ModelConfig { widths: [3, 4, 6, 8], ..tiny(10) }, &tiny(10), "ECA");
+    refused(ModelConfig { depth: 18, widths: [3, 4, 6, 8], ..narrow.clone() }, &narrow, "more than their widths");
+    refused(ModelConfig { stem_width: 6, widths: [6, 4, 6, 8], ..narrow.clone() }, &narrow, "shortcut");
+}

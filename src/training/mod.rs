@@ -41,6 +41,10 @@ pub struct TrainConfig {
     pub eca: Option<bool>,
     /// Which part of the sensor the frames show (the presets: `object`).
     pub fit: Option<crate::frame::Fit>,
+    /// Wider channels than the preset's (with `init`: the init model widened, [`crate::model::widen`]).
+    pub stem_width: Option<usize>,
+    pub widths: Option<[usize; 4]>,
+    pub decoder: Option<[usize; 4]>,
     /// Dataset root (SynthEVox3D layout).
     pub data: PathBuf,
     /// Model directory written.
@@ -83,6 +87,9 @@ impl Default for TrainConfig {
             representation: None,
             eca: None,
             fit: None,
+            stem_width: None,
+            widths: None,
+            decoder: None,
             data: "data/tiny".into(),
             out: "models/evox-cpu".into(),
             epochs: 6,
@@ -165,6 +172,9 @@ impl TrainConfig {
         if let Some(f) = self.fit {
             m.input.fit = f;
         }
+        m.stem_width = self.stem_width.unwrap_or(m.stem_width);
+        m.widths = self.widths.unwrap_or(m.widths);
+        m.decoder = self.decoder.unwrap_or(m.decoder);
         m.validate()?;
         Ok(m)
     }
@@ -430,6 +440,21 @@ impl Run<'_> {
     }
 }
 
+/// `fresh` carrying the weights of the model in `dir`: loaded as they are, or widened when the
+/// training config is wider than that model.
+fn start_from(fresh: VoxelNet, model_cfg: &ModelConfig, dir: &Path, device: &Device) -> crate::model::Result<VoxelNet> {
+    let weights = dir.join(WEIGHTS);
+    let init_cfg = Manifest::load(dir)?.model;
+    if (init_cfg.stem_width, init_cfg.widths, init_cfg.decoder) == (model_cfg.stem_width, model_cfg.widths, model_cfg.decoder) {
+        return load_weights(fresh, &weights);
+    }
+    model_cfg.check_widens(&init_cfg).map_err(|e| ModelError::file(dir, e))?;
+    let narrow = load_weights(init_cfg.init(&device.clone().without_autodiff())?, &weights)?;
+    tracing::info!("{}: widened from {:?} to {:?}", dir.display(), init_cfg.widths, model_cfg.widths);
+    let wide = fresh.valid().widened(&narrow);
+    fresh.try_load_record(wide.into_record()).map_err(|e| ModelError::file(&weights, e))
+}
+
 pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Sync)) -> crate::model::Result<TrainSummary> {
     cfg.validate()?;
     let model_cfg = cfg.model_config()?;
@@ -451,7 +476,7 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
     device.seed(cfg.seed);
     let mut net = model_cfg.init(&device)?;
     if let Some(dir) = &cfg.init {
-        net = load_weights(net, &dir.join(WEIGHTS))?;
+        net = start_from(net, &model_cfg, dir, &device)?;
     }
     let mut optim = AdamConfig::new().with_beta_1(cfg.beta_1).with_beta_2(cfg.beta_2).init();
     let mut state = State::default();
