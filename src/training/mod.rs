@@ -45,6 +45,8 @@ pub struct TrainConfig {
     pub stem_width: Option<usize>,
     pub widths: Option<[usize; 4]>,
     pub decoder: Option<[usize; 4]>,
+    /// Dropout before the decoder and before its head, over the preset's.
+    pub dropout: Option<f64>,
     /// Dataset root (SynthEVox3D layout).
     pub data: PathBuf,
     /// Model directory written.
@@ -90,6 +92,7 @@ impl Default for TrainConfig {
             stem_width: None,
             widths: None,
             decoder: None,
+            dropout: None,
             data: "data/tiny".into(),
             out: "models/evox-cpu".into(),
             epochs: 6,
@@ -175,6 +178,7 @@ impl TrainConfig {
         m.stem_width = self.stem_width.unwrap_or(m.stem_width);
         m.widths = self.widths.unwrap_or(m.widths);
         m.decoder = self.decoder.unwrap_or(m.decoder);
+        m.dropout = self.dropout.unwrap_or(m.dropout);
         m.validate()?;
         Ok(m)
     }
