@@ -104,6 +104,10 @@ pub struct EvalArgs {
     /// mirrored), val and test alike: near the plain scores when the augmentation is faithful.
     #[arg(long)]
     pub mirror: bool,
+    /// Looks per sample: the mean log-odds of the scan and of it started 1, 2, 3 quarter turns
+    /// later (each grid turned back), val and test alike; N times the inference.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=4))]
+    pub looks: u8,
     /// Threads that load and frame samples.
     #[arg(long, default_value_t = 2)]
     pub workers: usize,

@@ -4,6 +4,7 @@
 //! object: after a gap in the scans (a sensor change, a restart, dropped scans, an idle stream) or
 //! when a new scan disagrees with the fused grid (the object was changed).
 
+use crate::model::infer::logit;
 use crate::payload::Reconstruction;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -31,9 +32,6 @@ impl Default for FusionConfig {
     }
 }
 
-/// Probabilities are clamped to this distance from 0 and 1 before the log-odds.
-const CLAMP: f32 = 1e-4;
-
 /// Why a fusion started again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Reset {
@@ -55,11 +53,6 @@ pub struct Fusion {
     unbroken: u64,
     first_start_ns: VecDeque<u64>,
     pub resets: u64,
-}
-
-fn logit(p: f32) -> f32 {
-    let p = p.clamp(CLAMP, 1.0 - CLAMP);
-    (p / (1.0 - p)).ln()
 }
 
 fn iou(a: &[u8], b: &[u8]) -> f64 {

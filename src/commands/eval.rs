@@ -12,7 +12,7 @@ pub fn eval(a: EvalArgs) -> Result<(), CommandError> {
     let data = Dataset::open(&a.data).map_err(anyhow::Error::from)?;
     let pb = progress_bar(None, "samples");
     let tick = || pb.inc(1);
-    let req = EvalRequest { data: &data, split, workers: a.workers, limit: a.limit, batch: 4, mirror: a.mirror, tick: &tick };
+    let req = EvalRequest { data: &data, split, workers: a.workers, limit: a.limit, batch: 4, mirror: a.mirror, looks: a.looks.into(), tick: &tick };
     let report = evaluate(&model, &req)?;
     pb.finish_and_clear();
     super::print_stdout(&report.markdown())?;

@@ -76,6 +76,37 @@ pub fn predict(net: &VoxelNet, spec: &InputSpec, inputs: &[&[f32]], batch: usize
     out
 }
 
+/// Probabilities for each input as the mean log-odds of `looks` (1 to 4) looks at it: look k is
+/// the input as if its scan had started k quarter turns later ([`turn_input`]), its grid turned
+/// back, so every look is the same object in the same frame, and the network's errors differ in
+/// part from one look to the next. One look (or a spec whose quarter turn is not whole frames) is
+/// [`predict`].
+pub fn predict_looks(net: &VoxelNet, spec: &InputSpec, inputs: &[&[f32]], looks: usize, batch: usize, device: &Device) -> Vec<Vec<f32>> {
+    let looks = looks.clamp(1, 4);
+    if looks == 1 || !spec.quarter_turns_divide() {
+        return predict(net, spec, inputs, batch, device);
+    }
+    let mut sum = vec![vec![0f32; VOXELS]; inputs.len()];
+    for k in 0..looks {
+        let turned: Vec<Vec<f32>> = inputs.iter().map(|x| turn_input(x, spec, k)).collect();
+        let turned: Vec<&[f32]> = turned.iter().map(Vec::as_slice).collect();
+        for (acc, p) in sum.iter_mut().zip(predict(net, spec, &turned, batch, device)) {
+            let back = crate::sim::mesh::turn_grid_about_y(&p, super::GRID, k as i32);
+            acc.iter_mut().zip(back).for_each(|(a, p)| *a += logit(p));
+        }
+    }
+    sum.into_iter().map(|l| l.into_iter().map(|v| 1.0 / (1.0 + (-v / looks as f32).exp())).collect()).collect()
+}
+
+/// Probabilities are clamped to this distance from 0 and 1 before the log-odds.
+const CLAMP: f32 = 1e-4;
+
+/// Log-odds of a probability, clamped so that a saturated voxel stays finite (fusion and looks).
+pub fn logit(p: f32) -> f32 {
+    let p = p.clamp(CLAMP, 1.0 - CLAMP);
+    (p / (1.0 - p)).ln()
+}
+
 /// The input of the object's mirror image on the same turntable, from `partner`, this scan's input
 /// as [`InputSpec::mirror_partner`] frames it: every frame flipped left-right, the frames in
 /// reverse order (Sep's channels swapped). Played backwards the turntable turns back, mirrored it

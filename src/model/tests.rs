@@ -187,3 +187,25 @@ fn a_widened_network_computes_what_the_narrow_one_did() {
     refused(ModelConfig { depth: 18, widths: [3, 4, 6, 8], ..narrow.clone() }, &narrow, "more than their widths");
     refused(ModelConfig { stem_width: 6, widths: [6, 4, 6, 8], ..narrow.clone() }, &narrow, "shortcut");
 }
+
+/// Four looks are every quarter turn of the scan, so their reconstruction does not depend on the
+/// quarter of the turn the scan started at; one look does.
+#[test]
+fn four_looks_reconstruct_the_same_object_from_any_starting_quarter() {
+    let _turn = one_at_a_time();
+    let device = Device::flex();
+    let cfg = ModelConfig { eca: false, ..tiny(10) };
+    let net = cfg.init(&device).unwrap().valid().map(&mut Jitter(crate::sim::Rng::new(5)));
+    let x = input(&cfg, 1, 11);
+    let later = turn_input(&x, &cfg.input, 1);
+    let worst = |looks: usize| {
+        let a = infer::predict_looks(&net, &cfg.input, &[&x], looks, 1, &device).remove(0);
+        let b = infer::predict_looks(&net, &cfg.input, &[&later], looks, 1, &device).remove(0);
+        let b = crate::sim::mesh::turn_grid_about_y(&b, GRID, 1);
+        a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max)
+    };
+    assert!(worst(4) < 1e-4, "four looks: {}", worst(4));
+    assert!(worst(1) > 1e-3, "one look: {}", worst(1));
+    // One look is the plain prediction.
+    assert_eq!(infer::predict_looks(&net, &cfg.input, &[&x], 1, 1, &device), predict(&net, &cfg.input, &[&x], 1, &device));
+}

@@ -3,7 +3,8 @@
 //! F-Score on the test split, overall and per category.
 
 use super::data::{Sample, SplitLoad};
-use super::{predict_samples, sweep_samples};
+use super::sweep_samples;
+use crate::model::infer::predict_looks;
 use crate::model::Model;
 use crate::model::metrics::{Confusion, SweepPoint, best};
 use crate::dataset::{Dataset, Split};
@@ -63,6 +64,8 @@ pub struct EvalRequest<'a> {
     pub batch: usize,
     /// Every sample as its mirror image ([`super::data::mirror_sample`]).
     pub mirror: bool,
+    /// Quarter-turn looks per sample ([`crate::model::infer::predict_looks`]), val and test alike.
+    pub looks: usize,
     pub tick: &'a (dyn Fn() + Sync),
 }
 
@@ -82,8 +85,12 @@ fn load(model: &Model, req: &EvalRequest, split: Split) -> crate::model::Result<
         .collect())
 }
 
+fn predict(model: &Model, req: &EvalRequest, samples: &[Sample]) -> Vec<Vec<f32>> {
+    let inputs: Vec<&[f32]> = samples.iter().map(|s| s.input.as_slice()).collect();
+    predict_looks(&model.net, &model.manifest.model.input, &inputs, req.looks, req.batch, &model.device)
+}
+
 pub fn evaluate(model: &Model, req: &EvalRequest) -> crate::model::Result<EvalReport> {
-    let cfg = &model.manifest.model;
     let has_val = req.split != Split::Val && req.data.split(Split::Val).next().is_some();
     let val = if has_val {
         load(model, req, Split::Val)
@@ -94,14 +101,14 @@ pub fn evaluate(model: &Model, req: &EvalRequest) -> crate::model::Result<EvalRe
     };
     let (thresholds, (t_iou, t_f), source) = match val {
         Some(val) if !val.is_empty() => {
-            let points = sweep_samples(&val, &predict_samples(&model.net, cfg, &val, req.batch, &model.device));
+            let points = sweep_samples(&val, &predict(model, req, &val));
             let (a, b) = best(&points);
             (points, (a.threshold, b.threshold), "val")
         }
         _ => (Vec::new(), (model.manifest.threshold.miou, model.manifest.threshold.fscore), "model"),
     };
     let samples = load(model, req, req.split)?;
-    let probs = predict_samples(&model.net, cfg, &samples, req.batch, &model.device);
+    let probs = predict(model, req, &samples);
     let mut per: BTreeMap<String, (f64, f64, usize)> = BTreeMap::new();
     let (mut iou, mut f) = (0.0, 0.0);
     let mut per_sample = Vec::with_capacity(samples.len());

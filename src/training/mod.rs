@@ -15,7 +15,7 @@ pub mod loss;
 
 use crate::model::infer::{input_tensor, probabilities_of};
 use crate::model::metrics::{SweepPoint, best, sweep, sweep_thresholds};
-use crate::model::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, WEIGHTS, load_weights, predict, save_weights};
+use crate::model::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, WEIGHTS, load_weights, save_weights};
 use data::{Sample, SplitLoad, mirror_sample, turn_sample};
 use loss::FocalLoss;
 use crate::dataset::{Dataset, Split};
@@ -316,12 +316,6 @@ impl ModuleVisitor for SumGradients<'_> {
             self.into.register(param.id, sum);
         }
     }
-}
-
-/// Probabilities for every sample, in batches.
-pub fn predict_samples(net: &VoxelNet, cfg: &ModelConfig, samples: &[Sample], batch: usize, device: &Device) -> Vec<Vec<f32>> {
-    let inputs: Vec<&[f32]> = samples.iter().map(|s| s.input.as_slice()).collect();
-    predict(net, &cfg.input, &inputs, batch, device)
 }
 
 /// The threshold sweep over `samples` given their probabilities.
