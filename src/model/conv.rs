@@ -163,8 +163,9 @@ struct Geometry {
     ow: usize,
 }
 
-/// Output depth planes per im2col block: about 2 MB of f32, at least one plane.
-const BLOCK_FLOATS: usize = 1 << 19;
+/// Output depth planes per im2col block: about 512 KB of f32 (at least one plane), half a core's
+/// L2 here; 2 MB blocks were 3-5% slower a scan (docs/benchmarks.md).
+const BLOCK_FLOATS: usize = 1 << 17;
 
 impl Geometry {
     fn new([b, ci, d, h, w]: [usize; 5], [co, wci, kd, kh, kw]: [usize; 5], stride: [usize; 3], pad: [usize; 3]) -> Self {
@@ -220,10 +221,10 @@ impl Geometry {
         (0..self.b).flat_map(|b| self.blocks().map(move |r| (b, r))).collect()
     }
 
-    /// Calls `f(col, n, source)` for every stretch of the im2col matrix of output planes `ods`
-    /// (row length `ods.len() * plane`): `n` entries at `col`, taken from one batch item's input
-    /// or padding (zero). The stretches cover the matrix once.
-    fn runs(&self, ods: Range<usize>, mut f: impl FnMut(usize, usize, Source)) {
+    /// Calls `f(col, x, n, step)` for every run the im2col matrix of output planes `ods` takes from
+    /// the input: `n` entries at `col` in the matrix (row length `ods.len() * plane`) come from
+    /// `x, x + step, ...` in one batch item's input. Entries no run covers are padding (zero).
+    fn runs(&self, ods: Range<usize>, mut f: impl FnMut(usize, usize, usize, usize)) {
         let [sd, sh, sw] = self.stride;
         let [pd, ph, pw] = self.pad;
         let n = ods.len() * self.plane();
@@ -234,25 +235,15 @@ impl Geometry {
                         let row = (((ci * self.kd + kd) * self.kh + kh) * self.kw + kw) * n;
                         let (lo, hi) = valid(self.ow, sw, kw, pw, self.w);
                         if lo == hi {
-                            f(row, n, Source::Padding);
                             continue;
                         }
                         for (j, od) in ods.clone().enumerate() {
-                            let plane = row + j * self.plane();
-                            let Some(id) = (od * sd + kd).checked_sub(pd).filter(|&i| i < self.d) else {
-                                f(plane, self.plane(), Source::Padding);
-                                continue;
-                            };
+                            let Some(id) = (od * sd + kd).checked_sub(pd).filter(|&i| i < self.d) else { continue };
                             for oh in 0..self.oh {
-                                let line = plane + oh * self.ow;
-                                let Some(ih) = (oh * sh + kh).checked_sub(ph).filter(|&i| i < self.h) else {
-                                    f(line, self.ow, Source::Padding);
-                                    continue;
-                                };
-                                let at = ((ci * self.d + id) * self.h + ih) * self.w + lo * sw + kw - pw;
-                                f(line, lo, Source::Padding);
-                                f(line + lo, hi - lo, Source::Input { at, step: sw });
-                                f(line + hi, self.ow - hi, Source::Padding);
+                                let Some(ih) = (oh * sh + kh).checked_sub(ph).filter(|&i| i < self.h) else { continue };
+                                let col = row + (j * self.oh + oh) * self.ow + lo;
+                                let x = ((ci * self.d + id) * self.h + ih) * self.w + lo * sw + kw - pw;
+                                f(col, x, hi - lo, sw);
                             }
                         }
                     }
@@ -261,16 +252,15 @@ impl Geometry {
         }
     }
 
-    /// The im2col matrix [k, n] of output planes `ods` of one batch item `x`. Every entry is
-    /// written once, data or padding, so the buffer is not cleared first.
+    /// The im2col matrix [k, n] of output planes `ods` of one batch item `x`.
     fn im2col(&self, x: &[f32], ods: Range<usize>, col: &mut Vec<f32>) {
+        col.clear();
         col.resize(self.k() * ods.len() * self.plane(), 0.0);
-        self.runs(ods, |c, n, source| {
-            let col = &mut col[c..c + n];
-            match source {
-                Source::Padding => col.fill(0.0),
-                Source::Input { at, step: 1 } => col.copy_from_slice(&x[at..at + n]),
-                Source::Input { at, step } => col.iter_mut().zip(x[at..].iter().step_by(step)).for_each(|(d, s)| *d = *s),
+        self.runs(ods, |c, i, n, step| {
+            if step == 1 {
+                col[c..c + n].copy_from_slice(&x[i..i + n]);
+            } else {
+                col[c..c + n].iter_mut().zip(x[i..].iter().step_by(step)).for_each(|(d, s)| *d = *s);
             }
         });
     }
@@ -290,20 +280,14 @@ impl Geometry {
 
     /// The adjoint of `im2col`: adds the matrix `col` of planes `ods` into one batch item's `dx`.
     fn col2im(&self, col: &[f32], ods: Range<usize>, dx: &mut [f32]) {
-        self.runs(ods, |c, n, source| match source {
-            Source::Padding => {}
-            Source::Input { at, step: 1 } => dx[at..at + n].iter_mut().zip(&col[c..c + n]).for_each(|(d, s)| *d += *s),
-            Source::Input { at, step } => dx[at..].iter_mut().step_by(step).zip(&col[c..c + n]).for_each(|(d, s)| *d += *s),
+        self.runs(ods, |c, i, n, step| {
+            if step == 1 {
+                dx[i..i + n].iter_mut().zip(&col[c..c + n]).for_each(|(d, s)| *d += *s);
+            } else {
+                dx[i..].iter_mut().step_by(step).zip(&col[c..c + n]).for_each(|(d, s)| *d += *s);
+            }
         });
     }
-}
-
-/// Where a stretch of an im2col matrix comes from ([`Geometry::runs`]).
-#[derive(Clone, Copy)]
-enum Source {
-    /// Input entries `at, at + step, ...` of one batch item.
-    Input { at: usize, step: usize },
-    Padding,
 }
 
 /// Output positions `lo..hi` along one axis whose input index `o * stride + k - pad` lies in `0..size`.
@@ -526,10 +510,9 @@ mod tests {
         assert_eq!(valid(3, 1, 0, 0, 3), (0, 3));
     }
 
-    /// im2col writes every entry of its matrix, so a buffer left over from another block (here
-    /// NaN) gives the same matrix as a zeroed one.
+    /// A buffer left over from another block (here NaN) gives the same matrix as a fresh one.
     #[test]
-    fn im2col_writes_every_entry_whatever_the_buffer_held() {
+    fn im2col_is_the_same_whatever_the_buffer_held() {
         for (dims, kernel, stride, pad) in [([1, 2, 5, 6, 7], [3, 3, 3], [1, 1, 1], [1, 1, 1]), ([1, 3, 6, 9, 8], [3, 5, 5], [1, 2, 2], [1, 2, 2]), ([1, 2, 7, 7, 7], [3, 3, 3], [2, 2, 2], [1, 1, 1])] {
             let g = Geometry::new(dims, [4, dims[1], kernel[0], kernel[1], kernel[2]], stride, pad);
             let x: Vec<f32> = (0..g.input_len()).map(|i| 1.0 + i as f32).collect();
