@@ -4,7 +4,7 @@
 //! object: after a gap in the scans (a sensor change, a restart, dropped scans, an idle stream) or
 //! when a new scan disagrees with the fused grid (the object was changed).
 
-use crate::model::infer::logit;
+use crate::model::infer::{logit, sigmoid};
 use crate::payload::Reconstruction;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -146,7 +146,7 @@ impl Fusion {
     /// The fused probabilities: the sigmoid of the mean log-odds.
     fn probability(&self) -> Vec<f32> {
         let n = self.logits.len() as f32;
-        self.sum.iter().map(|&s| 1.0 / (1.0 + (-s / n).exp())).collect()
+        self.sum.iter().map(|&s| sigmoid(s / n)).collect()
     }
 
     fn occupancy(&self, threshold: f32) -> Vec<u8> {

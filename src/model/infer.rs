@@ -36,12 +36,7 @@ impl Model {
     pub fn scan_probabilities(&self, scan: &Scan, quarter_turns: usize) -> Result<Vec<f32>, ModelError> {
         let spec = &self.manifest.model.input;
         let input = scan_input(scan, spec)?;
-        let k = quarter_turns % 4;
-        if k == 0 || !spec.quarter_turns_divide() {
-            return Ok(self.probabilities(&input));
-        }
-        let turned = self.probabilities(&turn_input(&input, spec, k));
-        Ok(crate::sim::mesh::turn_grid_about_y(&turned, super::GRID, k as i32))
+        Ok(predict_look(&self.net, spec, &[&input], quarter_turns % 4, 1, &self.device).remove(0))
     }
 
     /// "name (config, p*)" for messages and VoxelGrid.model.
@@ -88,14 +83,23 @@ pub fn predict_looks(net: &VoxelNet, spec: &InputSpec, inputs: &[&[f32]], looks:
     }
     let mut sum = vec![vec![0f32; VOXELS]; inputs.len()];
     for k in 0..looks {
-        let turned: Vec<Vec<f32>> = inputs.iter().map(|x| turn_input(x, spec, k)).collect();
-        let turned: Vec<&[f32]> = turned.iter().map(Vec::as_slice).collect();
-        for (acc, p) in sum.iter_mut().zip(predict(net, spec, &turned, batch, device)) {
-            let back = crate::sim::mesh::turn_grid_about_y(&p, super::GRID, k as i32);
-            acc.iter_mut().zip(back).for_each(|(a, p)| *a += logit(p));
+        for (acc, p) in sum.iter_mut().zip(predict_look(net, spec, inputs, k, batch, device)) {
+            acc.iter_mut().zip(p).for_each(|(a, p)| *a += logit(p));
         }
     }
-    sum.into_iter().map(|l| l.into_iter().map(|v| 1.0 / (1.0 + (-v / looks as f32).exp())).collect()).collect()
+    sum.into_iter().map(|l| l.into_iter().map(|v| sigmoid(v / looks as f32)).collect()).collect()
+}
+
+/// Look `k` (mod 4) at each input: the scan as if started k quarter turns later, its grid turned
+/// back. Look 0, or a spec whose quarter turn is not whole frames, is [`predict`].
+fn predict_look(net: &VoxelNet, spec: &InputSpec, inputs: &[&[f32]], k: usize, batch: usize, device: &Device) -> Vec<Vec<f32>> {
+    let k = k % 4;
+    if k == 0 || !spec.quarter_turns_divide() {
+        return predict(net, spec, inputs, batch, device);
+    }
+    let turned: Vec<Vec<f32>> = inputs.iter().map(|x| turn_input(x, spec, k)).collect();
+    let turned: Vec<&[f32]> = turned.iter().map(Vec::as_slice).collect();
+    predict(net, spec, &turned, batch, device).into_iter().map(|p| crate::sim::mesh::turn_grid_about_y(&p, super::GRID, k as i32)).collect()
 }
 
 /// Probabilities are clamped to this distance from 0 and 1 before the log-odds.
@@ -105,6 +109,11 @@ const CLAMP: f32 = 1e-4;
 pub fn logit(p: f32) -> f32 {
     let p = p.clamp(CLAMP, 1.0 - CLAMP);
     (p / (1.0 - p)).ln()
+}
+
+/// The inverse of [`logit`].
+pub fn sigmoid(l: f32) -> f32 {
+    1.0 / (1.0 + (-l).exp())
 }
 
 /// The input of the object's mirror image on the same turntable, from `partner`, this scan's input
