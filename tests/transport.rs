@@ -416,6 +416,21 @@ fn offline_grids_per_camera(dir: &std::path::Path, cams: &[(&str, &str)]) -> Vec
     }).collect()
 }
 
+/// Until `sub` (rclpy_sub.py) reports no topic under `prefix` without a publisher, or has matched
+/// every topic.
+fn wait_for_publishers(sub: &Proc, prefix: &str, matched: &Path) {
+    let t = Instant::now();
+    loop {
+        let lines = json_lines(&std::fs::read_to_string(sub.out.path()).unwrap_or_default());
+        let last = lines.iter().rev().find_map(|v| v["waiting"]["topics_without_publisher"].as_array());
+        if matched.exists() || last.is_some_and(|l| !l.iter().any(|t| t.as_str().is_some_and(|t| t.starts_with(prefix)))) {
+            return;
+        }
+        assert!(t.elapsed() < Duration::from_secs(60), "rclpy never saw the topics under {prefix}: {}", lines.iter().map(Value::to_string).collect::<Vec<_>>().join("\n"));
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
 /// Two cameras' drivers (rclpy publishers in /cam1 and /cam2) into evox, and an rclpy subscriber
 /// of both cameras' outputs: each camera's grids are its own recording's, as offline.
 fn cameras_between_real_ros2_nodes(domain: u32, nodes: Nodes) {
@@ -433,8 +448,14 @@ fn cameras_between_real_ros2_nodes(domain: u32, nodes: Nodes) {
         spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"ros2", &"--sink", &"ros2", &"--idle-timeout", &"4"])
     };
     // The grid frame of each camera: the node's own frame_id, or under one node the camera's name before it.
+    // One evox process after the other, each once the subscriber has its topics: started together,
+    // the running Fast DDS subscriber once never matched one process's writers under CI load.
     let (nodes, frame_of): (Vec<Proc>, fn(&str) -> String) = match nodes {
-        Nodes::OnePerCamera => (cams.iter().map(|(cam, _)| node(cam, format!("{ros2}namespace = \"/{cam}\"\n\n[output]\nframe_id = \"{cam}_grid\"\n"))).collect(), |cam| format!("{cam}_grid")),
+        Nodes::OnePerCamera => (cams.iter().map(|(cam, _)| {
+            let n = node(cam, format!("{ros2}namespace = \"/{cam}\"\n\n[output]\nframe_id = \"{cam}_grid\"\n"));
+            wait_for_publishers(&sub, &format!("/{cam}/"), &matched);
+            n
+        }).collect(), |cam| format!("{cam}_grid")),
         Nodes::OneForBoth => (vec![node("both", format!("{ros2}\n[output]\nframe_id = \"grid\"\n\n[[cameras]]\nname = \"cam1\"\n\n[[cameras]]\nname = \"cam2\"\n"))], |cam| format!("{cam}/grid")),
     };
     // The outputs are volatile, as ROS 2's default: the drivers start once the subscriber has them.

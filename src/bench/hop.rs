@@ -46,7 +46,7 @@ pub struct Hop {
 /// Times `n` grids over `kind` into a listener child, each after `before`.
 pub fn transport_hop(kind: Transport, reconstructor: &Reconstructor, scans: &[Scan], before: Before, n: usize) -> Result<Hop, BenchError> {
     let dir = tempfile::tempdir().map_err(|source| BenchError::Io { what: "a temporary directory".into(), source })?;
-    let cfg = peer_config(BENCH_DOMAIN, &format!("evox-bench/{}/voxels", std::process::id()));
+    let cfg = peer_config(BENCH_DOMAIN, "bench");
     let listener = Listener::spawn(kind, &write_config(&cfg, dir.path())?, &["--busy-poll", "--timeout", "60"])?;
     let rx = &listener.lines;
     let hello = rx.recv_timeout(Duration::from_secs(30)).map_err(|_| BenchError::Failed("evox listen did not start".into()))?;

@@ -10,13 +10,15 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
 /// The settings the node's sinks and the listener share: a DDS domain of their own on loopback,
-/// and an iceoryx2 service named by this process, away from a running node and from a second
-/// benchmark beside this one.
-pub fn peer_config(domain: u32, service: &str) -> Config {
+/// and a ROS 2 namespace and an iceoryx2 service named by `bench` and this process, so that
+/// another benchmark beside this one (or a node on the same domain) is never heard.
+pub fn peer_config(domain: u32, bench: &str) -> Config {
     let mut cfg = Config::default();
+    let pid = std::process::id();
     cfg.ros2.domain_id = domain as i32;
     cfg.ros2.localhost_only = true;
-    cfg.shm.voxels_service = service.into();
+    cfg.ros2.namespace = format!("/evox_{bench}_{pid}");
+    cfg.shm.voxels_service = format!("evox-{bench}/{pid}/voxels");
     cfg
 }
 

@@ -21,9 +21,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// The soak's own DDS domains (loopback only; one picked by the process id, as its iceoryx2
-/// service is named by it), away from a running node and from a second soak beside it.
-const SOAK_DOMAINS: std::ops::RangeInclusive<u32> = 200..=231;
+/// The soak's own DDS domains (loopback only; one picked by the process id, as its namespace and
+/// iceoryx2 service are named by it), away from a running node, from a second soak beside it and
+/// from the hop benchmark's domain 231.
+const SOAK_DOMAINS: std::ops::RangeInclusive<u32> = 200..=230;
 
 /// Ten minutes of scans at the default framing (0.5 s each) per output file.
 pub const SOAK_SPLIT_SCANS: u64 = 1200;
@@ -111,7 +112,7 @@ pub fn soak(req: SoakRequest, stop: &AtomicBool, minute: &(dyn Fn(&MinuteRow) + 
     }
     let work = tempfile::tempdir().map_err(|source| BenchError::Io { what: "a temporary directory".into(), source })?;
     let domain = SOAK_DOMAINS.start() + std::process::id() % (SOAK_DOMAINS.end() - SOAK_DOMAINS.start() + 1);
-    let mut cfg = peer_config(domain, &format!("evox-soak/{}/voxels", std::process::id()));
+    let mut cfg = peer_config(domain, "soak");
     cfg.ros2.linger_ms = 0;
     let peers = write_config(&cfg, work.path())?;
     cfg.adopt_framing(&req.model.manifest.model.input.framing()).map_err(|e| BenchError::Usage(e.to_string()))?;
