@@ -9,6 +9,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// A node config on its own DDS domain and iceoryx2 service names, so tests can run in parallel.
+/// Each test that speaks DDS has a domain of its own among all the integration tests (61-78; shm-only
+/// tests take 0); a second test on one domain would see the other's participants and /tf_static.
 pub(crate) fn config(dir: &Path, domain: u32, tag: &str) -> std::path::PathBuf {
     let p = dir.join("node.toml");
     std::fs::write(
@@ -390,7 +392,7 @@ fn ctrl_c_ends_a_paced_replay_waiting_across_a_jump_in_log_time_within_a_second(
 /// output. Each namespace gets exactly the grids of its own recording's offline run.
 #[test]
 fn two_evox_nodes_between_real_ros2_nodes_keep_their_cameras_apart() {
-    cameras_between_real_ros2_nodes(71, Nodes::OnePerCamera);
+    cameras_between_real_ros2_nodes(78, Nodes::OnePerCamera);
 }
 
 #[test]
