@@ -296,7 +296,7 @@ fn a_dds_subscriber_killed_mid_stream_leaves_the_node_serving_the_other() {
 #[test]
 fn evox_killed_under_a_ros2_and_an_iceoryx2_subscriber_serves_both_again_once_restarted() {
     let dir = tmp();
-    let (domain, tag) = (75, "k3");
+    let (domain, tag) = (75, "k5");
     let cfg = dir.path().join("node.toml");
     std::fs::write(&cfg, format!("[ros2]\ndomain_id = {domain}\nlocalhost_only = true\nlinger_ms = 3000\n\n[shm]\nevents_service = \"evox-test/{tag}/events\"\nvoxels_service = \"evox-test/{tag}/voxels\"\n")).unwrap();
     let want = offline_grids(dir.path());

@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 /// A node config on its own DDS domain and iceoryx2 service names, so tests can run in parallel.
 /// Each test that speaks DDS has a domain of its own among all the integration tests (61-78; shm-only
 /// tests take 0); a second test on one domain would see the other's participants and /tf_static.
+/// Likewise each test's `tag` (its iceoryx2 services, `evox-test/{tag}/...`) is its own.
 pub(crate) fn config(dir: &Path, domain: u32, tag: &str) -> std::path::PathBuf {
     let p = dir.join("node.toml");
     std::fs::write(
