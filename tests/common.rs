@@ -80,3 +80,12 @@ pub fn json_number(json: &str, key: &str) -> Option<f64> {
     let end = rest.find(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == 'e' || c == 'E' || c == '+')).unwrap_or(rest.len());
     rest[..end].parse().ok()
 }
+
+/// Checks `done` every `every` until it holds; after `limit` without it, fails with `why()`.
+pub fn wait_until(limit: std::time::Duration, every: std::time::Duration, mut done: impl FnMut() -> bool, why: impl FnOnce() -> String) {
+    let t = std::time::Instant::now();
+    while !done() {
+        assert!(t.elapsed() < limit, "{}", why());
+        std::thread::sleep(every);
+    }
+}

@@ -44,11 +44,8 @@ fn sent(out: &str) -> u64 {
 
 /// Waits until the subscriber `p` has printed `n` grids (their sequence number under `key`).
 fn wait_for_grids(p: &Proc, key: &str, n: usize) {
-    let t = Instant::now();
-    while grids_of(&json_lines(&std::fs::read_to_string(p.out.path()).unwrap_or_default()), key).len() < n {
-        assert!(t.elapsed() < Duration::from_secs(60), "fewer than {n} grids arrived");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let arrived = || grids_of(&json_lines(&std::fs::read_to_string(p.out.path()).unwrap_or_default()), key).len() >= n;
+    wait_until(Duration::from_secs(60), Duration::from_millis(20), arrived, || format!("fewer than {n} grids arrived"));
 }
 
 fn shas(g: &[(u64, String)]) -> Vec<String> {
@@ -308,22 +305,15 @@ fn evox_killed_under_a_ros2_and_an_iceoryx2_subscriber_serves_both_again_once_re
     wait_for(&ready);
     let mut first = spawn_evox(&[&"run", &"--config", &cfg, &"--source", &"shm", &"--sink", &"ros2,shm"]);
     let pid = first.child.id();
-    let t = Instant::now();
-    while !matched.exists() {
-        assert!(t.elapsed() < Duration::from_secs(60), "rclpy never saw the evox topics");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_until(Duration::from_secs(60), Duration::from_millis(50), || matched.exists(), || "rclpy never saw the evox topics".into());
     // The driver sends the first 0.8 s only: the first scan completes, the second cannot, so the
     // node is killed after its first grid however slow the subscribers are to report it.
     let driver = spawn_py("iox_pub.py", &[&"../../recordings/default.mcap", &"--until", &"0.8", &"--service", &format!("evox-test/{tag}/events")]);
     wait_for_grids(&iox, "seq", 1);
     // The grid, its point cloud and its markers, which rclpy_sub counts alike: each arrives on its
     // own (the 290 KB grid in many fragments), so the node is killed once all three are there.
-    let t = Instant::now();
-    while !["VoxelGrid", "PointCloud2", "Marker"].iter().all(|k| json_lines(&std::fs::read_to_string(rclpy.out.path()).unwrap_or_default()).iter().any(|v| v["type"] == *k)) {
-        assert!(t.elapsed() < Duration::from_secs(60), "rclpy did not get the first grid's three messages");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let all_three = || ["VoxelGrid", "PointCloud2", "Marker"].iter().all(|k| json_lines(&std::fs::read_to_string(rclpy.out.path()).unwrap_or_default()).iter().any(|v| v["type"] == *k));
+    wait_until(Duration::from_secs(60), Duration::from_millis(20), all_three, || "rclpy did not get the first grid's three messages".into());
     sigkill(&mut first);
     let (ok, out, err) = finish(driver, Duration::from_secs(60));
     assert!(ok, "the driver outlives the node it fed: {out}\n{err}");

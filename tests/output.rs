@@ -4,7 +4,7 @@
 use crate::common::*;
 use crate::transport::{config, finish, grids_of, iox_subscriber, json_lines, offline_grids, spawn, spawn_evox};
 use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 #[test]
 fn an_output_on_a_full_device_is_an_error_that_says_the_disk_is_full() {
@@ -22,12 +22,8 @@ fn the_output_appears_under_its_name_only_when_finished_and_sigint_finishes_it()
     let out = dir.path().join("out.mcap");
     let partial = dir.path().join("out.mcap.partial");
     let node = spawn_evox(&[&"run", &"--rate", &"1", &"--output", &out]);
-    let t = Instant::now();
     // The first scan ends 0.5 s into the recording; stop after it, before the second (1.0 s).
-    while !std::fs::read_to_string(node.err.path()).unwrap_or_default().contains("scan 0:") {
-        assert!(t.elapsed() < Duration::from_secs(30), "no scan 0");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_until(Duration::from_secs(30), Duration::from_millis(20), || std::fs::read_to_string(node.err.path()).unwrap_or_default().contains("scan 0:"), || "no scan 0".into());
     assert!(partial.exists() && !out.exists(), "while running only the .partial exists");
     assert!(Command::new("kill").args(["-INT", &node.child.id().to_string()]).status().unwrap().success());
     let (ok, _, log) = finish(node, Duration::from_secs(20));
@@ -100,11 +96,7 @@ fn kill_9_leaves_only_the_partial_file_with_its_complete_scans() {
     let out = dir.path().join("out.mcap");
     let partial = dir.path().join("out.mcap.partial");
     let mut node = spawn_evox(&[&"run", &"--rate", &"1", &"--output", &out]);
-    let t = Instant::now();
-    while !std::fs::read_to_string(node.err.path()).unwrap_or_default().contains("scan 0:") {
-        assert!(t.elapsed() < Duration::from_secs(30), "no scan 0");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_until(Duration::from_secs(30), Duration::from_millis(20), || std::fs::read_to_string(node.err.path()).unwrap_or_default().contains("scan 0:"), || "no scan 0".into());
     std::thread::sleep(Duration::from_millis(100)); // the sink writes scan 0 just after the log line
     node.child.kill().unwrap();
     node.child.wait().unwrap();

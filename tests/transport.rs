@@ -92,11 +92,7 @@ pub(crate) fn iox_subscriber(dir: &Path, tag: &str, name: &str, count: usize, ti
 }
 
 pub(crate) fn wait_for(path: &Path) {
-    let t = Instant::now();
-    while !path.exists() {
-        assert!(t.elapsed() < Duration::from_secs(30), "{} never appeared", path.display());
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_until(Duration::from_secs(30), Duration::from_millis(50), || path.exists(), || format!("{} never appeared", path.display()));
 }
 
 pub(crate) fn json_lines(s: &str) -> Vec<Value> {
@@ -319,11 +315,7 @@ fn a_driver_that_stalls_and_restarts_and_subscribers_that_come_and_go() {
 
 /// Waits until the process has printed a line containing `needle` on stdout.
 fn wait_for_output(p: &Proc, needle: &str) {
-    let t = Instant::now();
-    while !std::fs::read_to_string(p.out.path()).unwrap_or_default().contains(needle) {
-        assert!(t.elapsed() < Duration::from_secs(30), "no {needle:?} on stdout");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_until(Duration::from_secs(30), Duration::from_millis(50), || std::fs::read_to_string(p.out.path()).unwrap_or_default().contains(needle), || format!("no {needle:?} on stdout"));
 }
 
 #[test]
@@ -422,16 +414,15 @@ fn offline_grids_per_camera(dir: &std::path::Path, cams: &[(&str, &str)]) -> Vec
 /// Until `sub` (rclpy_sub.py) reports no topic under `prefix` without a publisher, or has matched
 /// every topic.
 fn wait_for_publishers(sub: &Proc, prefix: &str, matched: &Path) {
-    let t = Instant::now();
-    loop {
-        let lines = json_lines(&std::fs::read_to_string(sub.out.path()).unwrap_or_default());
+    let lines = || json_lines(&std::fs::read_to_string(sub.out.path()).unwrap_or_default());
+    let has_them = || {
+        let lines = lines();
         let last = lines.iter().rev().find_map(|v| v["waiting"]["topics_without_publisher"].as_array());
-        if matched.exists() || last.is_some_and(|l| !l.iter().any(|t| t.as_str().is_some_and(|t| t.starts_with(prefix)))) {
-            return;
-        }
-        assert!(t.elapsed() < Duration::from_secs(60), "rclpy never saw the topics under {prefix}: {}", lines.iter().map(Value::to_string).collect::<Vec<_>>().join("\n"));
-        std::thread::sleep(Duration::from_millis(100));
-    }
+        matched.exists() || last.is_some_and(|l| !l.iter().any(|t| t.as_str().is_some_and(|t| t.starts_with(prefix))))
+    };
+    wait_until(Duration::from_secs(60), Duration::from_millis(100), has_them, || {
+        format!("rclpy never saw the topics under {prefix}: {}", lines().iter().map(Value::to_string).collect::<Vec<_>>().join("\n"))
+    });
 }
 
 /// Two cameras' drivers (rclpy publishers in /cam1 and /cam2) into evox, and an rclpy subscriber
@@ -462,11 +453,9 @@ fn cameras_between_real_ros2_nodes(domain: u32, nodes: Nodes) {
         Nodes::OneForBoth => (vec![node("both", format!("{ros2}\n[output]\nframe_id = \"grid\"\n\n[[cameras]]\nname = \"cam1\"\n\n[[cameras]]\nname = \"cam2\"\n"))], |cam| format!("{cam}/grid")),
     };
     // The outputs are volatile, as ROS 2's default: the drivers start once the subscriber has them.
-    let t = Instant::now();
-    while !matched.exists() {
-        assert!(t.elapsed() < Duration::from_secs(60), "rclpy never saw the evox topics: {}", std::fs::read_to_string(sub.out.path()).unwrap_or_default());
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_until(Duration::from_secs(60), Duration::from_millis(50), || matched.exists(), || {
+        format!("rclpy never saw the evox topics: {}", std::fs::read_to_string(sub.out.path()).unwrap_or_default())
+    });
     // `ros2 node list` as a user would run it, while both nodes wait for their drivers.
     let graph = spawn_rclpy("rclpy_graph.py", domain, &[&"--node", &"/cam1/evox", &"--node", &"/cam1/evox_events", &"--node", &"/cam2/evox", &"--node", &"/cam2/evox_events", &"--timeout", &"30"]);
     let (ok, gout, gerr) = finish(graph, Duration::from_secs(60));
