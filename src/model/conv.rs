@@ -26,6 +26,8 @@ use gemm::{Parallelism, gemm};
 use rayon::prelude::*;
 use std::ops::Range;
 
+mod direct;
+
 /// `conv.forward(x)`, on evox's kernels where they apply (burn-flex, f32, no groups or dilation).
 pub fn conv3d(conv: &Conv3d, x: Tensor<5>) -> Tensor<5> {
     let Some(padding) = evox_padding(conv, &x) else {
@@ -95,7 +97,9 @@ impl EvoxConvBn for Flex {
     fn evox_conv3d_bn(x: FloatTensor<Self>, weight: FloatTensor<Self>, shift: FloatTensor<Self>, relu: bool, stride: [usize; 3], padding: [usize; 3]) -> FloatTensor<Self> {
         let (x, weight, g) = Geometry::of(x, weight, stride, padding);
         let shift = shift.to_contiguous();
-        flex_tensor(forward(x.storage(), weight.storage(), Some(Epilogue { shift: shift.storage(), relu }), &g), g.output_dims())
+        let epilogue = Some(Epilogue { shift: shift.storage(), relu });
+        let y = direct::forward(x.storage(), weight.storage(), epilogue, &g).unwrap_or_else(|| forward(x.storage(), weight.storage(), epilogue, &g));
+        flex_tensor(y, g.output_dims())
     }
 }
 

@@ -69,8 +69,9 @@ impl ViewToVoxel {
             None if self.row_pool > 1 => x.reshape([b * d * t, g, self.row_pool, w]).mean_dim(2).reshape([b, d, t, g, w]),
             None => x,
         };
-        // [B, D, y, T*W] -> [B, D, y, x*z]
-        let x = x.permute([0, 1, 3, 2, 4]).reshape([b, d, g, t * w]);
+        // [B, D, y, T*W] -> [B, D, y, x*z], as one [B*D*y, T*W] matrix: burn-flex runs a batched
+        // input as one gemm per batch entry, each packing the whole map again.
+        let x = x.permute([0, 1, 3, 2, 4]).reshape([b * d * g, t * w]);
         let x = self.map.forward(x).reshape([b, d, g, g, g]); // [B, D, y, x, z]
         x.permute([0, 1, 3, 2, 4]) // [B, D, x, y, z]
     }
