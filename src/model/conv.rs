@@ -19,7 +19,7 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Dispatch, Flex, backend_extension};
-use burn::nn::conv::Conv3d;
+use burn::nn::conv::{Conv3d, ConvTranspose3d};
 use burn::nn::{BatchNorm, PaddingConfig3d};
 use burn::tensor::{DType, Device, Tensor, TensorData, activation::relu};
 use gemm::{Parallelism, gemm};
@@ -62,6 +62,28 @@ pub fn conv3d_bn(conv: &Conv3d, bn: &BatchNorm, x: Tensor<5>, relu_after: bool) 
     Tensor::from_dispatch(<Dispatch as EvoxConvBn>::evox_conv3d_bn(x.into_dispatch(), weight.into_dispatch(), shift.into_dispatch(), relu_after, conv.stride, padding))
 }
 
+/// `relu(bn.forward(up.forward(x)))` for a transposed convolution whose kernel is its stride (the
+/// decoder's x2 upsampling, where every output takes exactly one tap). At inference on burn-flex
+/// one gemm per block of input planes, the norm's scale folded into the weight and its shift and
+/// the ReLU applied as the products are scattered to the output: burn-flex's transposed
+/// convolution and the two passes after it took about 1.7 ms a scan (docs/benchmarks.md).
+/// Elsewhere, and in training, the three steps as written.
+pub fn conv_transpose3d_bn_relu(up: &ConvTranspose3d, bn: &BatchNorm, x: Tensor<5>) -> Tensor<5> {
+    let on_flex = x.device().without_autodiff() == Device::flex() && !x.device().is_autodiff();
+    let plain = up.kernel_size == up.stride && up.padding == [0; 3] && up.padding_out == [0; 3] && up.dilation == [1; 3] && up.groups == 1;
+    if !(on_flex && plain && x.dtype() == DType::F32) {
+        return relu(bn.forward(up.forward(x)));
+    }
+    let co = up.weight.dims()[1];
+    let scale = bn.gamma.val() / (bn.running_var.value() + bn.epsilon).sqrt();
+    let mut shift = bn.beta.val() - bn.running_mean.value() * scale.clone();
+    if let Some(bias) = &up.bias {
+        shift = shift + bias.val() * scale.clone();
+    }
+    let weight = up.weight.val() * scale.reshape([1, co, 1, 1, 1]);
+    Tensor::from_dispatch(<Dispatch as EvoxConvTransposeBn>::evox_conv_transpose3d_bn_relu(x.into_dispatch(), weight.into_dispatch(), shift.into_dispatch()))
+}
+
 /// The padding to run `conv` on `x` with evox's kernels, or `None` where burn's own must run.
 fn evox_padding(conv: &Conv3d, x: &Tensor<5>) -> Option<[usize; 3]> {
     let padding = match conv.padding {
@@ -101,6 +123,60 @@ impl EvoxConvBn for Flex {
         let y = direct::forward(x.storage(), weight.storage(), epilogue, &g).unwrap_or_else(|| forward(x.storage(), weight.storage(), epilogue, &g));
         flex_tensor(y, g.output_dims())
     }
+}
+
+/// The inference-only extension behind [`conv_transpose3d_bn_relu`]: weight [ci, co, kd, kh, kw]
+/// with the norm's scale folded in, stride = kernel, no padding; then `+ shift[co]` and the ReLU.
+#[backend_extension(Flex)]
+pub trait EvoxConvTransposeBn: burn::backend::Backend {
+    fn evox_conv_transpose3d_bn_relu(x: FloatTensor<Self>, weight: FloatTensor<Self>, shift: FloatTensor<Self>) -> FloatTensor<Self>;
+}
+
+impl EvoxConvTransposeBn for Flex {
+    fn evox_conv_transpose3d_bn_relu(x: FloatTensor<Self>, weight: FloatTensor<Self>, shift: FloatTensor<Self>) -> FloatTensor<Self> {
+        let (x, weight, shift) = (x.to_contiguous(), weight.to_contiguous(), shift.to_contiguous());
+        let [b, ci, d, h, w] = x.layout().shape().dims();
+        let [wci, co, kd, kh, kw] = weight.layout().shape().dims();
+        assert_eq!(ci, wci, "evox_conv_transpose3d: input has {ci} channels, the weight expects {wci}");
+        let dims = [b, co, d * kd, h * kh, w * kw];
+        flex_tensor(upsample(x.storage(), weight.storage(), shift.storage(), [b, ci, d, h, w], [co, kd, kh, kw]), dims)
+    }
+}
+
+/// y[b, co, d*kd + i, h*kh + j, w*kw + l] = relu(sum over ci of x[b, ci, d, h, w] * weight[ci, co,
+/// i, j, l] + shift[co]): per block of input depth planes, one gemm [co*kd*kh*kw x ci] x [ci x
+/// planes], its products then scattered to their output positions.
+fn upsample(x: &[f32], weight: &[f32], shift: &[f32], [b, ci, d, h, w]: [usize; 5], [co, kd, kh, kw]: [usize; 4]) -> Vec<f32> {
+    let (taps, plane) = (co * kd * kh * kw, h * w);
+    let (od, oh, ow) = (d * kd, h * kh, w * kw);
+    let mut y = vec![0.0f32; b * co * od * oh * ow];
+    let out = Shared(y.as_mut_ptr());
+    // About BLOCK_FLOATS of products per task, whole input planes.
+    let planes = (BLOCK_FLOATS / (taps * plane).max(1)).max(1);
+    let tasks: Vec<(usize, usize)> = (0..b).flat_map(|bi| (0..d).step_by(planes).map(move |d0| (bi, d0))).collect();
+    tasks.into_par_iter().for_each_init(Vec::new, |z: &mut Vec<f32>, (bi, d0)| {
+        let nd = planes.min(d - d0);
+        let n = nd * plane;
+        z.resize(taps * n, 0.0);
+        let rhs = x[(bi * ci * d + d0) * plane..].as_ptr();
+        // SAFETY: z holds taps rows of n; the weight read as [taps x ci] (column stride taps);
+        // x[bi] from plane d0 as [ci x n] (row stride d * plane), n within each channel's planes.
+        unsafe { matmul(taps, n, ci, z.as_mut_ptr(), n, false, weight.as_ptr(), [1, taps], rhs, [d * plane, 1]) };
+        for c in 0..co {
+            for (t, taps) in z[c * kd * kh * kw * n..][..kd * kh * kw * n].chunks_exact(n).enumerate() {
+                let (i, j, l) = (t / (kh * kw), t / kw % kh, t % kw);
+                for (s, row) in taps.chunks_exact(w).enumerate() {
+                    let (dd, hh) = (d0 + s / h, s % h);
+                    let first = (((bi * co + c) * od + dd * kd + i) * oh + hh * kh + j) * ow + l;
+                    for (ww, &v) in row.iter().enumerate() {
+                        // SAFETY: output planes of input planes d0..d0 + nd: this task's own.
+                        unsafe { *out.at(first + ww * kw) = (v + shift[c]).max(0.0) };
+                    }
+                }
+            }
+        }
+    });
+    y
 }
 
 /// What [`forward`] applies to each block of outputs after its gemm: `y + shift[co]`, then the
@@ -465,12 +541,28 @@ mod tests {
         }
     }
 
+    /// A batch norm with random running statistics and affine parameters, except that channel 0
+    /// is fixed at y = x - 1, so that a ReLU after it clamps some outputs whatever the draw.
+    fn random_batch_norm(co: usize, device: &Device) -> BatchNorm {
+        use burn::module::{Param, RunningState};
+        use burn::nn::BatchNormConfig;
+        let random = |lo: f64, hi: f64, first: f32| {
+            let mut v = Tensor::<1>::random([co], Distribution::Uniform(lo, hi), device).into_data().try_to_vec::<f32>().unwrap();
+            v[0] = first;
+            Tensor::<1>::from_data(TensorData::new(v, [co]), device)
+        };
+        let mut bn = BatchNormConfig::new(co).init(device);
+        bn.gamma = Param::from_tensor(random(0.5, 2.0, 1.0));
+        bn.beta = Param::from_tensor(random(-1.0, 1.0, -1.0));
+        bn.running_mean = RunningState::new(random(-0.5, 0.5, 0.0));
+        bn.running_var = RunningState::new(random(0.1, 3.0, 1.0));
+        bn
+    }
+
     /// The fused inference step against the batch norm (with its running statistics) and the ReLU
     /// after burn's convolution, with and without a convolution bias and a ReLU.
     #[test]
     fn conv_and_batch_norm_in_one_step_match_the_three_steps() {
-        use burn::module::{Param, RunningState};
-        use burn::nn::BatchNormConfig;
         let device = Device::flex();
         let cases: [FusedCase; 4] = [
             ([2, 3, 5, 7, 6], 4, [3, 3, 3], [1, 1, 1], PaddingConfig3d::Explicit(1, 1, 1), false, true),
@@ -480,18 +572,7 @@ mod tests {
         ];
         for (x_dims, co, kernel, stride, padding, bias, relu_after) in cases {
             let conv = Conv3dConfig::new([x_dims[1], co], kernel).with_stride(stride).with_padding(padding).with_bias(bias).init(&device);
-            let mut bn = BatchNormConfig::new(co).init(&device);
-            // Channel 0 is fixed at y = conv - 1, so that the ReLU clamps some of its outputs
-            // whatever the draw; the other channels are random.
-            let random = |lo: f64, hi: f64, first: f32| {
-                let mut v = Tensor::<1>::random([co], Distribution::Uniform(lo, hi), &device).into_data().try_to_vec::<f32>().unwrap();
-                v[0] = first;
-                Tensor::<1>::from_data(TensorData::new(v, [co]), &device)
-            };
-            bn.gamma = Param::from_tensor(random(0.5, 2.0, 1.0));
-            bn.beta = Param::from_tensor(random(-1.0, 1.0, -1.0));
-            bn.running_mean = RunningState::new(random(-0.5, 0.5, 0.0));
-            bn.running_var = RunningState::new(random(0.1, 3.0, 1.0));
+            let bn = random_batch_norm(co, &device);
             let x = Tensor::<5>::random(x_dims, Distribution::Uniform(-1.0, 1.0), &device);
             let three = bn.forward(conv.forward(x.clone()));
             let three = if relu_after { relu(three) } else { three };
@@ -502,6 +583,27 @@ mod tests {
             if relu_after {
                 assert!(ours.contains(&0.0) && ours.iter().all(|&v| v >= 0.0), "the ReLU must clamp some outputs");
             }
+        }
+    }
+
+    /// The fused upsampling against burn's transposed convolution, batch norm and ReLU: kernels of
+    /// 2x2x2 and 1x2x3 (each its own stride), with and without a bias, and a 3x3x3 kernel of
+    /// stride 2, which takes burn's own path.
+    #[test]
+    fn upsampling_and_batch_norm_in_one_step_match_the_three_steps() {
+        use burn::nn::conv::ConvTranspose3dConfig;
+        let device = Device::flex();
+        for (x_dims, co, kernel, stride, bias) in [([2, 3, 3, 4, 5], 4, [2, 2, 2], [2, 2, 2], false), ([1, 2, 2, 3, 4], 3, [1, 2, 3], [1, 2, 3], true), ([1, 2, 3, 3, 3], 2, [3, 3, 3], [2, 2, 2], false)] {
+            let up = ConvTranspose3dConfig::new([x_dims[1], co], kernel).with_stride(stride).with_bias(bias).init(&device);
+            let bn = random_batch_norm(co, &device);
+            let x = Tensor::<5>::random(x_dims, Distribution::Uniform(-1.0, 1.0), &device);
+            let three = relu(bn.forward(up.forward(x.clone())));
+            let ours = conv_transpose3d_bn_relu(&up, &bn, x);
+            assert_eq!(ours.dims(), three.dims(), "{x_dims:?} k{kernel:?}");
+            let (ours, theirs) = (ours.into_data().try_to_vec::<f32>().unwrap(), three.into_data().try_to_vec::<f32>().unwrap());
+            let worst = ours.iter().zip(&theirs).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-4, "{x_dims:?} k{kernel:?} s{stride:?} bias {bias}: differs by {worst}");
+            assert!(ours.contains(&0.0) && ours.iter().all(|&v| v >= 0.0), "the ReLU must clamp some outputs");
         }
     }
 

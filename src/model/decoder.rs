@@ -6,12 +6,12 @@
 //! then a learned linear map from (frames x columns) to (x, z), both shared by every channel.
 //! Nothing about the camera's path is assumed; the maps are learned.
 
-use super::conv::{conv3d, conv3d_bn};
+use super::conv::{conv3d, conv3d_bn, conv_transpose3d_bn_relu};
 use super::widen;
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv3d, Conv3dConfig, ConvTranspose3d, ConvTranspose3dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig3d};
-use burn::tensor::{Device, Tensor, TensorData, activation::relu};
+use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 /// How [`ViewToVoxel`] maps image rows to voxel y.
@@ -110,7 +110,7 @@ impl UpBlock {
     }
 
     fn forward(&self, x: Tensor<5>, skip: Tensor<5>) -> Tensor<5> {
-        let x = relu(self.up_bn.forward(self.up.forward(x)));
+        let x = conv_transpose3d_bn_relu(&self.up, &self.up_bn, x);
         conv3d_bn(&self.fuse, &self.fuse_bn, Tensor::cat(vec![x, skip], 1), true)
     }
 
