@@ -10,7 +10,9 @@
 //!
 //! At inference a convolution and the batch norm after it are one step, [`conv3d_bn`]: the norm's
 //! scale folded into the weight, its shift (and the ReLU that follows) applied to each block of
-//! outputs as the gemm leaves it, instead of passes of their own over the whole tensor.
+//! outputs as it is computed, instead of passes of their own over the whole tensor. There, on AVX2
+//! CPUs without AVX-512, `direct` computes most convolutions without an im2col matrix. The
+//! decoder's x2 upsampling, its norm and ReLU are one step too, [`conv_transpose3d_bn_relu`].
 
 use burn::backend::autodiff::Autodiff;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
@@ -19,6 +21,7 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Dispatch, Flex, backend_extension};
+use burn::module::Param;
 use burn::nn::conv::{Conv3d, ConvTranspose3d};
 use burn::nn::{BatchNorm, PaddingConfig3d};
 use burn::tensor::{DType, Device, Tensor, TensorData, activation::relu};
@@ -45,19 +48,16 @@ pub fn conv3d(conv: &Conv3d, x: Tensor<5>) -> Tensor<5> {
 
 /// `bn.forward(conv.forward(x))`, then the ReLU where `relu_after`. At inference on evox's kernels in one
 /// pass: the weight scaled by the norm's gamma / sqrt(var + eps), the shift and the ReLU applied
-/// to each block of outputs straight after its gemm. In training (the norm then uses the batch's
-/// statistics) and on other backends, the three steps as written.
+/// to each block of outputs as it is computed (`direct` where it applies, else im2col + gemm).
+/// In training (the norm then uses the batch's statistics) and on other backends, the three steps
+/// as written.
 pub fn conv3d_bn(conv: &Conv3d, bn: &BatchNorm, x: Tensor<5>, relu_after: bool) -> Tensor<5> {
     let Some(padding) = evox_padding(conv, &x).filter(|_| !x.device().is_autodiff()) else {
         let y = bn.forward(conv3d(conv, x));
         return if relu_after { relu(y) } else { y };
     };
     let co = conv.weight.dims()[0];
-    let scale = bn.gamma.val() / (bn.running_var.value() + bn.epsilon).sqrt();
-    let mut shift = bn.beta.val() - bn.running_mean.value() * scale.clone();
-    if let Some(bias) = &conv.bias {
-        shift = shift + bias.val() * scale.clone();
-    }
+    let (scale, shift) = folded(bn, conv.bias.as_ref());
     let weight = conv.weight.val() * scale.reshape([co, 1, 1, 1, 1]);
     Tensor::from_dispatch(<Dispatch as EvoxConvBn>::evox_conv3d_bn(x.into_dispatch(), weight.into_dispatch(), shift.into_dispatch(), relu_after, conv.stride, padding))
 }
@@ -69,19 +69,32 @@ pub fn conv3d_bn(conv: &Conv3d, bn: &BatchNorm, x: Tensor<5>, relu_after: bool) 
 /// convolution and the two passes after it took about 1.7 ms a scan (docs/benchmarks.md).
 /// Elsewhere, and in training, the three steps as written.
 pub fn conv_transpose3d_bn_relu(up: &ConvTranspose3d, bn: &BatchNorm, x: Tensor<5>) -> Tensor<5> {
-    let on_flex = x.device().without_autodiff() == Device::flex() && !x.device().is_autodiff();
-    let plain = up.kernel_size == up.stride && up.padding == [0; 3] && up.padding_out == [0; 3] && up.dilation == [1; 3] && up.groups == 1;
-    if !(on_flex && plain && x.dtype() == DType::F32) {
+    if !evox_upsampling(up, &x) {
         return relu(bn.forward(up.forward(x)));
     }
     let co = up.weight.dims()[1];
-    let scale = bn.gamma.val() / (bn.running_var.value() + bn.epsilon).sqrt();
-    let mut shift = bn.beta.val() - bn.running_mean.value() * scale.clone();
-    if let Some(bias) = &up.bias {
-        shift = shift + bias.val() * scale.clone();
-    }
+    let (scale, shift) = folded(bn, up.bias.as_ref());
     let weight = up.weight.val() * scale.reshape([1, co, 1, 1, 1]);
     Tensor::from_dispatch(<Dispatch as EvoxConvTransposeBn>::evox_conv_transpose3d_bn_relu(x.into_dispatch(), weight.into_dispatch(), shift.into_dispatch()))
+}
+
+/// A batch norm at inference as `y * scale + shift` per channel, with the bias of the convolution
+/// before it (if any) taken into the shift.
+fn folded(bn: &BatchNorm, bias: Option<&Param<Tensor<1>>>) -> (Tensor<1>, Tensor<1>) {
+    let scale = bn.gamma.val() / (bn.running_var.value() + bn.epsilon).sqrt();
+    let mut shift = bn.beta.val() - bn.running_mean.value() * scale.clone();
+    if let Some(bias) = bias {
+        shift = shift + bias.val() * scale.clone();
+    }
+    (scale, shift)
+}
+
+/// Whether [`conv_transpose3d_bn_relu`] runs `up` on `x` in one step: burn-flex off autodiff, f32,
+/// kernel = stride, no padding, dilation or groups.
+fn evox_upsampling(up: &ConvTranspose3d, x: &Tensor<5>) -> bool {
+    let on_flex = x.device().without_autodiff() == Device::flex() && !x.device().is_autodiff();
+    let plain = up.kernel_size == up.stride && up.padding == [0; 3] && up.padding_out == [0; 3] && up.dilation == [1; 3] && up.groups == 1;
+    on_flex && plain && x.dtype() == DType::F32
 }
 
 /// The padding to run `conv` on `x` with evox's kernels, or `None` where burn's own must run.
@@ -119,8 +132,8 @@ impl EvoxConvBn for Flex {
     fn evox_conv3d_bn(x: FloatTensor<Self>, weight: FloatTensor<Self>, shift: FloatTensor<Self>, relu: bool, stride: [usize; 3], padding: [usize; 3]) -> FloatTensor<Self> {
         let (x, weight, g) = Geometry::of(x, weight, stride, padding);
         let shift = shift.to_contiguous();
-        let epilogue = Some(Epilogue { shift: shift.storage(), relu });
-        let y = direct::forward(x.storage(), weight.storage(), epilogue, &g).unwrap_or_else(|| forward(x.storage(), weight.storage(), epilogue, &g));
+        let epilogue = Epilogue { shift: shift.storage(), relu };
+        let y = direct::forward(x.storage(), weight.storage(), epilogue, &g).unwrap_or_else(|| forward(x.storage(), weight.storage(), Some(epilogue), &g));
         flex_tensor(y, g.output_dims())
     }
 }
@@ -147,25 +160,25 @@ impl EvoxConvTransposeBn for Flex {
 /// i, j, l] + shift[co]): per block of input depth planes, one gemm [co*kd*kh*kw x ci] x [ci x
 /// planes], its products then scattered to their output positions.
 fn upsample(x: &[f32], weight: &[f32], shift: &[f32], [b, ci, d, h, w]: [usize; 5], [co, kd, kh, kw]: [usize; 4]) -> Vec<f32> {
-    let (taps, plane) = (co * kd * kh * kw, h * w);
+    let (rows, plane) = (co * kd * kh * kw, h * w);
     let (od, oh, ow) = (d * kd, h * kh, w * kw);
     let mut y = vec![0.0f32; b * co * od * oh * ow];
     let out = Shared(y.as_mut_ptr());
     // About BLOCK_FLOATS of products per task, whole input planes.
-    let planes = (BLOCK_FLOATS / (taps * plane).max(1)).max(1);
+    let planes = (BLOCK_FLOATS / (rows * plane).max(1)).max(1);
     let tasks: Vec<(usize, usize)> = (0..b).flat_map(|bi| (0..d).step_by(planes).map(move |d0| (bi, d0))).collect();
     tasks.into_par_iter().for_each_init(Vec::new, |z: &mut Vec<f32>, (bi, d0)| {
         let nd = planes.min(d - d0);
         let n = nd * plane;
-        z.resize(taps * n, 0.0);
+        z.resize(rows * n, 0.0);
         let rhs = x[(bi * ci * d + d0) * plane..].as_ptr();
-        // SAFETY: z holds taps rows of n; the weight read as [taps x ci] (column stride taps);
+        // SAFETY: z holds `rows` rows of n; the weight read as [rows x ci] (column stride rows);
         // x[bi] from plane d0 as [ci x n] (row stride d * plane), n within each channel's planes.
-        unsafe { matmul(taps, n, ci, z.as_mut_ptr(), n, false, weight.as_ptr(), [1, taps], rhs, [d * plane, 1]) };
+        unsafe { matmul(rows, n, ci, z.as_mut_ptr(), n, false, weight.as_ptr(), [1, rows], rhs, [d * plane, 1]) };
         for c in 0..co {
-            for (t, taps) in z[c * kd * kh * kw * n..][..kd * kh * kw * n].chunks_exact(n).enumerate() {
+            for (t, products) in z[c * kd * kh * kw * n..][..kd * kh * kw * n].chunks_exact(n).enumerate() {
                 let (i, j, l) = (t / (kh * kw), t / kw % kh, t % kw);
-                for (s, row) in taps.chunks_exact(w).enumerate() {
+                for (s, row) in products.chunks_exact(w).enumerate() {
                     let (dd, hh) = (d0 + s / h, s % h);
                     let first = (((bi * co + c) * od + dd * kd + i) * oh + hh * kh + j) * ow + l;
                     for (ww, &v) in row.iter().enumerate() {
@@ -179,8 +192,8 @@ fn upsample(x: &[f32], weight: &[f32], shift: &[f32], [b, ci, d, h, w]: [usize; 
     y
 }
 
-/// What [`forward`] applies to each block of outputs after its gemm: `y + shift[co]`, then the
-/// ReLU where `relu`.
+/// What [`forward`] (after each block's gemm) and `direct` apply to the outputs: `y + shift[co]`,
+/// then the ReLU where `relu`.
 #[derive(Clone, Copy)]
 struct Epilogue<'a> {
     shift: &'a [f32],
@@ -544,7 +557,7 @@ mod tests {
     /// A batch norm with random running statistics and affine parameters, except that channel 0
     /// is fixed at y = x - 1, so that a ReLU after it clamps some outputs whatever the draw.
     fn random_batch_norm(co: usize, device: &Device) -> BatchNorm {
-        use burn::module::{Param, RunningState};
+        use burn::module::RunningState;
         use burn::nn::BatchNormConfig;
         let random = |lo: f64, hi: f64, first: f32| {
             let mut v = Tensor::<1>::random([co], Distribution::Uniform(lo, hi), device).into_data().try_to_vec::<f32>().unwrap();
@@ -564,8 +577,10 @@ mod tests {
     #[test]
     fn conv_and_batch_norm_in_one_step_match_the_three_steps() {
         let device = Device::flex();
-        let cases: [FusedCase; 4] = [
+        let cases: [FusedCase; 5] = [
             ([2, 3, 5, 7, 6], 4, [3, 3, 3], [1, 1, 1], PaddingConfig3d::Explicit(1, 1, 1), false, true),
+            // Rows of 17: the direct kernel where the CPU has it.
+            ([1, 3, 4, 5, 17], 7, [3, 3, 3], [1, 1, 1], PaddingConfig3d::Explicit(1, 1, 1), true, true),
             ([2, 3, 5, 7, 6], 4, [3, 3, 3], [2, 2, 2], PaddingConfig3d::Explicit(1, 1, 1), false, false),
             ([2, 1, 4, 9, 9], 3, [3, 5, 5], [1, 2, 2], PaddingConfig3d::Explicit(1, 2, 2), true, true),
             ([2, 3, 5, 7, 6], 5, [1, 1, 1], [2, 2, 2], PaddingConfig3d::Valid, true, false),
@@ -587,16 +602,23 @@ mod tests {
     }
 
     /// The fused upsampling against burn's transposed convolution, batch norm and ReLU: kernels of
-    /// 2x2x2 and 1x2x3 (each its own stride), with and without a bias, and a 3x3x3 kernel of
-    /// stride 2, which takes burn's own path.
+    /// 2x2x2 and 1x2x3 (each its own stride), with and without a bias, one with its input in
+    /// several blocks of planes (as the decoder's last upsampling), and a 3x3x3 kernel of stride 2,
+    /// which takes burn's own path.
     #[test]
     fn upsampling_and_batch_norm_in_one_step_match_the_three_steps() {
         use burn::nn::conv::ConvTranspose3dConfig;
         let device = Device::flex();
-        for (x_dims, co, kernel, stride, bias) in [([2, 3, 3, 4, 5], 4, [2, 2, 2], [2, 2, 2], false), ([1, 2, 2, 3, 4], 3, [1, 2, 3], [1, 2, 3], true), ([1, 2, 3, 3, 3], 2, [3, 3, 3], [2, 2, 2], false)] {
+        for (x_dims, co, kernel, stride, bias) in [
+            ([2, 3, 3, 4, 5], 4, [2, 2, 2], [2, 2, 2], false),
+            ([1, 2, 2, 3, 4], 3, [1, 2, 3], [1, 2, 3], true),
+            ([2, 2, 3, 32, 32], 16, [2, 2, 2], [2, 2, 2], false),
+            ([1, 2, 3, 3, 3], 2, [3, 3, 3], [2, 2, 2], false),
+        ] {
             let up = ConvTranspose3dConfig::new([x_dims[1], co], kernel).with_stride(stride).with_bias(bias).init(&device);
             let bn = random_batch_norm(co, &device);
             let x = Tensor::<5>::random(x_dims, Distribution::Uniform(-1.0, 1.0), &device);
+            assert_eq!(evox_upsampling(&up, &x), kernel == stride, "{x_dims:?} k{kernel:?}: which path runs");
             let three = relu(bn.forward(up.forward(x.clone())));
             let ours = conv_transpose3d_bn_relu(&up, &bn, x);
             assert_eq!(ours.dims(), three.dims(), "{x_dims:?} k{kernel:?}");

@@ -4,18 +4,19 @@
 //! Why: this model's convolutions have few channels (1-96), so their im2col matrix is ci x the
 //! kernel's taps times the output (56 MB for the decoder's 32^3 one), and writing it, then the gemm
 //! packing it, cost more than the multiply-adds; here each output row reads its input rows from
-//! L1. Sums run over (ci, kd, kh, kw) in the weight's order, as in the gemm, with FMA
-//! (docs/benchmarks.md, "A direct convolution").
+//! L1. Each output is one FMA chain over (ci, kd, kh, kw) in the weight's order; the gemm blocks
+//! that sum differently, so the two agree to rounding, not bit for bit (docs/benchmarks.md, "A
+//! direct convolution").
 
 use super::{Epilogue, Geometry, Shared};
 use rayon::prelude::*;
 
 /// `forward`'s result on CPUs with AVX2 and FMA but not AVX-512, for kernels larger than 1x1x1 and
 /// rows of 8 outputs or more; `None` elsewhere, where the caller's im2col + gemm runs: a 1x1x1
-/// kernel needs no im2col matrix, shorter rows would waste most of a register, and where AVX-512
-/// is there, gemm's 16-lane kernels (the only ones measured on such a host, docs/benchmarks.md)
-/// stay.
-pub(super) fn forward(x: &[f32], weight: &[f32], epilogue: Option<Epilogue>, g: &Geometry) -> Option<Vec<f32>> {
+/// kernel's im2col is a plain copy (none at all at stride 1), shorter rows would waste most of a
+/// register, and where AVX-512 is there, gemm's 16-lane kernels (the only ones measured on such a
+/// host, docs/benchmarks.md) stay.
+pub(super) fn forward(x: &[f32], weight: &[f32], epilogue: Epilogue, g: &Geometry) -> Option<Vec<f32>> {
     #[cfg(target_arch = "x86_64")]
     if g.ow >= LANES && g.kd * g.kh * g.kw > 1 && avx2::usable() {
         return Some(avx2::forward(x, weight, epilogue, g));
@@ -91,13 +92,13 @@ mod avx2 {
         is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") && !is_x86_feature_detected!("avx512f")
     }
 
-    pub(super) fn forward(x: &[f32], weight: &[f32], epilogue: Option<Epilogue>, g: &Geometry) -> Vec<f32> {
+    pub(super) fn forward(x: &[f32], weight: &[f32], Epilogue { shift, relu }: Epilogue, g: &Geometry) -> Vec<f32> {
         // Two registers of columns where the row has 16 or more, else one.
         let vectors = if g.ow >= 2 * LANES { 2 } else { 1 };
         let block = vectors * LANES;
         let blocks = g.ow.div_ceil(block);
-        let taps = g.ci * g.kd * g.kh * g.kw;
-        // Channel groups of at most GROUP, even (8 channels are 4 + 4, not 6 + 2).
+        let taps = g.k();
+        // Channel groups of at most GROUP, balanced (8 channels are 4 + 4, not 6 + 2).
         let groups = g.co.div_ceil(GROUP);
         let bounds: Vec<usize> = (0..=groups).map(|i| i * g.co / groups).collect();
         // Per group, [ci][kd][kh][kw][its channels]: what one register block reads, contiguous.
@@ -107,8 +108,6 @@ mod avx2 {
                 w.extend((pair[0]..pair[1]).map(|co| weight[co * taps + t]));
             }
         }
-        let zeros = vec![0.0f32; g.co];
-        let (shift, relu) = epilogue.map_or((&zeros[..], false), |e| (e.shift, e.relu));
         let mut y = vec![0.0f32; g.b * g.co * g.outputs()];
         let out = Shared(y.as_mut_ptr());
         let rows_out = g.od * g.oh;
@@ -174,7 +173,8 @@ mod avx2 {
                 3 => unsafe { self.sum::<3, V>(out) },
                 4 => unsafe { self.sum::<4, V>(out) },
                 5 => unsafe { self.sum::<5, V>(out) },
-                _ => unsafe { self.sum::<GROUP, V>(out) },
+                6 => unsafe { self.sum::<GROUP, V>(out) },
+                n => unreachable!("channel groups have 1 to {GROUP} channels, not {n}"),
             }
         }
 
@@ -183,13 +183,13 @@ mod avx2 {
             let mut acc = [[_mm256_setzero_ps(); V]; C];
             let (x, mut w) = (self.x.as_ptr(), self.weight.as_ptr());
             for &row in self.rows {
-                for &kx in self.columns {
+                for &col in self.columns {
                     // SAFETY: the padded row holds every column read (Padded::new); the weight
                     // holds ci * taps * co entries and the rows are visited in its order.
                     unsafe {
                         let mut xs = [_mm256_setzero_ps(); V];
                         for (v, xs) in xs.iter_mut().enumerate() {
-                            *xs = _mm256_loadu_ps(x.add(row + kx + v * LANES));
+                            *xs = _mm256_loadu_ps(x.add(row + col + v * LANES));
                         }
                         for (c, acc) in acc.iter_mut().enumerate() {
                             let wc = _mm256_broadcast_ss(&*w.add(c));
@@ -234,7 +234,7 @@ mod tests {
     /// 2 and 3 (the stem's [1, 2, 2] among them) and padding on some axes only.
     #[test]
     fn the_direct_convolution_matches_im2col_and_gemm() {
-        let cases: [Case; 7] = [
+        let cases: [Case; 11] = [
             ([2, 3, 4, 5, 8], 8, [3, 3, 3], [1, 1, 1], [1, 1, 1]),
             ([1, 2, 3, 6, 11], 13, [3, 3, 3], [1, 1, 1], [1, 1, 1]),
             ([1, 4, 5, 4, 16], 12, [3, 3, 3], [1, 1, 1], [1, 1, 1]),
@@ -242,6 +242,11 @@ mod tests {
             ([1, 1, 4, 9, 34], 12, [3, 5, 5], [1, 2, 2], [1, 2, 2]),
             ([2, 5, 6, 7, 33], 7, [3, 3, 3], [2, 2, 2], [1, 1, 1]),
             ([1, 2, 3, 4, 27], 3, [2, 3, 1], [1, 2, 3], [1, 0, 1]),
+            // Groups of one and two channels; every phase of stride 3; stride 2 with whole blocks.
+            ([1, 3, 3, 4, 9], 1, [3, 3, 3], [1, 1, 1], [1, 1, 1]),
+            ([1, 2, 3, 4, 16], 2, [3, 3, 3], [1, 1, 1], [1, 1, 1]),
+            ([1, 2, 3, 5, 30], 4, [1, 3, 5], [1, 1, 3], [0, 1, 2]),
+            ([1, 2, 3, 6, 32], 6, [3, 3, 3], [1, 2, 2], [1, 1, 1]),
         ];
         for (i, (dims, co, [kd, kh, kw], stride, pad)) in cases.into_iter().enumerate() {
             let g = Geometry::new(dims, [co, dims[1], kd, kh, kw], stride, pad);
@@ -249,8 +254,8 @@ mod tests {
             let x = values(g.b * g.input_len(), 1 + i as u64);
             let weight = values(co * g.k(), 100 + i as u64);
             let shift = values(co, 200 + i as u64);
-            let epilogue = Some(Epilogue { shift: &shift, relu: i % 2 == 0 });
-            let expected = im2col_forward(&x, &weight, epilogue, &g);
+            let epilogue = Epilogue { shift: &shift, relu: i % 2 == 0 };
+            let expected = im2col_forward(&x, &weight, Some(epilogue), &g);
             #[cfg(target_arch = "x86_64")]
             if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
                 // The kernel itself, also where AVX-512 keeps `forward` on the gemm.
