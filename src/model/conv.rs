@@ -200,6 +200,18 @@ struct Epilogue<'a> {
     relu: bool,
 }
 
+impl Epilogue<'_> {
+    /// Applies the epilogue to outputs of channel `c`.
+    fn apply(&self, c: usize, outputs: &mut [f32]) {
+        let shift = self.shift[c];
+        if self.relu {
+            outputs.iter_mut().for_each(|v| *v = (*v + shift).max(0.0));
+        } else {
+            outputs.iter_mut().for_each(|v| *v += shift);
+        }
+    }
+}
+
 impl<C: CheckpointStrategy> EvoxConv for Autodiff<Flex, C> {
     fn evox_conv3d(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: [usize; 3], padding: [usize; 3]) -> FloatTensor<Self> {
         #[derive(Debug)]
@@ -445,15 +457,10 @@ fn forward(x: &[f32], weight: &[f32], epilogue: Option<Epilogue>, g: &Geometry) 
         let first = b * g.co * s + ods.start * plane;
         // SAFETY: task (b, ods) writes columns ods of batch item b only; `rhs` holds k rows of n.
         unsafe { matmul(g.co, n, k, out.at(first), s, false, weight.as_ptr(), [k, 1], rhs, [rhs_rs, 1]) };
-        if let Some(Epilogue { shift, relu }) = epilogue {
-            for (c, &shift) in shift.iter().enumerate() {
+        if let Some(epilogue) = epilogue {
+            for c in 0..g.co {
                 // SAFETY: the same columns of output channel c, which this task has just written.
-                let row = unsafe { std::slice::from_raw_parts_mut(out.at(first + c * s), n) };
-                if relu {
-                    row.iter_mut().for_each(|v| *v = (*v + shift).max(0.0));
-                } else {
-                    row.iter_mut().for_each(|v| *v += shift);
-                }
+                epilogue.apply(c, unsafe { std::slice::from_raw_parts_mut(out.at(first + c * s), n) });
             }
         }
     });

@@ -92,7 +92,7 @@ mod avx2 {
         is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") && !is_x86_feature_detected!("avx512f")
     }
 
-    pub(super) fn forward(x: &[f32], weight: &[f32], Epilogue { shift, relu }: Epilogue, g: &Geometry) -> Vec<f32> {
+    pub(super) fn forward(x: &[f32], weight: &[f32], epilogue: Epilogue, g: &Geometry) -> Vec<f32> {
         // Two registers of columns where the row has 16 or more, else one.
         let vectors = if g.ow >= 2 * LANES { 2 } else { 1 };
         let block = vectors * LANES;
@@ -141,10 +141,8 @@ mod avx2 {
                         // SAFETY: output row (od, oh) of channel co, columns w0..w0 + n: this
                         // task's own.
                         let dst = unsafe { std::slice::from_raw_parts_mut(out.at(first + (co * g.od + od) * g.plane() + oh * g.ow + w0), n) };
-                        for (d, &v) in dst.iter_mut().zip(&acc[..n]) {
-                            let v = v + shift[co];
-                            *d = if relu { v.max(0.0) } else { v };
-                        }
+                        dst.copy_from_slice(&acc[..n]);
+                        epilogue.apply(co, dst);
                     }
                 }
             });
