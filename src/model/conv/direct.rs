@@ -54,26 +54,34 @@ impl Padded {
         let phase = (g.w + 2 * pw).div_ceil(sw).max(cols + (g.kw - 1) / sw);
         let row = sw * phase;
         let (plane, volume) = (hp * row, dp * hp * row);
-        let mut data = vec![0.0f32; g.ci * volume];
-        for ci in 0..g.ci {
-            for d in 0..g.d {
-                for h in 0..g.h {
-                    let src = &x[((ci * g.d + d) * g.h + h) * g.w..][..g.w];
-                    let dst = &mut data[ci * volume + (d + pd) * plane + (h + ph) * row..][..row];
-                    if sw == 1 {
-                        dst[pw..pw + g.w].copy_from_slice(src);
-                    } else {
-                        // Phase q holds padded columns q, q + sw, ...: no division per column.
-                        for q in 0..sw {
-                            let first = (pw.saturating_sub(q)).div_ceil(sw);
-                            for (j, pc) in (first..).map(|j| (j, j * sw + q)).take_while(|&(_, pc)| pc < pw + g.w) {
-                                dst[q * phase + j] = src[pc - pw];
-                            }
+        let len = g.ci * volume;
+        let mut data = Vec::with_capacity(len);
+        // Plane by plane on every worker, each zeroed and filled while it sits in L1: zeroing the
+        // whole copy first was a pass over memory, on one thread.
+        data.spare_capacity_mut()[..len].par_chunks_mut(plane).enumerate().for_each(|(k, dst)| {
+            dst.fill(std::mem::MaybeUninit::new(0.0));
+            // SAFETY: every entry of the plane was written just above.
+            let dst = unsafe { &mut *(std::ptr::from_mut(dst) as *mut [f32]) };
+            let (ci, d) = (k / dp, k % dp);
+            let Some(d) = d.checked_sub(pd).filter(|&d| d < g.d) else { return };
+            for h in 0..g.h {
+                let src = &x[((ci * g.d + d) * g.h + h) * g.w..][..g.w];
+                let dst = &mut dst[(h + ph) * row..][..row];
+                if sw == 1 {
+                    dst[pw..pw + g.w].copy_from_slice(src);
+                } else {
+                    // Phase q holds padded columns q, q + sw, ...: no division per column.
+                    for q in 0..sw {
+                        let first = (pw.saturating_sub(q)).div_ceil(sw);
+                        for (j, pc) in (first..).map(|j| (j, j * sw + q)).take_while(|&(_, pc)| pc < pw + g.w) {
+                            dst[q * phase + j] = src[pc - pw];
                         }
                     }
                 }
             }
-        }
+        });
+        // SAFETY: the planes cover all `len` entries, and each was written.
+        unsafe { data.set_len(len) };
         Self { data, phase, row, plane, volume }
     }
 
@@ -108,7 +116,9 @@ mod avx2 {
                 w.extend((pair[0]..pair[1]).map(|co| weight[co * taps + t]));
             }
         }
-        let mut y = vec![0.0f32; g.b * g.co * g.outputs()];
+        // Not zeroed: the tasks write every output once.
+        let len = g.b * g.co * g.outputs();
+        let mut y = Vec::<f32>::with_capacity(len);
         let out = Shared(y.as_mut_ptr());
         let rows_out = g.od * g.oh;
         for b in 0..g.b {
@@ -139,14 +149,20 @@ mod avx2 {
                     for (c, acc) in acc.iter().enumerate().take(c1 - c0) {
                         let co = c0 + c;
                         // SAFETY: output row (od, oh) of channel co, columns w0..w0 + n: this
-                        // task's own.
-                        let dst = unsafe { std::slice::from_raw_parts_mut(out.at(first + (co * g.od + od) * g.plane() + oh * g.ow + w0), n) };
-                        dst.copy_from_slice(&acc[..n]);
+                        // task's own, written by the copy before the slice is made.
+                        let dst = unsafe {
+                            let at = out.at(first + (co * g.od + od) * g.plane() + oh * g.ow + w0);
+                            std::ptr::copy_nonoverlapping(acc.as_ptr(), at, n);
+                            std::slice::from_raw_parts_mut(at, n)
+                        };
                         epilogue.apply(co, dst);
                     }
                 }
             });
         }
+        // SAFETY: the tasks wrote all `len` outputs: every (batch item, channel group, output
+        // row, block of columns) once, and the blocks cover each row.
+        unsafe { y.set_len(len) };
         y
     }
 
