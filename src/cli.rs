@@ -68,6 +68,14 @@ pub struct TrainArgs {
     /// Continue from the checkpoint in the model directory.
     #[arg(long)]
     pub resume: bool,
+    /// Commit the checkpoint's weights, progress and metrics to the git repository that holds
+    /// `out` (never the optimiser state: a clone re-warms it) so that a stop loses at most
+    /// `--commit-every` minutes of training; commits nothing else.
+    #[arg(long)]
+    pub commit_checkpoints: bool,
+    /// Minutes of training a stop may lose at most, with --commit-checkpoints.
+    #[arg(long, default_value_t = 30.0, requires = "commit_checkpoints")]
+    pub commit_every: f64,
     /// Start from the weights of this model directory, with a fresh optimiser and schedule
     /// (overrides `init`).
     #[arg(long, value_name = "MODEL_DIR")]
@@ -171,6 +179,10 @@ pub struct BenchArgs {
     /// with N cameras.
     #[arg(long, value_name = "N", conflicts_with = "soak")]
     pub cameras: Option<usize>,
+    /// Instead: make N objects of the training ranges both as network inputs only and as
+    /// recordings read back into inputs, printing objects/s and bytes per sample of each.
+    #[arg(long, value_name = "N", conflicts_with_all = ["soak", "cameras"])]
+    pub data: Option<usize>,
 }
 
 /// Dataset sizes `evox simulate --preset` knows.
@@ -212,6 +224,11 @@ pub struct SimulateArgs {
     /// 512x512 scan has millions of events: as SynthEVox3D's float64 events.npz that is ~30 bytes each.
     #[arg(long, value_enum, default_value = "mcap")]
     pub format: crate::dataset::generate::DataFormat,
+    /// With `--format inputs`: store the inputs this training config reads (its model's input,
+    /// and the mirror partner's with `augment_mirror`). Default: the rig model's (the `cpu`
+    /// preset, Pos and Neg).
+    #[arg(long)]
+    pub inputs_for: Option<PathBuf>,
     /// Category of a single recording (with --mesh: the category it is filed under).
     #[arg(long, value_enum, default_value = "chair")]
     pub category: crate::sim::Category,

@@ -248,3 +248,96 @@ fn the_node_fuses_the_last_revolutions_into_one_grid() {
         }
     }
 }
+
+/// The same objects written as recordings and as inputs only: the stored inputs are the
+/// recording's inputs through the node's framing to within the 8-bit step, a sample is a small
+/// fraction of a recording, and the rig model scores both sets alike.
+#[test]
+fn the_fast_path_gives_the_recording_paths_inputs_and_the_same_iou() {
+    use evox::dataset::{Dataset, Split};
+    use evox::training::data::load_sample;
+    let dir = tmp();
+    let (rec, inp) = (dir.path().join("rec"), dir.path().join("inp"));
+    for (root, format) in [(&rec, "mcap"), (&inp, "inputs")] {
+        let o = evox(&[&"simulate", &"--preset", &"tiny", &"--per-category", &"10", &"--split", &"test", &"--size", &"160", &"--seed", &"5", &"--format", &format, &"--out", root]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let (a, b) = (Dataset::open(&rec).unwrap(), Dataset::open(&inp).unwrap());
+    let entries: Vec<_> = a.split(Split::Test).cloned().collect();
+    assert_eq!(entries.len(), 13);
+    let model = evox::model::Manifest::load(&repo().join("models/rig-training/stage3")).unwrap().model;
+    let specs = [model.input.clone(), model.input.mirror_partner().unwrap()];
+    let (mut worst, mut sizes) = (0f32, (0u64, 0u64));
+    for e in &entries {
+        let dir_b = b.sample_dir(e);
+        assert!(!dir_b.join("scan.mcap").exists() && !dir_b.join("events.npz").exists(), "no events on disk");
+        sizes.0 += std::fs::metadata(a.sample_dir(e).join("scan.mcap")).unwrap().len();
+        sizes.1 += ["inputs.npz", "model_normalized.npz", "sample.toml"].iter().map(|f| std::fs::metadata(dir_b.join(f)).unwrap().len()).sum::<u64>();
+        for spec in &specs {
+            let (x, y) = (load_sample(&a, e, spec).unwrap(), load_sample(&b, e, spec).unwrap());
+            assert_eq!(x.target, y.target, "{}: ground truth", e.model_id);
+            assert!(x.input.iter().any(|&v| v > 0.1), "{}: a scan with edges", e.model_id);
+            worst = x.input.iter().zip(&y.input).map(|(p, q)| (p - q).abs()).fold(worst, f32::max);
+        }
+    }
+    assert!(worst <= 0.5 / 255.0 + 1e-6, "inputs differ by {worst}, more than the 8-bit step");
+    assert!(sizes.1 * 4 < sizes.0, "inputs {} bytes against recordings {}", sizes.1, sizes.0);
+    let spec_b = specs[1].clone();
+    let err = load_sample(&b, &entries[0], &evox::model::InputSpec { size: 32, ..spec_b }).unwrap_err().to_string();
+    assert!(err.contains("network inputs only") && err.contains(&entries[0].model_id), "{err}");
+    let miou = |root: &Path| {
+        let report = root.join("r.json");
+        let o = evox(&[&"eval", &"--model", &"models/rig-training/stage3", &"--data", &root, &"--report", &report]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        r["miou"].as_f64().unwrap()
+    };
+    let (m_rec, m_inp) = (miou(&rec), miou(&inp));
+    assert!(m_rec > 0.2 && (m_rec - m_inp).abs() <= 0.01, "mIoU {m_rec} from recordings, {m_inp} from inputs");
+}
+
+/// `evox train` makes the data its config's `[[generate]]` names, commits the checkpoint's
+/// weights, progress and metrics (not the optimiser state) to the repository that holds the
+/// run, and a clone of that repository, with nothing but what was committed, makes the data
+/// again and goes on from the committed epoch with the optimiser re-warmed.
+#[test]
+fn train_makes_its_data_commits_its_checkpoint_and_a_clone_goes_on_from_it() {
+    let dir = tmp();
+    let (origin, clone) = (dir.path().join("origin"), dir.path().join("clone"));
+    let git = |at: &Path, args: &[&str]| {
+        let o = std::process::Command::new("git").current_dir(at).args(args).output().unwrap();
+        assert!(o.status.success(), "git {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    std::fs::create_dir_all(&origin).unwrap();
+    git(&origin, &["init", "-q"]);
+    std::fs::write(origin.join(".gitignore"), "/data/\nmodels/**/checkpoint/\n").unwrap();
+    let cfg = "preset = \"cpu\"\ndata = \"data\"\nout = \"models/run\"\nepochs = 1\nbatch = 4\naugment_mirror = true\n\
+               [[generate]]\nseed = 3\nper_category = 10\nsize = 96\n";
+    std::fs::write(origin.join("train.toml"), cfg).unwrap();
+    let ident = [("GIT_AUTHOR_NAME", "t"), ("GIT_AUTHOR_EMAIL", "t@t"), ("GIT_COMMITTER_NAME", "t"), ("GIT_COMMITTER_EMAIL", "t@t")];
+    let train = |at: &Path, extra: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_evox")).current_dir(at).envs(ident).args(["train", "--config", "train.toml"]).args(extra).output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        stderr(&o)
+    };
+    train(&origin, &["--commit-checkpoints"]);
+    git(&origin, &["add", "train.toml", ".gitignore"]);
+    git(&origin, &["-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "config"]);
+    let files = git(&origin, &["ls-files"]);
+    for f in ["models/run/checkpoint/model.bpk", "models/run/checkpoint/state.toml", "models/run/metrics.csv"] {
+        assert!(files.lines().any(|l| l == f), "{f} not committed: {files}");
+    }
+    assert!(!files.contains("optim.bpk") && !files.contains("data/"), "{files}");
+    assert!(origin.join("models/run/checkpoint/optim.bpk").exists(), "the optimiser state stays on disk");
+    assert_eq!(git(&origin, &["log", "--format=%s"]).lines().filter(|l| l.contains("checkpoint after epoch 1")).count(), 1);
+    let first = metrics_rows(&origin.join("models/run"));
+    git(dir.path(), &["clone", "-q", origin.to_str().unwrap(), clone.to_str().unwrap()]);
+    let log = train(&clone, &["--resume", "--epochs", "2"]);
+    assert!(log.contains("re-warmed"), "{log}");
+    let rows = metrics_rows(&clone.join("models/run"));
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    assert_eq!(rows[0], first[0], "the committed epoch is kept");
+    let data = evox::dataset::Dataset::open(&clone.join("data")).unwrap();
+    assert_eq!(data.entries.len(), 130, "the clone made the whole set again");
+}

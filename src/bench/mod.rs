@@ -4,6 +4,7 @@
 //! markdown tables.
 
 pub mod cameras;
+pub mod data;
 pub mod hop;
 pub mod listener;
 pub mod process;

@@ -1,7 +1,8 @@
 use super::{CommandError, progress_bar};
 use crate::cli::{Noise, Preset, SimulateArgs};
 use crate::dataset::Split;
-use crate::dataset::generate::{DatasetRequest, GenerateError, Job, generate_dataset, write_mcap};
+use crate::dataset::generate::{DataFormat, DatasetRequest, GenerateError, InputMaker, Job, generate_dataset, write_mcap};
+use crate::training::TrainConfig;
 use crate::sim::render::Shading;
 use crate::sim::{Appearance, Category, EventConfig, SimConfig};
 use std::path::Path;
@@ -86,7 +87,10 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>, 
         return Err(CommandError::Usage("--per-category must be > 0 (or --composites, for a set of composites only)".into()));
     }
     let threads = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let req = DatasetRequest { out: &a.out, seed: a.seed, per_category, composites: a.composites, split: a.split, format: a.format, base: cfg, appearance, threads, resume: a.resume };
+    let specs = input_specs(a)?;
+    let make = |events: &[crate::codec::Event], sensor, revolution_ns| crate::training::data::stored_inputs(&specs, events, sensor, revolution_ns);
+    let inputs: Option<&InputMaker> = (a.format == DataFormat::Inputs).then_some(&make);
+    let req = DatasetRequest { out: &a.out, seed: a.seed, per_category, composites: a.composites, split: a.split, format: a.format, base: cfg, appearance, threads, inputs, resume: a.resume };
     let pb = progress_bar(Some(req.jobs().len() as u64), "objects");
     let summary = match generate_dataset(&req, &|| pb.inc(1)) {
         Ok(s) => s,
@@ -110,6 +114,19 @@ fn generate(a: &SimulateArgs, cfg: &SimConfig, appearance: Option<&Appearance>, 
         write_preview(dir, &summary.first, cfg, appearance)?;
     }
     Ok(())
+}
+
+/// The input specs `--format inputs` stores: `--inputs-for`'s training config's, else the rig
+/// model's (the `cpu` preset with the mirror augmentation).
+fn input_specs(a: &SimulateArgs) -> Result<Vec<crate::model::InputSpec>, CommandError> {
+    if a.inputs_for.is_some() && a.format != DataFormat::Inputs {
+        return Err(CommandError::Usage("--inputs-for goes with --format inputs".into()));
+    }
+    let cfg = match &a.inputs_for {
+        Some(path) => TrainConfig::load(path).map_err(|e| CommandError::Usage(e.to_string()))?,
+        None => TrainConfig { preset: "cpu".into(), augment_mirror: true, ..TrainConfig::default() },
+    };
+    cfg.input_specs().map_err(|e| CommandError::Usage(e.to_string()))
 }
 
 fn write_preview(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<(), CommandError> {

@@ -1,6 +1,6 @@
 use super::{CommandError, progress_bar};
 use crate::cli::TrainArgs;
-use crate::training::{TrainConfig, TrainEvent, train as run_training};
+use crate::training::{RunOptions, TrainConfig, TrainEvent, train as run_training};
 use std::sync::Mutex;
 
 pub fn train(a: TrainArgs) -> Result<(), CommandError> {
@@ -45,6 +45,11 @@ pub fn train(a: TrainArgs) -> Result<(), CommandError> {
     let report = |ev: TrainEvent| {
         let mut pb = pb.lock().expect("progress");
         match ev {
+            TrainEvent::Generating { seed, total } => {
+                pb.finish_and_clear();
+                *pb = progress_bar(Some(total as u64), &format!("data of seed {seed}"));
+            }
+            TrainEvent::Generated => pb.inc(1),
             TrainEvent::Loading { split, total } => {
                 pb.finish_and_clear();
                 *pb = progress_bar(Some(total as u64), &format!("loading {}", split.as_str()));
@@ -68,7 +73,11 @@ pub fn train(a: TrainArgs) -> Result<(), CommandError> {
             }
         }
     };
-    let summary = run_training(&cfg, a.resume, &report)?;
+    if a.commit_checkpoints && !(a.commit_every > 0.0) {
+        return Err(CommandError::Usage(format!("--commit-every {}: expected minutes > 0", a.commit_every)));
+    }
+    let commit_every = a.commit_checkpoints.then(|| std::time::Duration::from_secs_f64(a.commit_every * 60.0));
+    let summary = run_training(&cfg, RunOptions { resume: a.resume, commit_every }, &report)?;
     pb.lock().expect("progress").finish_and_clear();
     let t = &summary.manifest.threshold;
     eprintln!(

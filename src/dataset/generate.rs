@@ -41,7 +41,26 @@ pub enum DataFormat {
     /// scan.mcap: EVT3 EventPackets + ground truth + metadata.
     Mcap,
     Both,
+    /// Only what training reads: inputs.npz (the network inputs of the scan, as the node frames
+    /// its recording, in 8 bits), model_normalized.npz and sample.toml (the settings drawn); no
+    /// events on disk, so a sample costs tens of kilobytes instead of megabytes.
+    Inputs,
 }
+
+/// The network inputs of one sample, as [`DataFormat::Inputs`] stores them: `data` holds
+/// `specs.len()` arrays of `shape` (C x T x H x W), each value the input times 255, rounded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredInputs {
+    /// Each array's input spec, as the loader compares it (a TOML table).
+    pub specs: Vec<toml::Table>,
+    pub shape: [usize; 4],
+    pub data: Vec<u8>,
+}
+
+/// Makes a sample's [`StoredInputs`] from its events as a recording would hold them, its sensor
+/// size and the turntable's period (ns). Given by whoever knows the network's input (training):
+/// the dataset only stores the arrays.
+pub type InputMaker<'a> = dyn Fn(&[Event], (u32, u32), u64) -> std::result::Result<StoredInputs, String> + Sync + 'a;
 
 /// One object to simulate.
 #[derive(Debug, Clone)]
@@ -119,6 +138,14 @@ pub fn write_mcap(path: &Path, job: &Job, base: &SimConfig, appearance: Option<&
     for r in 0..u64::from(cfg.revolutions) {
         w.write(gt, (r + 1) * rev_ns, &ground_truth(&occupancy, r, r * rev_ns, (r + 1) * rev_ns)).map_err(err)?;
     }
+    w.metadata("evox.simulation", simulation_metadata(job, cfg, &orbit, &mesh, appearance.is_some())).map_err(err)?;
+    w.finish().map_err(err)?;
+    Ok((occupancy, n))
+}
+
+/// Everything drawn for a sample, as the recording's `evox.simulation` metadata and an inputs
+/// sample's `sample.toml` record it.
+fn simulation_metadata(job: &Job, cfg: &SimConfig, orbit: &Orbit, mesh: &Mesh, random: bool) -> BTreeMap<String, String> {
     let mut meta = BTreeMap::new();
     for (k, v) in [
         ("category", job.category.name().to_string()),
@@ -140,7 +167,7 @@ pub fn write_mcap(path: &Path, job: &Job, base: &SimConfig, appearance: Option<&
         ("shot_noise_hz", cfg.events.shot_hz.to_string()),
         ("leak_hz", cfg.events.leak_hz.to_string()),
         ("refractory_us", (cfg.events.refractory_ns as f64 / 1e3).to_string()),
-        ("appearance", if appearance.is_some() { "random" } else { "fixed" }.to_string()),
+        ("appearance", if random { "random" } else { "fixed" }.to_string()),
         ("light_camera_frame", format!("{:.4},{:.4},{:.4}", cfg.shading.light[0], cfg.shading.light[1], cfg.shading.light[2])),
         ("light_intensity", format!("{:.4}", cfg.shading.intensity)),
         ("ambient", format!("{:.4}", cfg.shading.ambient)),
@@ -154,9 +181,7 @@ pub fn write_mcap(path: &Path, job: &Job, base: &SimConfig, appearance: Option<&
     ] {
         meta.insert(k.to_string(), v);
     }
-    w.metadata("evox.simulation", meta).map_err(err)?;
-    w.finish().map_err(err)?;
-    Ok((occupancy, n))
+    meta
 }
 
 pub fn write_synthevox(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>) -> Result<u64> {
@@ -167,6 +192,36 @@ pub fn write_synthevox(dir: &Path, job: &Job, base: &SimConfig, appearance: Opti
     dataset::write_voxels(&partial_path(&vox), &sim.occupancy, GRID)?;
     commit_partial(&ev)?;
     commit_partial(&vox)?;
+    Ok(events.len() as u64)
+}
+
+/// The events as a recording gives them back: EVT3 keeps microseconds, and within one it
+/// lists events by row, polarity and column (the encoder's order, which the decoder keeps).
+fn as_recorded(events: &mut [Event]) {
+    for e in events.iter_mut() {
+        e.t -= e.t % 1000;
+    }
+    events.sort_unstable_by_key(|e| (e.t, e.y, e.p, e.x));
+}
+
+/// Writes one [`DataFormat::Inputs`] sample: the object simulated in memory, its events given to
+/// `make` as the recording would hold them, and only the inputs, the ground truth and what was
+/// drawn written out. Returns the number of events.
+pub fn write_inputs(dir: &Path, job: &Job, base: &SimConfig, appearance: Option<&Appearance>, make: &InputMaker) -> Result<u64> {
+    let mut events = Vec::new();
+    let sim = run_job(prepare(job, base, appearance), |e| events.extend_from_slice(e));
+    as_recorded(&mut events);
+    let revolution_ns = (sim.cfg.revolution_s * 1e9) as u64;
+    let inputs = make(&events, (sim.cfg.width, sim.cfg.height), revolution_ns).map_err(|message| DatasetError::Format { path: dir.into(), message })?;
+    let (inp, vox, meta) = (dir.join(dataset::INPUTS_FILE), dir.join("model_normalized.npz"), dir.join(dataset::SAMPLE_FILE));
+    dataset::write_inputs(&partial_path(&inp), &inputs)?;
+    dataset::write_voxels(&partial_path(&vox), &sim.occupancy, GRID)?;
+    let info = dataset::SampleInfo { simulation: simulation_metadata(job, &sim.cfg, &sim.orbit, &sim.mesh, appearance.is_some()), inputs: inputs.specs };
+    let text = toml::to_string_pretty(&info).map_err(|e| DatasetError::Format { path: meta.clone(), message: e.to_string() })?;
+    std::fs::write(partial_path(&meta), text).map_err(|source| GenerateError::Io { path: meta.clone(), source })?;
+    for f in [&inp, &vox, &meta] {
+        commit_partial(f)?;
+    }
     Ok(events.len() as u64)
 }
 
@@ -182,6 +237,7 @@ fn sample_complete(dir: &Path, format: DataFormat) -> bool {
         DataFormat::Mcap => &["scan.mcap"],
         DataFormat::Synthevox => &["events.npz", "model_normalized.npz"],
         DataFormat::Both => &["scan.mcap", "events.npz", "model_normalized.npz"],
+        DataFormat::Inputs => &[dataset::INPUTS_FILE, "model_normalized.npz", dataset::SAMPLE_FILE],
     };
     files.iter().all(|f| dir.join(f).is_file())
 }
@@ -241,6 +297,8 @@ pub struct DatasetRequest<'a> {
     pub base: &'a SimConfig,
     pub appearance: Option<&'a Appearance>,
     pub threads: usize,
+    /// With [`DataFormat::Inputs`]: what turns a sample's events into its inputs.
+    pub inputs: Option<&'a InputMaker<'a>>,
     /// Keep the objects whose files a stopped run finished (they are the same objects: each is
     /// drawn from its own seeded stream) and write only the rest.
     pub resume: bool,
@@ -324,6 +382,10 @@ pub fn generate_dataset(req: &DatasetRequest, tick: &(dyn Fn() + Sync)) -> Resul
                         }
                         let r = std::fs::create_dir_all(&dir).map_err(|source| GenerateError::Io { path: dir.clone(), source }).and_then(|()| {
                             let mut n = 0;
+                            if req.format == DataFormat::Inputs {
+                                let make = req.inputs.ok_or_else(|| DatasetError::Format { path: dir.clone(), message: "the inputs format needs an input spec to make inputs for".into() })?;
+                                n = write_inputs(&dir, job, req.base, req.appearance, make)?;
+                            }
                             if matches!(req.format, DataFormat::Synthevox | DataFormat::Both) {
                                 n = write_synthevox(&dir, job, req.base, req.appearance)?;
                             }

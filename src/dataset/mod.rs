@@ -191,6 +191,41 @@ pub fn read_events_npz(path: &Path) -> Result<Vec<Event>> {
     Ok(out)
 }
 
+/// A [`generate::DataFormat::Inputs`] sample's network inputs: `arr_0`, uint8 (K, C, T, H, W),
+/// value = input x 255; `sample.toml` lists the K input specs in order.
+pub const INPUTS_FILE: &str = "inputs.npz";
+/// Such a sample's description: what the simulator drew, and the specs of its inputs.
+pub const SAMPLE_FILE: &str = "sample.toml";
+
+/// `sample.toml`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SampleInfo {
+    /// The settings drawn for the sample (the keys of a recording's `evox.simulation` metadata).
+    pub simulation: std::collections::BTreeMap<String, String>,
+    /// The input spec of each array of `inputs.npz`, in order.
+    pub inputs: Vec<toml::Table>,
+}
+
+pub fn write_inputs(path: &Path, inputs: &generate::StoredInputs) -> Result<()> {
+    let [c, t, h, w] = inputs.shape;
+    let a = ndarray::Array5::from_shape_vec((inputs.specs.len(), c, t, h, w), inputs.data.clone()).map_err(|e| format(path, e.to_string()))?;
+    write_npz(path, &a)
+}
+
+/// Reads `inputs.npz` as [`generate::StoredInputs`], with the specs of `sample.toml` beside it.
+pub fn read_inputs(dir: &Path) -> Result<generate::StoredInputs> {
+    let (meta, path) = (dir.join(SAMPLE_FILE), dir.join(INPUTS_FILE));
+    let text = crate::text::read(&meta, crate::text::Syntax::Brackets).map_err(|e| format(&meta, e.to_string()))?;
+    let info: SampleInfo = toml::from_str(&text).map_err(|e| format(&meta, e.message()))?;
+    let f = std::fs::File::open(&path).map_err(io(&path))?;
+    let a: ndarray::Array5<u8> = read_npz(&path, std::io::BufReader::new(f))?;
+    let &[k, c, t, h, w] = a.shape() else { unreachable!("a 5-D array") };
+    if k != info.inputs.len() {
+        return Err(format(&path, format!("{k} input arrays, but {} lists {} specs", meta.display(), info.inputs.len())));
+    }
+    Ok(generate::StoredInputs { specs: info.inputs, shape: [c, t, h, w], data: a.into_iter().collect() })
+}
+
 /// model_normalized.npz: bool (n, n, n) in [x][y][z] order.
 pub fn write_voxels(path: &Path, grid: &[u8], n: usize) -> Result<()> {
     let a = ndarray::Array3::from_shape_vec((n, n, n), grid.iter().map(|&v| v != 0).collect()).map_err(|e| format(path, e.to_string()))?;
@@ -306,7 +341,7 @@ impl Dataset {
         let dir = self.sample_dir(e);
         match self.layout {
             Layout::Recordings => vec![dir],
-            Layout::SynthEvox3d => ["events.npz", "model_normalized.npz", "scan.mcap"].iter().map(|f| dir.join(f)).filter(|p| p.exists()).collect(),
+            Layout::SynthEvox3d => ["events.npz", "model_normalized.npz", "scan.mcap", INPUTS_FILE, SAMPLE_FILE].iter().map(|f| dir.join(f)).filter(|p| p.exists()).collect(),
         }
     }
 
@@ -327,6 +362,9 @@ impl Dataset {
             return Ok(Recording { events: read_events_npz(&npz)?, sensor: SYNTHEVOX_SENSOR, ground_truth, revolution_ns: Some(SYNTHEVOX_REVOLUTION_NS) });
         }
         let path = dir.join("scan.mcap");
+        if !path.exists() && dir.join(INPUTS_FILE).exists() {
+            return Err(format(&dir, format!("holds network inputs only ({INPUTS_FILE}, for the specs {SAMPLE_FILE} lists): no events to frame otherwise")));
+        }
         let rec = read_recording(&path)?;
         if rec.ground_truth.is_none() {
             return Err(format(&path, "no /evox/ground_truth message"));

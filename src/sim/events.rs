@@ -54,8 +54,14 @@ pub struct EventModel {
     on: Vec<f32>,
     off: Vec<f32>,
     last_event: Vec<u64>,
+    /// The least `next_leak` of each block of [`BLOCK`] pixels: a block outside the changed
+    /// pixels is visited only when its leak is due.
+    block_leak: Vec<f32>,
     rng: Rng,
 }
+
+/// Pixels per leak block of [`EventModel::step_changed`].
+const BLOCK: usize = 64;
 
 impl EventModel {
     pub fn new(first_log: &[f32], width: u32, cfg: EventConfig, mut rng: Rng) -> Self {
@@ -70,7 +76,8 @@ impl EventModel {
         } else {
             (first_log.to_vec(), vec![f32::INFINITY; n])
         };
-        Self { cfg, width, drift: 0.0, base, next_leak, last_log: first_log.to_vec(), on, off, last_event: vec![u64::MAX; n], rng }
+        let block_leak = next_leak.chunks(BLOCK).map(|b| b.iter().copied().fold(f32::INFINITY, f32::min)).collect();
+        Self { cfg, width, drift: 0.0, base, next_leak, last_log: first_log.to_vec(), on, off, last_event: vec![u64::MAX; n], block_leak, rng }
     }
 
     fn emit(&mut self, i: usize, t: u64, p: bool, out: &mut Vec<Event>) {
@@ -84,36 +91,31 @@ impl EventModel {
     /// Emits the events between the previous frame (at `t0`) and `frame` (log intensities, at `t1`),
     /// sorted by time.
     pub fn step(&mut self, frame: &[f32], t0: u64, t1: u64, out: &mut Vec<Event>) {
+        let width = self.width as usize;
+        self.step_changed(frame, t0, t1, Some((0, width, 0, frame.len() / width)), out);
+    }
+
+    /// [`Self::step`] for a `frame` that differs from the previous one only inside `changed`
+    /// (`x0, x1, y0, y1`, ends exclusive; None: nowhere). Outside it only the blocks whose leak is
+    /// due are visited; the events are the same.
+    pub fn step_changed(&mut self, frame: &[f32], t0: u64, t1: u64, changed: Option<(usize, usize, usize, usize)>, out: &mut Vec<Event>) {
         let start = out.len();
         let dt_ns = (t1 - t0) as f64;
-        let leaking = self.cfg.leak_hz > 0.0;
         let d1 = self.drift + (self.cfg.leak_hz * dt_ns * 1e-9) as f32;
-        for (i, &l1) in frame.iter().enumerate() {
-            let l0 = self.last_log[i];
-            // Most pixels: unchanged and not due to leak.
-            if l1 == l0 && d1 < self.next_leak[i] {
-                continue;
+        let width = self.width as usize;
+        let mut visit = vec![false; self.block_leak.len()];
+        if let Some((x0, x1, y0, y1)) = changed.filter(|b| b.0 < b.1) {
+            for y in y0..y1 {
+                visit[(y * width + x0) / BLOCK..=(y * width + x1 - 1) / BLOCK].fill(true);
             }
-            self.last_log[i] = l1;
-            let (on, off) = (self.on[i], self.off[i]);
-            let mut r = self.base[i] - on * d1;
-            loop {
-                let (level, p) = if l1 >= r + on {
-                    (r + on, true)
-                } else if l1 <= r - off {
-                    (r - off, false)
-                } else {
-                    break;
-                };
-                r = level;
-                // Linear in log intensity between the two render steps (a leak crossing, with no
-                // change of L, happens at the end of the step).
-                let frac = if l1 != l0 { f64::from((level - l0) / (l1 - l0)).clamp(0.0, 1.0) } else { 1.0 };
-                self.emit(i, t0 + (frac * dt_ns) as u64, p, out);
-            }
-            self.base[i] = r + on * d1;
-            if leaking {
-                self.next_leak[i] = (self.base[i] - l1) / on + 1.0;
+        }
+        for b in 0..visit.len() {
+            if visit[b] || d1 >= self.block_leak[b] {
+                let pixels = b * BLOCK..((b + 1) * BLOCK).min(frame.len());
+                for i in pixels.clone() {
+                    self.pixel(i, frame[i], d1, t0, dt_ns, out);
+                }
+                self.block_leak[b] = self.next_leak[pixels].iter().copied().fold(f32::INFINITY, f32::min);
             }
         }
         self.drift = d1;
@@ -127,6 +129,36 @@ impl EventModel {
             }
         }
         out[start..].sort_unstable_by_key(|e| (e.t, e.y, e.x));
+    }
+
+    /// One pixel's threshold crossings from its last level to `l1`, with the leak drift at `d1`.
+    fn pixel(&mut self, i: usize, l1: f32, d1: f32, t0: u64, dt_ns: f64, out: &mut Vec<Event>) {
+        let l0 = self.last_log[i];
+        // Most pixels: unchanged and not due to leak.
+        if l1 == l0 && d1 < self.next_leak[i] {
+            return;
+        }
+        self.last_log[i] = l1;
+        let (on, off) = (self.on[i], self.off[i]);
+        let mut r = self.base[i] - on * d1;
+        loop {
+            let (level, p) = if l1 >= r + on {
+                (r + on, true)
+            } else if l1 <= r - off {
+                (r - off, false)
+            } else {
+                break;
+            };
+            r = level;
+            // Linear in log intensity between the two render steps (a leak crossing, with no
+            // change of L, happens at the end of the step).
+            let frac = if l1 != l0 { f64::from((level - l0) / (l1 - l0)).clamp(0.0, 1.0) } else { 1.0 };
+            self.emit(i, t0 + (frac * dt_ns) as u64, p, out);
+        }
+        self.base[i] = r + on * d1;
+        if self.cfg.leak_hz > 0.0 {
+            self.next_leak[i] = (self.base[i] - l1) / on + 1.0;
+        }
     }
 }
 

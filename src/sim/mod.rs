@@ -375,9 +375,9 @@ pub fn simulate(mesh: &Mesh, cfg: &SimConfig, rng: &mut Rng, mut emit: impl FnMu
     let mut events = Vec::new();
     for k in 1..=cfg.steps() {
         let t1 = k * step_ns;
-        renderer.render_into(mesh, &camera_at(t1 as f64 * 1e-9), &mut image, events::log_intensity);
+        renderer.render_next(mesh, &camera_at(t1 as f64 * 1e-9), &mut image, events::log_intensity);
         events.clear();
-        model.step(&image, t1 - step_ns, t1, &mut events);
+        model.step_changed(&image, t1 - step_ns, t1, renderer.changed(), &mut events);
         emit(&events);
     }
     orbit
@@ -404,6 +404,37 @@ mod tests {
         assert!(a.windows(2).all(|w| w[0].t <= w[1].t));
         assert_eq!(a, run(9));
         assert_ne!(a, run(10));
+    }
+
+    #[test]
+    fn rendering_only_the_changed_pixels_gives_the_whole_render_and_its_events() {
+        // The whole image painted and every pixel visited at every step, as before render_next
+        // and step_changed: the same images and the same events, leak and shot noise included.
+        let mesh = Category::Lamp.generate(&mut Rng::new(4));
+        let shading = Shading { texture: 0.3, textured_background: true, smooth: true, ..Shading::default() };
+        let cfg = SimConfig { width: 96, height: 80, render_hz: 400.0, offset: [0.2, -0.1], events: EventConfig { leak_hz: 4.0, ..EventConfig::NOISY }, shading, ..Default::default() };
+        let mut fast = Vec::new();
+        simulate(&mesh, &cfg, &mut Rng::new(7), |e| fast.extend_from_slice(e));
+        let mut rng = Rng::new(7);
+        let orbit = cfg.orbit(&mut rng);
+        let (mut whole, mut next) = (cfg.renderer(), cfg.renderer());
+        let mut image = vec![0.0f32; 96 * 80];
+        whole.render_into(&mesh, &cfg.camera(&orbit, 0.0), &mut image, events::log_intensity);
+        let mut partial = image.clone();
+        next.render_into(&mesh, &cfg.camera(&orbit, 0.0), &mut partial, events::log_intensity);
+        let mut model = EventModel::new(&image, cfg.width, cfg.events, Rng::new(rng.next_u64()));
+        let (step_ns, mut all) = ((1e9 / cfg.render_hz) as u64, Vec::new());
+        for k in 1..=cfg.steps() {
+            let cam = cfg.camera(&orbit, (k * step_ns) as f64 * 1e-9);
+            whole.render_into(&mesh, &cam, &mut image, events::log_intensity);
+            next.render_next(&mesh, &cam, &mut partial, events::log_intensity);
+            assert_eq!(image, partial, "step {k}");
+            let mut events = Vec::new();
+            model.step(&image, (k - 1) * step_ns, k * step_ns, &mut events);
+            all.extend(events);
+        }
+        assert!(all.len() > 2000 && all.iter().any(|e| e.x < 5), "{} events, some of them noise far from the object", all.len());
+        assert_eq!(fast, all);
     }
 
     #[test]

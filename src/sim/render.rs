@@ -138,6 +138,12 @@ pub struct Renderer {
     normals: VertexNormals,
     /// Identity of the mesh `normals` belong to (address and triangle count).
     normals_of: (usize, usize),
+    /// The background as the last [`Self::render_into`] painted it, and the pixels the last
+    /// render drew over it: [`Self::render_next`] repaints only those.
+    background: Vec<f32>,
+    drawn: Option<PixelBox>,
+    /// The pixels the last render may have changed: those drawn now and those drawn before.
+    changed: Option<PixelBox>,
 }
 
 /// A 3-D checker of period 1/`f`, in {-1, +1}.
@@ -157,6 +163,9 @@ impl Renderer {
             depth: Vec::new(),
             normals: VertexNormals::default(),
             normals_of: (0, 0),
+            background: Vec::new(),
+            drawn: None,
+            changed: None,
         }
     }
 
@@ -176,6 +185,50 @@ impl Renderer {
     /// Renders into `img`, storing `map(intensity)` per pixel. With flat shading `map` runs per
     /// triangle (and texture phase), not per pixel: the simulator maps straight to log intensity.
     pub fn render_into(&mut self, mesh: &Mesh, cam: &Camera, img: &mut [f32], map: impl Fn(f64) -> f32) {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let mut background = std::mem::take(&mut self.background);
+        background.resize(w * h, 0.0);
+        self.background(&mut background, &map);
+        img.copy_from_slice(&background);
+        self.background = background;
+        self.depth.clear();
+        self.depth.resize(w * h, f32::INFINITY);
+        self.drawn = None;
+        self.draw(mesh, cam, img, &map);
+        self.changed = Some(PixelBox { x0: 0, x1: w, y0: 0, y1: h });
+    }
+
+    /// [`Self::render_into`] for an `img` that holds this renderer's last render with the same
+    /// `map`: only the pixels that render drew are painted back to the background first, so a
+    /// small object on a large sensor costs its own pixels, not the sensor's. The same image.
+    pub fn render_next(&mut self, mesh: &Mesh, cam: &Camera, img: &mut [f32], map: impl Fn(f64) -> f32) {
+        let w = self.width as usize;
+        if self.background.len() != img.len() {
+            return self.render_into(mesh, cam, img, map);
+        }
+        let before = self.drawn.take();
+        if let Some(b) = before {
+            for y in b.y0..b.y1 {
+                let row = y * w + b.x0..y * w + b.x1;
+                img[row.clone()].copy_from_slice(&self.background[row.clone()]);
+                self.depth[row].fill(f32::INFINITY);
+            }
+        }
+        self.draw(mesh, cam, img, &map);
+        self.changed = match (before, self.drawn) {
+            (Some(a), Some(b)) => Some(a.union(b)),
+            (a, b) => a.or(b),
+        };
+    }
+
+    /// The pixels the last render may have changed (`x0, x1, y0, y1`, ends exclusive); None when
+    /// it changed none. Outside them the image is as before.
+    pub fn changed(&self) -> Option<(usize, usize, usize, usize)> {
+        self.changed.map(|b| (b.x0, b.x1, b.y0, b.y1))
+    }
+
+    /// The mesh's faces over the image, through the depth buffer; `drawn` grows to cover them.
+    fn draw(&mut self, mesh: &Mesh, cam: &Camera, img: &mut [f32], map: &impl Fn(f64) -> f32) {
         let sh = self.shading;
         if sh.smooth {
             let id = (std::ptr::from_ref(mesh) as usize, mesh.parts.iter().map(|p| p.triangles.len()).sum());
@@ -185,10 +238,7 @@ impl Renderer {
             }
         }
         let (w, h) = (self.width as usize, self.height as usize);
-        let (cx, cy) = (w as f64 / 2.0 + self.offset.0, h as f64 / 2.0 + self.offset.1);
-        self.background(img, &map, (cx, cy));
-        self.depth.clear();
-        self.depth.resize(w * h, f32::INFINITY);
+        let (cx, cy) = self.centre();
         let l = sh.light;
         let light = norm([0, 1, 2].map(|a| l[0] * cam.right[a] + l[1] * cam.up[a] - l[2] * cam.fwd[a]));
         let tex = sh.texture;
@@ -217,6 +267,7 @@ impl Renderer {
                     continue;
                 }
                 let Some(pixels) = PixelBox::of(&s, w, h) else { continue };
+                self.drawn = Some(self.drawn.map_or(pixels, |d| d.union(pixels)));
                 let facing = if front { 1.0 } else { -1.0 };
                 let shade = lit(norm(raw).map(|c| c * facing));
                 // Smooth: the corners' intensities, interpolated per pixel (Gouraud).
@@ -229,15 +280,21 @@ impl Renderer {
                     (false, false) => [map(shade.clamp(0.0, 1.0)), 0.0, 0.0],
                     (false, true) => [map(shade.clamp(0.0, 1.0)), map((shade * (1.0 + tex)).clamp(0.0, 1.0)), map((shade * (1.0 - tex)).clamp(0.0, 1.0))],
                 };
-                self.fill_triangle(Triangle { screen: &s, pixels, world: tri, area }, Shades { vals, corner, gouraud, tex }, img, &map);
+                self.fill_triangle(Triangle { screen: &s, pixels, world: tri, area }, Shades { vals, corner, gouraud, tex }, img, map);
             }
         }
     }
 
+    /// The principal point, pixels.
+    fn centre(&self) -> (f64, f64) {
+        (f64::from(self.width) / 2.0 + self.offset.0, f64::from(self.height) / 2.0 + self.offset.1)
+    }
+
     /// The background: flat, or a checkerboard fixed to the camera (the same image at every pose).
-    fn background(&self, img: &mut [f32], map: &impl Fn(f64) -> f32, (cx, cy): (f64, f64)) {
+    fn background(&self, img: &mut [f32], map: &impl Fn(f64) -> f32) {
         let sh = self.shading;
         let (w, h) = (self.width as usize, self.height as usize);
+        let (cx, cy) = self.centre();
         let bg = [map((sh.background * 1.4).min(1.0)), map(sh.background * 0.6)];
         if sh.textured_background {
             for y in 0..h {
@@ -312,6 +369,10 @@ struct PixelBox {
 }
 
 impl PixelBox {
+    fn union(self, o: Self) -> Self {
+        Self { x0: self.x0.min(o.x0), x1: self.x1.max(o.x1), y0: self.y0.min(o.y0), y1: self.y1.max(o.y1) }
+    }
+
     /// None when no pixel centre of the `w` x `h` image is inside the box (a face smaller than a
     /// pixel, or off the image).
     fn of(s: &[[f64; 3]; 3], w: usize, h: usize) -> Option<Self> {

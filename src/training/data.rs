@@ -4,7 +4,9 @@
 //! quarter-turn augmentation.
 
 use crate::model::{GRID, InputSpec, ModelError, VOXELS, scan_input};
-use crate::dataset::{Dataset, Entry, Split, events_to_packets};
+use crate::codec::Event;
+use crate::dataset::generate::StoredInputs;
+use crate::dataset::{Dataset, Entry, INPUTS_FILE, Split, events_to_packets, read_inputs, read_voxels};
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -30,17 +32,51 @@ impl Sample {
 /// A sample's scan may miss at most 1 / this of its frames at its end.
 const MISSING_SHARE: usize = 20;
 
-/// Reads one sample: its first scan as network input, and its ground truth.
+/// Reads one sample: its stored input for `spec` where it has one ([`INPUTS_FILE`]), else its
+/// first scan as network input; and its ground truth.
 pub fn load_sample(ds: &Dataset, e: &Entry, spec: &InputSpec) -> Result<Sample, ModelError> {
+    let dir = ds.sample_dir(e);
+    if dir.join(INPUTS_FILE).exists() {
+        let stored = read_inputs(&dir)?;
+        let want = spec_table(spec);
+        if let Some(k) = stored.specs.iter().position(|s| *s == want) {
+            let input = stored.data[k * spec.len()..][..spec.len()].iter().map(|&v| f32::from(v) / 255.0).collect();
+            return Ok(Sample { entry: e.clone(), input, target: read_voxels(&dir.join("model_normalized.npz"))? });
+        }
+    }
     let rec = ds.recording(e)?;
-    let (w, h) = rec.sensor;
+    let input = input_from_events(&rec.events, rec.sensor, rec.revolution_ns, spec, &dir)?;
+    Ok(Sample { entry: e.clone(), input, target: rec.ground_truth.expect("recording() checks it") })
+}
+
+/// An input spec as a sample's `sample.toml` lists it.
+fn spec_table(spec: &InputSpec) -> toml::Table {
+    toml::Table::try_from(spec).expect("an input spec is a TOML table")
+}
+
+/// The network input of the first scan of `source`'s events, framed as the node frames it.
+pub fn input_from_events(events: &[Event], (w, h): (u32, u32), revolution_ns: Option<u64>, spec: &InputSpec, source: &Path) -> Result<Vec<f32>, ModelError> {
     // The window grid starts at the first event, which may come a window or two after the
     // revolution began: the last windows of such a scan, which never opened, are empty frames.
-    let framing = crate::framing::FramingConfig { partial: crate::scan::PartialScan::Pad, ..spec.framing().with_revolution(rec.revolution_ns) };
-    let (scans, _) = crate::framing::scans_offline(&framing, events_to_packets(&rec.events, w, h), 1);
-    let scan = scans.first().filter(|s| s.padded <= spec.frames / MISSING_SHARE).ok_or_else(|| ModelError::NoScan { path: ds.sample_dir(e), frames: spec.frames })?;
-    let input = scan_input(scan, spec)?;
-    Ok(Sample { entry: e.clone(), input, target: rec.ground_truth.expect("recording() checks it") })
+    let framing = crate::framing::FramingConfig { partial: crate::scan::PartialScan::Pad, ..spec.framing().with_revolution(revolution_ns) };
+    let (scans, _) = crate::framing::scans_offline(&framing, events_to_packets(events, w, h), 1);
+    let scan = scans.first().filter(|s| s.padded <= spec.frames / MISSING_SHARE).ok_or_else(|| ModelError::NoScan { path: source.into(), frames: spec.frames })?;
+    scan_input(scan, spec)
+}
+
+/// What [`DataFormat::Inputs`](crate::dataset::generate::DataFormat::Inputs) stores for `specs`:
+/// each input in 8 bits (a step of 1/255; the inputs lie in [0, 1]).
+pub fn stored_inputs(specs: &[InputSpec], events: &[Event], sensor: (u32, u32), revolution_ns: u64) -> Result<StoredInputs, String> {
+    let first = specs.first().ok_or("no input spec")?;
+    let mut data = Vec::with_capacity(specs.len() * first.len());
+    for spec in specs {
+        if (spec.channels(), spec.depth(), spec.size) != (first.channels(), first.depth(), first.size) {
+            return Err(format!("input specs of different shapes ({:?} and {:?}) cannot share one array", first.mode, spec.mode));
+        }
+        let input = input_from_events(events, sensor, Some(revolution_ns), spec, Path::new("the simulated scan")).map_err(|e| e.to_string())?;
+        data.extend(input.iter().map(|&v| (v * 255.0).round().clamp(0.0, 255.0) as u8));
+    }
+    Ok(StoredInputs { specs: specs.iter().map(spec_table).collect(), shape: [first.channels(), first.depth(), first.size, first.size], data })
 }
 
 /// Which samples to load: `split` of `ds` (at most `limit`), as `spec` frames them, on `workers`

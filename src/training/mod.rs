@@ -15,7 +15,7 @@ pub mod loss;
 
 use crate::model::infer::{input_tensor, probabilities_of};
 use crate::model::metrics::{SweepPoint, best, sweep, sweep_thresholds};
-use crate::model::{BackendKind, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, WEIGHTS, load_weights, save_weights};
+use crate::model::{BackendKind, InputSpec, Manifest, ModelConfig, ModelError, Thresholds, VOXELS, VoxelNet, WEIGHTS, load_weights, save_weights};
 use data::{Sample, SplitLoad, mirror_sample, turn_sample};
 use loss::FocalLoss;
 use crate::dataset::{Dataset, Split};
@@ -79,6 +79,29 @@ pub struct TrainConfig {
     pub limit: usize,
     pub loss: FocalLoss,
     pub backend: BackendKind,
+    /// The data this run makes where `data` lacks it (`[[generate]]`): each request is an
+    /// `evox simulate --preset tiny --format inputs` of this run's inputs, resumed where it stopped.
+    pub generate: Vec<GenerateRequest>,
+}
+
+/// One `[[generate]]` request of a training config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GenerateRequest {
+    pub seed: u64,
+    pub per_category: usize,
+    #[serde(default)]
+    pub composites: usize,
+    /// Only this split (all three when absent).
+    #[serde(default)]
+    pub split: Option<Split>,
+    /// A file of appearance ranges (`config/appearance/`); the training ranges when absent.
+    #[serde(default)]
+    pub appearance: Option<PathBuf>,
+    /// Sensor width and height, pixels, for every sample (as `evox simulate --size`); drawn per
+    /// sample when absent.
+    #[serde(default)]
+    pub size: Option<u32>,
 }
 
 impl Default for TrainConfig {
@@ -111,6 +134,7 @@ impl Default for TrainConfig {
             limit: 0,
             loss: FocalLoss::default(),
             backend: BackendKind::Flex,
+            generate: Vec::new(),
         }
     }
 }
@@ -183,6 +207,13 @@ impl TrainConfig {
         Ok(m)
     }
 
+    /// The inputs this run reads: the model's, and its mirror partner's with `augment_mirror`.
+    pub fn input_specs(&self) -> Result<Vec<InputSpec>, ModelError> {
+        let input = self.model_config()?.input;
+        let partner = input.mirror_partner().filter(|_| self.augment_mirror);
+        Ok(std::iter::once(input).chain(partner).collect())
+    }
+
     fn limit(&self) -> Option<usize> {
         (self.limit > 0).then_some(self.limit)
     }
@@ -207,6 +238,9 @@ pub struct EpochMetrics {
 /// What training reports as it goes (for progress bars).
 #[derive(Debug, Clone)]
 pub enum TrainEvent {
+    /// Making a `[[generate]]` request's samples (those there already are kept).
+    Generating { seed: u64, total: usize },
+    Generated,
     Loading { split: Split, total: usize },
     Loaded,
     Epoch { epoch: usize, batches: usize },
@@ -226,6 +260,19 @@ struct State {
     #[serde(default)]
     best_epoch: usize,
 }
+
+/// How `train` runs besides its config.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunOptions {
+    /// Continue from the checkpoint in `out`.
+    pub resume: bool,
+    /// Commit the checkpoint to git once this much training would otherwise be at risk.
+    pub commit_every: Option<std::time::Duration>,
+}
+
+/// Steps over which a re-warmed optimiser's learning rate rises from 0 to the schedule's: a fresh
+/// Adam's first steps move every weight by about the learning rate, whatever its gradient.
+const REWARM_STEPS: usize = 200;
 
 /// The result of a whole run.
 #[derive(Debug, Clone)]
@@ -324,7 +371,6 @@ pub fn sweep_samples(samples: &[Sample], probs: &[Vec<f32>]) -> Vec<SweepPoint> 
     sweep(&pairs, &sweep_thresholds())
 }
 
-/// Trains (or, with `resume`, continues) the model of `cfg` into `cfg.out`.
 /// A run's checkpoint directory: the last epoch's weights and optimiser state, the best
 /// epoch's weights, the progress, and the metrics CSV beside it.
 struct Checkpoint {
@@ -336,7 +382,7 @@ struct Checkpoint {
 }
 
 /// A saved run as [`Checkpoint::resume`] reads it back: weights, optimiser, progress and metrics.
-type Resumed = (VoxelNet, ModuleOptimizer, State, Vec<EpochMetrics>);
+type Resumed = (VoxelNet, Option<ModuleOptimizer>, State, Vec<EpochMetrics>);
 
 impl Checkpoint {
     fn create(out: &Path) -> crate::model::Result<Self> {
@@ -345,7 +391,8 @@ impl Checkpoint {
         Ok(Self { weights: dir.join("model.bpk"), optim: dir.join("optim.bpk"), best: dir.join("best.bpk"), state: dir.join("state.toml"), metrics: out.join("metrics.csv") })
     }
 
-    /// The saved run, if there is one: weights, optimiser, progress and metrics so far.
+    /// The saved run, if there is one: weights, optimiser (None where it is not there, as in a
+    /// clone: only the weights are committed), progress and metrics so far.
     fn resume(&self, net: VoxelNet, optim: ModuleOptimizer) -> crate::model::Result<Option<Resumed>> {
         if !self.state.exists() {
             tracing::warn!("{}: no checkpoint; starting at epoch 1 (from `init` where the config names one)", self.state.display());
@@ -354,21 +401,61 @@ impl Checkpoint {
         let text = crate::text::read(&self.state, crate::text::Syntax::Brackets)?;
         let state: State = toml::from_str(&text).map_err(|e| ModelError::file(&self.state, e.message()))?;
         let net = load_weights(net, &self.weights)?;
-        let optim = optim.load(&self.optim).map_err(|e| ModelError::file(&self.optim, e))?;
+        let optim = if self.optim.exists() {
+            Some(optim.load(&self.optim).map_err(|e| ModelError::file(&self.optim, e))?)
+        } else {
+            tracing::info!("{}: no optimiser state (a checkpoint from git keeps the weights only); Adam re-warmed over {REWARM_STEPS} steps", self.optim.display());
+            None
+        };
         let mut metrics = read_metrics(&self.metrics)?;
         metrics.truncate(state.epochs_done);
         Ok(Some((net, optim, state, metrics)))
     }
 
+    /// Writes the epoch's checkpoint. The best epoch's weights are `best.bpk` only while they differ
+    /// from the last epoch's (`model.bpk`): never two copies of the same weights.
     fn save(&self, net: &VoxelNet, optim: &ModuleOptimizer, state: &State, metrics: &[EpochMetrics], improved: bool) -> crate::model::Result<()> {
-        save_weights(net, &self.weights)?;
         if improved {
-            save_weights(net, &self.best)?;
+            if self.best.exists() {
+                std::fs::remove_file(&self.best).map_err(io_err(&self.best))?;
+            }
+        } else if !self.best.exists() && self.weights.exists() {
+            // The weights being replaced were the best so far.
+            std::fs::rename(&self.weights, &self.best).map_err(io_err(&self.best))?;
         }
+        save_weights(net, &self.weights)?;
         optim.save(&self.optim).map_err(|e| ModelError::file(&self.optim, e))?;
         write_metrics(&self.metrics, metrics)?;
         let text = toml::to_string(state).map_err(|e| ModelError::file(&self.state, e))?;
         std::fs::write(&self.state, text).map_err(io_err(&self.state))
+    }
+
+    /// The best epoch's weights file.
+    fn best_weights(&self) -> &Path {
+        if self.best.exists() { &self.best } else { &self.weights }
+    }
+
+    /// Commits the checkpoint's weights, progress and metrics (never the optimiser state) to the
+    /// git repository that holds them, and nothing else that is staged.
+    fn commit(&self, state: &State, metrics: &[EpochMetrics]) -> crate::model::Result<()> {
+        let dir = self.state.parent().expect("checkpoint folder");
+        // Run in the checkpoint's folder, so git finds the repository that holds it.
+        let (here, optim, csv) = (Path::new("."), ":(exclude)optim.bpk", Path::new("../metrics.csv"));
+        let last = metrics.last().map_or(String::new(), |m| format!(", val mIoU {:.4}", m.val_miou));
+        let message = format!("{}: checkpoint after epoch {}{last}", dir.display(), state.epochs_done);
+        let git = |args: &[&dyn AsRef<std::ffi::OsStr>]| {
+            let mut c = std::process::Command::new("git");
+            c.current_dir(dir);
+            for a in args {
+                c.arg(a);
+            }
+            let out = c.output().map_err(|e| ModelError::file(dir, format!("git: {e}")))?;
+            if out.status.success() { Ok(()) } else { Err(ModelError::file(dir, format!("git: {}", String::from_utf8_lossy(&out.stderr).trim()))) }
+        };
+        git(&[&"add", &"-A", &"-f", &"--", &here, &optim, &csv])?;
+        git(&[&"commit", &"-q", &"-m", &message, &"--", &here, &csv])?;
+        tracing::info!("{message}: committed");
+        Ok(())
     }
 }
 
@@ -391,6 +478,8 @@ struct Run<'a> {
     mirror_partners: &'a [Sample],
     device: &'a Device,
     report: &'a (dyn Fn(TrainEvent) + Sync),
+    /// The first step of a re-warmed optimiser (its learning rate rises over [`REWARM_STEPS`]).
+    rewarm_from: Option<usize>,
 }
 
 impl Run<'_> {
@@ -426,7 +515,9 @@ impl Run<'_> {
                 .collect();
             let pairs: Vec<(&[f32], &[u8])> = turned.iter().map(|(i, t)| (i.as_slice(), t.as_slice())).collect();
             let (value, grads) = data_parallel_step(&net, self.model_cfg, &cfg.loss, &pairs, cfg.replicas, self.device);
-            lr = cfg.lr_at((epoch * batches_per_epoch + b) as f64 / total_batches);
+            let step = epoch * batches_per_epoch + b;
+            let warm = self.rewarm_from.map_or(1.0, |first| ((step - first + 1) as f64 / REWARM_STEPS as f64).min(1.0));
+            lr = cfg.lr_at(step as f64 / total_batches) * warm;
             net = optim.step(lr, net, grads);
             total += value * idx.len() as f64;
             seen += idx.len();
@@ -453,9 +544,12 @@ fn start_from(fresh: VoxelNet, model_cfg: &ModelConfig, dir: &Path, device: &Dev
     fresh.try_load_record(wide.into_record()).map_err(|e| ModelError::file(&weights, e))
 }
 
-pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Sync)) -> crate::model::Result<TrainSummary> {
+/// Trains (or, with `opts.resume`, continues) the model of `cfg` into `cfg.out`, first making the
+/// data its `[[generate]]` requests name where `cfg.data` lacks it.
+pub fn train(cfg: &TrainConfig, opts: RunOptions, report: &(dyn Fn(TrainEvent) + Sync)) -> crate::model::Result<TrainSummary> {
     cfg.validate()?;
     let model_cfg = cfg.model_config()?;
+    make_data(cfg, report)?;
     let ds = Dataset::open(&cfg.data)?;
     let partner = model_cfg.input.mirror_partner().filter(|_| cfg.augment_mirror);
     let load = |split, spec| {
@@ -479,11 +573,15 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
     let mut optim = AdamConfig::new().with_beta_1(cfg.beta_1).with_beta_2(cfg.beta_2).init();
     let mut state = State::default();
     let mut metrics = Vec::new();
-    if resume && let Some(saved) = ckpt.resume(net.clone(), optim.clone())? {
-        (net, optim, state, metrics) = saved;
+    let mut rewarm_from = None;
+    if opts.resume && let Some((n, o, st, m)) = ckpt.resume(net.clone(), optim.clone())? {
+        rewarm_from = o.is_none().then(|| st.epochs_done * train_set.len().div_ceil(cfg.batch));
+        (net, state, metrics) = (n, st, m);
+        optim = o.unwrap_or(optim);
     }
 
-    let run = Run { cfg, model_cfg: &model_cfg, train_set: &train_set, mirror_partners: &mirror_partners, device: &device, report };
+    let run = Run { cfg, model_cfg: &model_cfg, train_set: &train_set, mirror_partners: &mirror_partners, device: &device, report, rewarm_from };
+    let mut last_commit = Instant::now();
     let plain = device.clone().without_autodiff();
     for epoch in state.epochs_done..cfg.epochs {
         let started = Instant::now();
@@ -512,11 +610,21 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
         };
         ckpt.save(&net, &optim, &state, &metrics, improved)?;
         report(TrainEvent::EpochDone(m));
+        // Commit before another epoch would leave more than `every` at risk.
+        if let Some(every) = opts.commit_every
+            && (epoch + 1 == cfg.epochs || last_commit.elapsed() + started.elapsed() > every)
+        {
+            // Training goes on when git fails: the checkpoint is on disk, and the log says why.
+            match ckpt.commit(&state, &metrics) {
+                Ok(()) => last_commit = Instant::now(),
+                Err(e) => tracing::warn!("checkpoint not committed: {e}"),
+            }
+        }
     }
 
     // The best validation epoch's weights, and p* on the validation split (the Optimal
     // Binarization Threshold Selection Principle).
-    let valid = if ckpt.best.exists() { load_weights(model_cfg.init(&plain)?, &ckpt.best)? } else { net.valid() };
+    let valid = if state.epochs_done > 0 { load_weights(model_cfg.init(&plain)?, ckpt.best_weights())? } else { net.valid() };
     let (_, probs) = validation_pass(&valid, &model_cfg, &cfg.loss, &val_set, cfg.batch, &plain);
     let (by_iou, by_f) = best(&sweep_samples(&val_set, &probs));
     let manifest = Manifest {
@@ -530,6 +638,29 @@ pub fn train(cfg: &TrainConfig, resume: bool, report: &(dyn Fn(TrainEvent) + Syn
     save_weights(&valid, &cfg.out.join(WEIGHTS))?;
     manifest.save(&cfg.out)?;
     Ok(TrainSummary { manifest, metrics, train_samples: train_set.len(), val_samples: val_set.len(), seconds: state.seconds })
+}
+
+/// Makes the samples of `cfg.generate` that `cfg.data` lacks, as network inputs for this run.
+fn make_data(cfg: &TrainConfig, report: &(dyn Fn(TrainEvent) + Sync)) -> crate::model::Result<()> {
+    use crate::dataset::generate::{DataFormat, DatasetRequest, InputMaker, generate_dataset};
+    let specs = cfg.input_specs()?;
+    let make = |events: &[crate::codec::Event], sensor, revolution_ns| data::stored_inputs(&specs, events, sensor, revolution_ns);
+    let make: &InputMaker = &make;
+    let base = crate::sim::SimConfig::default();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    for g in &cfg.generate {
+        let mut appearance = match &g.appearance {
+            Some(path) => crate::sim::Appearance::load(path).map_err(|e| ModelError::file(path, e))?,
+            None => crate::sim::Appearance::default(),
+        };
+        if let Some(size) = g.size {
+            appearance.sensors = vec![(size, size, 1.0)];
+        }
+        let req = DatasetRequest { out: &cfg.data, seed: g.seed, per_category: g.per_category, composites: g.composites, split: g.split, format: DataFormat::Inputs, base: &base, appearance: Some(&appearance), threads, inputs: Some(make), resume: true };
+        report(TrainEvent::Generating { seed: g.seed, total: req.jobs().len() });
+        generate_dataset(&req, &|| report(TrainEvent::Generated)).map_err(|e| ModelError::file(&cfg.data, e))?;
+    }
+    Ok(())
 }
 
 fn shuffled(rng: &mut Rng, n: usize) -> Vec<usize> {
