@@ -10,6 +10,12 @@ static ALLOCATOR: evox::memory::Jemalloc = evox::memory::Jemalloc;
 
 fn main() -> std::process::ExitCode {
     let cli = evox::cli::Cli::parse();
+    // ros2-client warns at every context when ROS_DISTRO is unset: evox is a build for one
+    // distribution, so it answers for itself (a ROS_DISTRO that is set is kept, and checked).
+    if std::env::var_os("ROS_DISTRO").is_none() {
+        // SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("ROS_DISTRO", ros2_client::distributions::COMPILED_ROS_DISTRO.as_str()) };
+    }
     evox::commands::init_logging(&cli.log);
     evox::commands::log_progress_every(cli.progress_every);
     evox::commands::dispatch(cli.command)

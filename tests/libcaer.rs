@@ -117,7 +117,8 @@ fn libcaer_timestamps_that_roll_over_inside_a_packet_keep_counting() {
     let t0 = base + (i32::MAX as u64 - 9) * 1000;
     let t1 = base + ((1u64 << 31) + 6) * 1000;
     assert_eq!(got.iter().map(|e| (e.t, e.x)).collect::<Vec<_>>(), [(t0, 1), (t1, 2)]);
-    assert_eq!(t1 - t0, 16_000);
+    // 2^31 - 10 µs, then 6 µs after the wrap: 16 µs apart.
+    assert_eq!(got[1].t - got[0].t, 16_000);
 }
 
 #[test]

@@ -367,7 +367,9 @@ fn outputs_are_stamped_in_ros_time_from_the_packets_header_stamps() {
     write_evt3(&plain, &events, 64, 48);
     let got = Collect::default();
     run_file(&cfg, &plain, got.clone());
-    assert!(got.scans.lock().unwrap().iter().all(|s| s.stamp_ns.abs_diff(s.end_ns) <= 1_000_000));
+    let plain_scans = got.scans.lock().unwrap();
+    assert_eq!(plain_scans.len(), scans.len(), "the same events make the same scans");
+    assert!(plain_scans.iter().all(|s| s.stamp_ns.abs_diff(s.end_ns) <= 1_000_000));
 }
 
 /// At a rate, each of several recordings whose log time starts over is paced from its own start,

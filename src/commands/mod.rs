@@ -211,7 +211,9 @@ mod tests {
     #[test]
     fn the_log_crates_max_level_follows_the_filter() {
         if std::env::var_os("RUST_LOG").is_some() {
-            return; // RUST_LOG replaces the filter given here.
+            // RUST_LOG replaces the filter given here.
+            eprintln!("skipped: RUST_LOG is set, and it replaces the filter this test gives");
+            return;
         }
         super::init_logging("warn");
         assert_eq!(log::max_level(), log::LevelFilter::Warn);

@@ -338,6 +338,7 @@ mod tests {
         let f = FrameRenderer::new(FrameMode::Any, Representation::Sobel, Some((2, 2))).render(&window());
         assert_eq!((f.width, f.height, f.data.len()), (2, 2, 4));
         assert!(f.data.iter().all(|v| (0.0..=1.0).contains(v)));
+        assert!(f.data.iter().any(|&v| v > 0.0), "a window with events has an edge: {:?}", f.data);
         let empty = EventWindow { index: 3, start_ns: 0, end_ns: 1, width: 3, height: 2, events: 0, state: WindowState::Empty, restart: false, stamp_ns: 1 };
         let f = FrameRenderer::new(FrameMode::Sep, Representation::Sobel, Some((2, 2))).render(&empty);
         assert_eq!(f.data, vec![0.0; 8]);
