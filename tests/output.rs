@@ -97,7 +97,12 @@ fn kill_9_leaves_only_the_partial_file_with_its_complete_scans() {
     let partial = dir.path().join("out.mcap.partial");
     let mut node = spawn_evox(&[&"run", &"--rate", &"1", &"--output", &out]);
     wait_until(Duration::from_secs(30), Duration::from_millis(20), || std::fs::read_to_string(node.err.path()).unwrap_or_default().contains("scan 0:"), || "no scan 0".into());
-    std::thread::sleep(Duration::from_millis(100)); // the sink writes scan 0 just after the log line
+    // The sink writes scan 0 just after the log line: killed once the file holds it.
+    let voxels_in = |text: &str| text.lines().find(|l| l.trim_start().starts_with("/evox/voxels ")).and_then(|l| l.split_whitespace().nth(2).map(str::to_owned));
+    wait_until(Duration::from_secs(30), Duration::from_millis(20), || {
+        let info = evox(&[&"info", &partial]);
+        voxels_in(&format!("{}{}", String::from_utf8_lossy(&info.stdout), stderr(&info))).as_deref() == Some("1")
+    }, || "scan 0 never reached the file".into());
     node.child.kill().unwrap();
     node.child.wait().unwrap();
     assert!(!out.exists() && partial.exists());

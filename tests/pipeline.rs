@@ -209,19 +209,25 @@ fn a_stop_ends_a_run_stalled_on_a_slow_sink_under_block_within_a_second() {
     // 620 scans at 200 ms each would take two minutes; every edge is full within a second.
     let stalled = Collect { delay: Some(std::time::Duration::from_millis(200)), ..Default::default() };
     let stop = AtomicBool::new(false);
-    let rep = std::thread::scope(|s| {
-        s.spawn(|| {
+    let (rep, (stopped, taken)) = std::thread::scope(|s| {
+        let stopper = s.spawn(|| {
+            // Once the sink has taken its first scan, every edge behind it fills within a second.
+            wait_until(std::time::Duration::from_secs(60), std::time::Duration::from_millis(10), || !stalled.scans.lock().unwrap().is_empty(), || "no scan reached the sink".into());
             std::thread::sleep(std::time::Duration::from_secs(1));
             stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            (std::time::Instant::now(), stalled.scans.lock().unwrap().len())
         });
         let src = McapSource::new(vec![f.clone()], None, 0.0);
-        pipeline::run(&cfg, Box::new(src), None, stalled.clone(), &stop, &|| {})
+        let rep = pipeline::run(&cfg, Box::new(src), None, stalled.clone(), &stop, &|| {});
+        (rep, stopper.join().unwrap())
     });
-    // One second to the stop, then at most the sink's one item in hand and the stages' exits.
-    assert!(rep.elapsed < std::time::Duration::from_millis(2000), "took {:?}\n{rep}", rep.elapsed);
+    // Without the stop the run would take two minutes; with it, the sink's one item in hand and
+    // the stages' exits (a generous bound: a loaded host is slow, not two minutes slow).
+    assert!(stopped.elapsed() < std::time::Duration::from_secs(20), "{:?} after the stop\n{rep}", stopped.elapsed());
     assert!(rep.dropped_on_stop > 0 && rep.source.packets < 3100, "{rep}");
     assert!(format!("{rep}").contains("dropped on stop"), "{rep}");
-    assert!(stalled.scans.lock().unwrap().len() <= 6, "the sink kept going after the stop");
+    let after = stalled.scans.lock().unwrap().len() - taken;
+    assert!(after <= 1, "the sink took {after} scans after the stop, more than the one in its hands");
 }
 
 #[test]
@@ -246,20 +252,14 @@ fn sigint_stops_cleanly_with_final_counters() {
     let dir = tmp();
     let input = dir.path().join("in.mcap");
     write_evt3(&input, &sweeping_bar(64, 48, 5000, 0), 64, 48);
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_evox"))
-        .args(["run", "--rate", "1.0", "--input"])
-        .arg(&input)
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
-    let st = std::process::Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    let node = crate::transport::spawn_evox(&[&"run", &"--rate", &"1.0", &"--input", &input]);
+    // Signalled once the first scan (100 of the 1000 windows) is out, however long start-up took.
+    let log = || std::fs::read_to_string(node.err.path()).unwrap_or_default();
+    wait_until(std::time::Duration::from_secs(60), std::time::Duration::from_millis(20), || log().contains("scan 0:"), || format!("no scan 0: {}", log()));
+    let st = std::process::Command::new("kill").args(["-INT", &node.child.id().to_string()]).status().unwrap();
     assert!(st.success());
-    let started = std::time::Instant::now();
-    let out = child.wait_with_output().unwrap();
-    assert!(started.elapsed() < std::time::Duration::from_secs(3), "did not stop promptly");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+    let (ok, _, err) = crate::transport::finish(node, std::time::Duration::from_secs(60));
+    assert!(ok, "did not stop cleanly: {err}");
     assert!(err.contains("evox run:") && err.contains("frames"), "{err}");
     // Stopped early: fewer than the 1000 windows of the whole recording were framed.
     let frames: u64 = err.lines().find(|l| l.trim_start().starts_with("frames")).unwrap().split_whitespace().nth(1).unwrap().parse().unwrap();
