@@ -52,6 +52,10 @@ pub enum ShmError {
     Encoding { service: String, encoding: String },
     #[error("{service}: scan {scan} is not a 32^3 grid")]
     NotAGrid { service: String, scan: u64 },
+    /// The service carries another layout of the payload (an older or newer evox, or another
+    /// program): the type names carry the layout's version, so both are named.
+    #[error("{service} carries {found} ({found_size} B), this evox reads {wanted} ({wanted_size} B): another layout of the payload (docs/messages.md, layout versions)")]
+    Layout { service: String, found: String, found_size: usize, wanted: &'static str, wanted_size: usize },
 }
 
 pub type Result<T, E = ShmError> = std::result::Result<T, E>;
@@ -68,11 +72,17 @@ pub const VOXELS_SERVICE: &str = "evox/voxels";
 pub const EVENTS_SERVICE: &str = "evox/events";
 pub use crate::msgs::VOXELS;
 
+/// iceoryx2's name of [`VoxelFrame32`]: the layout's version is part of it, so a consumer of
+/// another layout is refused by name, not handed bytes it misreads. v1 (163,880 B) had no `crop`.
+pub const VOXEL_FRAME_TYPE: &str = "evox::VoxelFrame32.v2";
+/// iceoryx2's name of [`EventPacketHeader`], versioned as [`VOXEL_FRAME_TYPE`] is.
+pub const EVENT_HEADER_TYPE: &str = "evox::EventPacketHeader.v1";
+
 /// One scan's voxels. Same order as evox_msgs/msg/VoxelGrid: index = (x*32 + y)*32 + z.
 /// 163,896 bytes, alignment 8, no padding.
 #[repr(C)]
 #[derive(Debug, ZeroCopySend)]
-#[type_name("evox::VoxelFrame32")]
+#[type_name("evox::VoxelFrame32.v2")]
 pub struct VoxelFrame32 {
     pub seq: u64,
     pub scan_start_ns: u64,
@@ -96,7 +106,7 @@ const _: () = {
 /// User header of an `evox/events` sample; the payload is the packet's encoded bytes.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("evox::EventPacketHeader")]
+#[type_name("evox::EventPacketHeader.v1")]
 pub struct EventPacketHeader {
     /// [`ENCODING_EVT3`] or [`ENCODING_MONO`].
     pub encoding: u32,
@@ -198,6 +208,16 @@ pub fn voxel_service(node: &Node<Svc>, name: &str) -> Result<VoxelService> {
         .enable_safe_overflow(true)
         .open_or_create();
     or_existing(name, wanted, || node.service_builder(&service).publish_subscribe::<VoxelFrame32>().open().map_err(|e| e.to_string()))
+        .map_err(|e| layout_error(&service, name, VOXEL_FRAME_TYPE, size_of::<VoxelFrame32>(), |t| &t.payload).unwrap_or(e))
+}
+
+/// [`ShmError::Layout`] when the service `name` exists with a `part` (payload or user header)
+/// other than `wanted` (read from the service's static config, which holds its type's name and size).
+fn layout_error(service: &ServiceName, name: &str, wanted: &'static str, wanted_size: usize, part: impl Fn(&iceoryx2::service::static_config::message_type_details::MessageTypeDetails) -> &iceoryx2::service::static_config::message_type_details::TypeDetail) -> Option<ShmError> {
+    let details = Svc::details(service, &Config::default(), iceoryx2::service::messaging_pattern::MessagingPattern::PublishSubscribe).ok()??;
+    let found = part(details.static_details.publish_subscribe().message_type_details());
+    let found_name = String::from_utf8_lossy(found.type_name()).into_owned();
+    (found_name != wanted).then(|| ShmError::Layout { service: name.into(), found: found_name, found_size: found.size(), wanted, wanted_size })
 }
 
 pub fn event_service(node: &Node<Svc>, name: &str) -> Result<EventService> {
@@ -215,6 +235,7 @@ pub fn event_service(node: &Node<Svc>, name: &str) -> Result<EventService> {
         .enable_safe_overflow(true)
         .open_or_create();
     or_existing(name, wanted, || node.service_builder(&service).publish_subscribe::<[u8]>().user_header::<EventPacketHeader>().open().map_err(|e| e.to_string()))
+        .map_err(|e| layout_error(&service, name, EVENT_HEADER_TYPE, size_of::<EventPacketHeader>(), |t| &t.user_header).unwrap_or(e))
 }
 
 /// `[shm]`: iceoryx2 service names.
@@ -238,5 +259,173 @@ impl ShmConfig {
     /// The fused grids' service name.
     pub fn fused_service(&self) -> String {
         if self.fused_service.is_empty() { format!("{}/fused", self.voxels_service) } else { self.fused_service.clone() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::offset_of;
+
+    /// (name, offset, bytes, element type as C spells it) of each field.
+    type Layout = Vec<(String, usize, usize, String)>;
+
+    /// C's name of a field's element type (arrays: of their elements), for signedness and width.
+    trait CType {
+        const C: &'static str;
+    }
+    macro_rules! c_type {
+        ($($t:ty => $c:literal),*) => { $(impl CType for $t { const C: &'static str = $c; })* };
+    }
+    c_type!(u8 => "uint8_t", u32 => "uint32_t", i32 => "int32_t", u64 => "uint64_t", f32 => "float");
+    impl<T: CType, const N: usize> CType for [T; N] {
+        const C: &'static str = T::C;
+    }
+    fn field<S, T: CType>(name: &str, offset: usize, _: fn(&S) -> &T) -> (String, usize, usize, String) {
+        (name.into(), offset, size_of::<T>(), T::C.into())
+    }
+
+    fn rust_layouts() -> [(&'static str, Layout); 2] {
+        type V = VoxelFrame32;
+        type E = EventPacketHeader;
+        let voxels = vec![
+            field("seq", offset_of!(V, seq), |v: &V| &v.seq),
+            field("scan_start_ns", offset_of!(V, scan_start_ns), |v: &V| &v.scan_start_ns),
+            field("scan_end_ns", offset_of!(V, scan_end_ns), |v: &V| &v.scan_end_ns),
+            field("size", offset_of!(V, size), |v: &V| &v.size),
+            field("threshold", offset_of!(V, threshold), |v: &V| &v.threshold),
+            field("crop", offset_of!(V, crop), |v: &V| &v.crop),
+            field("occupancy", offset_of!(V, occupancy), |v: &V| &v.occupancy),
+            field("probability", offset_of!(V, probability), |v: &V| &v.probability),
+        ];
+        let header = vec![
+            field("encoding", offset_of!(E, encoding), |v: &E| &v.encoding),
+            field("width", offset_of!(E, width), |v: &E| &v.width),
+            field("height", offset_of!(E, height), |v: &E| &v.height),
+            field("flags", offset_of!(E, flags), |v: &E| &v.flags),
+            field("time_base", offset_of!(E, time_base), |v: &E| &v.time_base),
+            field("seq", offset_of!(E, seq), |v: &E| &v.seq),
+        ];
+        [("VoxelFrame32", voxels), ("EventPacketHeader", header)]
+    }
+
+    fn c_size(c: &str) -> usize {
+        match c {
+            "uint8_t" => 1,
+            "uint32_t" | "int32_t" | "float" => 4,
+            "uint64_t" => 8,
+            other => panic!("C type {other}"),
+        }
+    }
+
+    /// Lays out `(name, C type, count)` fields as a C compiler does (natural alignment).
+    fn c_layout(fields: &[(String, String, usize)]) -> Layout {
+        let mut at = 0usize;
+        fields
+            .iter()
+            .map(|(name, c, n)| {
+                let size = c_size(c);
+                at = at.next_multiple_of(size);
+                let f = (name.clone(), at, size * n, c.clone());
+                at += size * n;
+                f
+            })
+            .collect()
+    }
+
+    /// The fields of `struct NAME { ... };` in a C block: `uint32_t width, height;`, `float x[3];`.
+    fn c_struct(text: &str, name: &str) -> Vec<(String, String, usize)> {
+        let body = text.split(&format!("struct {name} {{")).nth(1).unwrap_or_else(|| panic!("no C struct {name}")).split("};").next().unwrap();
+        let mut out = Vec::new();
+        for line in body.lines().map(|l| l.split("/*").next().unwrap().trim()).filter(|l| !l.is_empty()) {
+            let (ty, names) = line.trim_end_matches(';').split_once(' ').unwrap();
+            for n in names.split(',').map(str::trim) {
+                let (n, count) = match n.split_once('[') {
+                    Some((n, c)) => (n, c.trim_end_matches(']').parse().unwrap()),
+                    None => (n, 1),
+                };
+                out.push((n.to_string(), ty.to_string(), count));
+            }
+        }
+        out
+    }
+
+    /// The `_fields_` of `class NAME(ctypes.Structure)` in Python text, as C types.
+    fn ctypes_struct(text: &str, name: &str) -> Vec<(String, String, usize)> {
+        let body = text.split(&format!("class {name}(ctypes.Structure):")).nth(1).unwrap_or_else(|| panic!("no ctypes class {name}"));
+        let fields = body.split("_fields_ = [").nth(1).unwrap().split(']').next().unwrap();
+        fields
+            .split('(')
+            .skip(1)
+            .map(|f| {
+                let (n, t) = f.split_once(',').unwrap();
+                let t = t.split(')').next().unwrap().trim().trim_start_matches("ctypes.");
+                let (t, count) = match t.split_once('*') {
+                    Some((t, c)) => (t.trim(), c.trim().replace("VOXELS", "32768").parse().unwrap()),
+                    None => (t, 1),
+                };
+                let c = match t {
+                    "c_uint8" => "uint8_t",
+                    "c_uint32" => "uint32_t",
+                    "c_int32" => "int32_t",
+                    "c_uint64" => "uint64_t",
+                    "c_float" => "float",
+                    other => panic!("{name}: ctypes {other}"),
+                };
+                (n.trim().trim_matches('"').to_string(), c.to_string(), count)
+            })
+            .collect()
+    }
+
+    /// What consumers in other languages copy (docs/messages.md's C and Python structs, the
+    /// README's C struct, the Python test peer) is the Rust layout, field by field: names,
+    /// offsets, sizes and signedness; and so are the type names they give iceoryx2.
+    #[test]
+    fn the_documented_and_python_layouts_are_the_rust_layout() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let read = |p: &str| std::fs::read_to_string(root.join(p)).unwrap();
+        let (messages, readme, peer) = (read("docs/messages.md"), read("README.md"), read("tests/py/iox_common.py"));
+        for (name, rust) in rust_layouts() {
+            assert_eq!(c_layout(&c_struct(&messages, name)), rust, "docs/messages.md's C {name}");
+            assert_eq!(c_layout(&ctypes_struct(&messages, name)), rust, "docs/messages.md's Python {name}");
+            assert_eq!(c_layout(&ctypes_struct(&peer, name)), rust, "tests/py/iox_common.py's {name}");
+            if readme.contains(&format!("struct {name} {{")) {
+                assert_eq!(c_layout(&c_struct(&readme, name)), rust, "README's C {name}");
+            }
+        }
+        // SAFETY: type_name only returns the derive's string.
+        let names = unsafe { (<VoxelFrame32 as ZeroCopySend>::type_name(), <EventPacketHeader as ZeroCopySend>::type_name()) };
+        assert_eq!(names, (VOXEL_FRAME_TYPE, EVENT_HEADER_TYPE));
+        for text in [&messages, &peer] {
+            for t in [VOXEL_FRAME_TYPE, EVENT_HEADER_TYPE] {
+                assert!(text.contains(&format!("return \"{t}\"")), "{t} not the type name a Python consumer gives");
+            }
+        }
+    }
+
+    /// The payload as evox wrote it before `crop` (layout v1).
+    #[repr(C)]
+    #[derive(Debug, ZeroCopySend)]
+    #[type_name("evox::VoxelFrame32")]
+    struct VoxelFrame32V1 {
+        seq: u64,
+        scan_start_ns: u64,
+        scan_end_ns: u64,
+        size: [u32; 3],
+        threshold: f32,
+        occupancy: [u8; VOXELS],
+        probability: [f32; VOXELS],
+    }
+
+    #[test]
+    fn a_service_of_another_layout_is_refused_naming_both() {
+        let name = format!("evox-test/layout-{}/voxels", std::process::id());
+        let old = node("evox-test-old-layout").unwrap();
+        let _v1 = old.service_builder(&service_name(&name).unwrap()).publish_subscribe::<VoxelFrame32V1>().create().unwrap();
+        let new = node("evox-test-new-layout").unwrap();
+        let err = voxel_service(&new, &name).map(|_| ()).unwrap_err();
+        assert!(matches!(&err, ShmError::Layout { found, found_size: 163_880, wanted: VOXEL_FRAME_TYPE, wanted_size: 163_896, .. } if found == "evox::VoxelFrame32"), "{err:?}");
+        let text = err.to_string();
+        assert!(text.contains("evox::VoxelFrame32 (163880 B)") && text.contains("evox::VoxelFrame32.v2 (163896 B)") && text.contains(&name), "{text}");
     }
 }

@@ -26,7 +26,7 @@ class VoxelFrame32(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "evox::VoxelFrame32"
+        return "evox::VoxelFrame32.v2"
 
 
 class EventPacketHeader(ctypes.Structure):
@@ -41,7 +41,7 @@ class EventPacketHeader(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "evox::EventPacketHeader"
+        return "evox::EventPacketHeader.v1"
 
 
 assert ctypes.sizeof(VoxelFrame32) == 163_896 and ctypes.alignment(VoxelFrame32) == 8
