@@ -124,22 +124,34 @@ def test_bad_input_raises_with_evox_s_message(tmp_path):
 
 
 def test_the_gil_is_released_while_evox_works():
-    counted = 0
+    # A thread that notes when it runs. While a call holds the GIL no other thread runs Python at
+    # all, so notes from well inside a call (more than a switch interval from either end) exist
+    # only if evox released it.
+    stamps = []
     done = threading.Event()
 
-    def count():
-        nonlocal counted
+    def note():
         while not done.is_set():
-            counted += 1
+            stamps.append(time.perf_counter())
+            for _ in range(1000):
+                pass
 
-    t = threading.Thread(target=count)
+    t = threading.Thread(target=note)
     t.start()
+    calls = {}
     start = time.perf_counter()
     events, size = evox.read_events(EVK4)
+    calls["read_events"] = (start, time.perf_counter())
+    start = time.perf_counter()
     frames = evox.frames(events, size, size=(64, 64))
-    took = time.perf_counter() - start
+    calls["frames"] = (start, time.perf_counter())
     done.set()
     t.join()
     assert frames.shape[0] >= 100
-    # With the GIL held for the whole call the counter would stand still until it returned.
-    assert counted > 1000 * took, f"{counted} counts in {took:.2f} s"
+    margin = 4 * sys.getswitchinterval()
+    for name, (t0, t1) in calls.items():
+        inside = [s for s in stamps if t0 + margin < s < t1 - margin]
+        assert t1 - t0 > 4 * margin, f"{name} took {t1 - t0:.3f} s: too short to tell"
+        assert inside and inside[-1] - inside[0] > (t1 - t0) / 2, (
+            f"{name}: {len(inside)} notes from the other thread during its {t1 - t0:.3f} s"
+        )
