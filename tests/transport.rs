@@ -179,7 +179,7 @@ fn ros2_replay_into_the_node_reaches_cyclone_and_iceoryx2_byte_identical() {
     assert!(log.contains("0 lost (seq gaps)") && log.contains("scans             2"), "{log}");
     // A healthy graph: nothing for the user to act on (ROS_DISTRO unset included).
     for (who, text) in [("node", &log), ("replay", &stderr(&replay))] {
-        assert!(!text.lines().any(|l| l.contains(" WARN ")), "{who} warned on a healthy ROS 2 graph: {text}");
+        assert!(!text.lines().any(|l| l.contains(" WARN ") || l.contains(" ERROR ")), "{who} warned on a healthy ROS 2 graph: {text}");
     }
     let (ok, out, err) = finish(cyclone, Duration::from_secs(30));
     assert!(ok, "cyclone_sub: {out}\n{err}");
