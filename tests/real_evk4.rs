@@ -94,6 +94,15 @@ fn decoder_state_survives_the_converted_packets() {
     assert!((b - a) as f64 * 1e-9 > 10.7);
     // Packets of at most 1 ms of sensor time: ~10,770 of them.
     assert!(t.messages > 10_000 && t.messages < 11_000, "{}", t.messages);
+    // Event for event, across every packet boundary: the recording's events are the RAW file's
+    // decoded whole (a decoder that lost its time base at a boundary would shift what follows).
+    let raw = RawFile::open(&evk4_raw(), None).unwrap();
+    let (whole, _) = evox::codec::evt3::decode_all(raw.data(), raw.width, raw.height);
+    let packets = evox::recording::read_events(mcap, None, None).unwrap().events;
+    assert_eq!(packets.len(), whole.len());
+    if let Some(k) = packets.iter().zip(&whole).position(|(a, b)| a != b) {
+        panic!("event {k} differs: {:?} in packets, {:?} whole", packets[k], whole[k]);
+    }
 }
 
 #[test]
