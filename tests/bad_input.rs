@@ -340,12 +340,13 @@ fn a_short_attachment_record_is_no_panic() {
 
 #[test]
 fn a_reader_that_closes_stdout_early_ends_the_command_with_exit_0() {
-    // `evox info F | head -c 0`: the pipe's read end is gone before evox writes.
+    // `evox info F | head -c 0`: the pipe's read end is closed before evox starts, so its first
+    // write meets a broken pipe whatever the timing.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
     let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_evox"));
-    c.current_dir(repo()).args(["info", "recordings/default.mcap"]).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped());
-    let mut child = c.spawn().unwrap();
-    drop(child.stdout.take());
-    let o = child.wait_with_output().unwrap();
+    c.current_dir(repo()).args(["info", "recordings/default.mcap"]).stdout(writer).stderr(std::process::Stdio::piped());
+    let o = c.spawn().unwrap().wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     no_panic(&o);
     assert!(!stderr(&o).contains("Broken pipe"), "{}", stderr(&o));
