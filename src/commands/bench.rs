@@ -32,8 +32,7 @@ pub fn bench(a: BenchArgs) -> Result<(), CommandError> {
 /// `--data N`: the rig model's inputs, as `evox simulate --format inputs` makes them by default.
 fn data(objects: usize) -> Result<(), CommandError> {
     use crate::training::{TrainConfig, data::SplitLoad, data::stored_inputs};
-    let cfg = TrainConfig { preset: "cpu".into(), augment_mirror: true, ..TrainConfig::default() };
-    let specs = cfg.input_specs().map_err(|e| CommandError::Usage(e.to_string()))?;
+    let specs = TrainConfig::rig_inputs().input_specs().map_err(|e| CommandError::Usage(e.to_string()))?;
     let make = |events: &[crate::codec::Event], sensor, revolution_ns| stored_inputs(&specs, events, sensor, revolution_ns);
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let read_back = |root: &std::path::Path| {

@@ -124,7 +124,7 @@ fn input_specs(a: &SimulateArgs) -> Result<Vec<crate::model::InputSpec>, Command
     }
     let cfg = match &a.inputs_for {
         Some(path) => TrainConfig::load(path).map_err(|e| CommandError::Usage(e.to_string()))?,
-        None => TrainConfig { preset: "cpu".into(), augment_mirror: true, ..TrainConfig::default() },
+        None => TrainConfig::rig_inputs(),
     };
     cfg.input_specs().map_err(|e| CommandError::Usage(e.to_string()))
 }

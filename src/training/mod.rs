@@ -207,6 +207,12 @@ impl TrainConfig {
         Ok(m)
     }
 
+    /// The rig model's training setting as far as its inputs go: the `cpu` preset with the mirror
+    /// augmentation (what `--format inputs` stores by default).
+    pub fn rig_inputs() -> Self {
+        Self { preset: "cpu".into(), augment_mirror: true, ..Self::default() }
+    }
+
     /// The inputs this run reads: the model's, and its mirror partner's with `augment_mirror`.
     pub fn input_specs(&self) -> Result<Vec<InputSpec>, ModelError> {
         let input = self.model_config()?.input;
